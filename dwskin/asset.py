@@ -1,0 +1,206 @@
+"""Plain arrays of a skinned glTF 2.0 asset: nodes, skins, skinned primitives, animations.
+
+Everything here is numpy arrays and built-in types; pygltflib never leaks past
+`dwskin.gltf_io`. Conventions (glTF): column vectors, quaternions as (x, y, z, w),
+metres, seconds. Matrices are float64 (4, 4) with ``M @ [x, y, z, 1]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: glTF animation target paths
+PATHS = ("translation", "rotation", "scale", "weights")
+
+
+@dataclass
+class Node:
+    """One glTF node.
+
+    index : int             position in ``gltf.nodes``
+    name : str              node name, or ``"node{index}"`` when the file has none
+    parent : int            parent node index, -1 for a root
+    children : list[int]    child node indices in file order
+    translation : (3,) float64   rest translation (decomposed from ``matrix`` if given)
+    rotation : (4,) float64      rest rotation quaternion (x, y, z, w), unit
+    scale : (3,) float64         rest scale
+    matrix : (4, 4) float64      rest local transform (``matrix`` if given, else T·R·S)
+    has_matrix : bool            the node was given by ``matrix`` (not animatable per spec)
+    mesh : int or None           mesh index
+    skin : int or None           skin index
+    weights : (t,) float64 or None   the node's morph target weights
+    """
+
+    index: int
+    name: str
+    parent: int
+    children: list[int]
+    translation: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+    matrix: np.ndarray
+    has_matrix: bool = False
+    mesh: int | None = None
+    skin: int | None = None
+    weights: np.ndarray | None = None
+
+
+@dataclass
+class Skin:
+    """One glTF skin.
+
+    index : int
+    name : str
+    joints : (J,) int64               node index of each joint, in skin order
+    inverse_bind : (J, 4, 4) float64  inverse bind matrices (identity when absent)
+    skeleton : int or None            the skin's ``skeleton`` node, if given
+    """
+
+    index: int
+    name: str
+    joints: np.ndarray
+    inverse_bind: np.ndarray
+    skeleton: int | None = None
+
+
+@dataclass
+class MorphTarget:
+    """Deltas of one morph target; each (n, 3) float64 or None when the target lacks it."""
+
+    positions: np.ndarray | None = None
+    normals: np.ndarray | None = None
+
+
+@dataclass
+class SkinnedPrimitive:
+    """One primitive of a mesh drawn by a skinned node, decoded to arrays.
+
+    node : int                 the skinned mesh node (has ``mesh`` and ``skin``)
+    mesh : int                 mesh index
+    primitive : int            index in ``mesh.primitives``
+    skin : int                 skin index
+    positions : (n, 3) float64 POSITION at rest, before morphing
+    normals : (n, 3) float64 or None    NORMAL, None when the primitive has none
+    joints : (n, k) int64      skin-local joint indices of all JOINTS_i sets side by side
+    weights : (n, k) float64   matching weights, normalized to sum 1 per vertex
+    faces : (m, 3) int64       triangles (from indices or implicit, strips/fans unrolled)
+    indices : (q,) int64 or None   the original index buffer, None when non-indexed
+    mode : int                 glTF primitive mode (4 = TRIANGLES)
+    material : int or None
+    targets : list[MorphTarget]
+    morph_weights : (t,) float64    default morph weights (node.weights, else mesh.weights, else 0)
+    twist_joints : (n, k2) int64 or None    ``_JOINTS_TWIST_0`` if the file carries it
+    twist_weights : (n, k2) float64 or None ``_WEIGHTS_TWIST_0`` if the file carries it
+    curvature : (n,) float64 or None        ``_CURVATURE`` if the file carries it
+    """
+
+    node: int
+    mesh: int
+    primitive: int
+    skin: int
+    positions: np.ndarray
+    normals: np.ndarray | None
+    joints: np.ndarray
+    weights: np.ndarray
+    faces: np.ndarray
+    indices: np.ndarray | None = None
+    mode: int = 4
+    material: int | None = None
+    targets: list[MorphTarget] = field(default_factory=list)
+    morph_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    twist_joints: np.ndarray | None = None
+    twist_weights: np.ndarray | None = None
+    curvature: np.ndarray | None = None
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.positions.shape[0])
+
+
+@dataclass
+class Channel:
+    """One animation channel with its sampler, decoded.
+
+    node : int
+    path : str                 one of PATHS
+    interpolation : str        "LINEAR", "STEP" or "CUBICSPLINE"
+    times : (k,) float64       keyframe times, seconds, non-decreasing
+    values : (k, c) float64    keyframe values (c = 3, 4, or the morph target count);
+                               for CUBICSPLINE (k, 3, c): in-tangent, value, out-tangent
+    """
+
+    node: int
+    path: str
+    interpolation: str
+    times: np.ndarray
+    values: np.ndarray
+
+
+@dataclass
+class Animation:
+    """index : int; name : str (``"anim:INDEX"``-style fallback when unnamed); channels."""
+
+    index: int
+    name: str
+    channels: list[Channel]
+
+    @property
+    def start(self) -> float:
+        return float(min(c.times[0] for c in self.channels)) if self.channels else 0.0
+
+    @property
+    def end(self) -> float:
+        return float(max(c.times[-1] for c in self.channels)) if self.channels else 0.0
+
+
+@dataclass
+class Asset:
+    """A loaded skinned glTF 2.0 asset.
+
+    path : str                        where it was read from
+    sha256 : str                      of the file's bytes (the .gltf/.glb itself)
+    nodes : list[Node]
+    skins : list[Skin]
+    primitives : list[SkinnedPrimitive]   skinned mesh nodes in node-index order, each
+                                      node's primitives in order (a mesh used by two
+                                      skinned nodes appears twice)
+    animations : list[Animation]
+    scene_roots : list[int]           root nodes of the default scene
+    document : Any                    the pygltflib.GLTF2 it came from (for writing back);
+                                      only ``dwskin.gltf_io`` may look inside
+    """
+
+    path: str
+    sha256: str
+    nodes: list[Node]
+    skins: list[Skin]
+    primitives: list[SkinnedPrimitive]
+    animations: list[Animation]
+    scene_roots: list[int]
+    document: Any = None
+
+    @property
+    def vertex_count(self) -> int:
+        """Total vertices over all skinned primitives (the second axis of positions.npy)."""
+        return int(sum(p.vertex_count for p in self.primitives))
+
+    def joint_name(self, node: int) -> str:
+        return self.nodes[node].name
+
+    def parents(self) -> np.ndarray:
+        """(nodes,) int64 parent index per node, -1 for roots."""
+        return np.array([n.parent for n in self.nodes], dtype=np.int64)
+
+    def rest_local_matrices(self) -> np.ndarray:
+        """(nodes, 4, 4) float64 rest local transforms."""
+        if not self.nodes:
+            return np.zeros((0, 4, 4))
+        return np.stack([n.matrix for n in self.nodes])
+
+    def vertex_offsets(self) -> np.ndarray:
+        """(len(primitives) + 1,) int64 start of each primitive in the concatenation."""
+        counts = [p.vertex_count for p in self.primitives]
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
