@@ -1,0 +1,164 @@
+"""Deformation metrics over skinned frames (SPEC §4): collapse, volume, pop, bend fidelity.
+
+Frames are ``(f, n, 3)`` float arrays of one mesh's positions, rest is ``(n, 3)``; lengths in
+the asset's units. Every function is a plain function of arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: number of slabs the limb polyline is cut into for the collapse ratio
+COLLAPSE_SLABS = 64
+#: a slab needs at least this many vertices to count (fewer give a noisy mean)
+MIN_SLAB_VERTICES = 3
+
+
+@dataclass
+class LimbSlabs:
+    """Vertices of one limb assigned to slabs along its rest polyline.
+
+    vertices : (s,) int64     vertex indices taking part
+    segment : (s,) int64      0 = parent bone (p → c), 1 = child bone (c → cc)
+    slab : (s,) int64         slab index of each vertex
+    slab_centre : (S,) float  signed arc-length position of each slab centre from the joint c
+    rest_radius : (s,) float  distance from the rest bone line of its segment
+    """
+
+    vertices: np.ndarray
+    segment: np.ndarray
+    slab: np.ndarray
+    slab_centre: np.ndarray
+    rest_radius: np.ndarray
+
+
+def point_line_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points (..., n, 3) from the infinite line through a, b (..., 3): ``|(x−a) × d̂|``."""
+    d = b - a
+    d = d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-30)
+    return np.linalg.norm(np.cross(points - a[..., None, :], d[..., None, :]), axis=-1)
+
+
+def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
+               slabs: int = COLLAPSE_SLABS) -> LimbSlabs:
+    """Cut the limb into slabs perpendicular to its bones, the joint at a slab centre.
+
+    Parameters
+    ----------
+    rest : (n, 3) float   rest positions
+    chain : (3, 3) float  rest positions of the parent joint p, the twist joint c and the end cc
+                          (the child's child, or the region's end)
+    mask : (n,) bool      vertices of the limb (influenced by p, c or c's descendants)
+    slabs : int           slab count over the polyline p → c → cc
+
+    Each vertex takes the segment it is nearer to (its projection clamped to the segment) and
+    the arc-length coordinate ``u`` of that projection measured from c (negative towards p).
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    p, c, cc = np.asarray(chain, dtype=np.float64)
+    idx = np.flatnonzero(mask)
+    x = rest[idx]
+    l0 = np.linalg.norm(c - p)
+    l1 = np.linalg.norm(cc - c)
+    d0 = (c - p) / max(l0, 1e-30)
+    d1 = (cc - c) / max(l1, 1e-30)
+    t0 = np.clip((x - p) @ d0, 0.0, l0)
+    t1 = np.clip((x - c) @ d1, 0.0, l1)
+    e0 = np.linalg.norm(x - (p + t0[:, None] * d0), axis=1)
+    e1 = np.linalg.norm(x - (c + t1[:, None] * d1), axis=1)
+    seg = (e1 < e0).astype(np.int64)
+    u = np.where(seg == 0, t0 - l0, t1)
+    width = (l0 + l1) / slabs
+    # slab k covers [(k - 0.5) w, (k + 0.5) w) from c: the joint ring sits in the middle of slab 0
+    k = np.floor(u / width + 0.5).astype(np.int64)
+    k_min = int(np.floor(-l0 / width + 0.5))
+    slab = k - k_min
+    count = int(np.floor(l1 / width + 0.5)) - k_min + 1
+    centres = (np.arange(count) + k_min) * width
+    radius = np.where(seg == 0, point_line_distance(x, p, c), point_line_distance(x, c, cc))
+    return LimbSlabs(idx, seg, slab, centres, radius)
+
+
+def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs) -> tuple[np.ndarray, np.ndarray]:
+    """Collapse ratio per frame (SPEC §4): min over slabs of mean radius in the frame / at rest.
+
+    Parameters
+    ----------
+    frames : (f, n, 3) float        skinned positions
+    chain_frames : (f, 3, 3) float  posed p, c, cc per frame (the bone lines the radii are measured from)
+    limb : LimbSlabs                from :func:`limb_slabs` on the rest mesh
+
+    Returns
+    -------
+    ratio : (f,) float    1.0 = no loss; LBS at a 180° twist of a 0.5/0.5 ring gives about 0
+    where : (f,) float    signed arc-length position (from the joint c) of the minimum slab
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    chain_frames = np.asarray(chain_frames, dtype=np.float64)
+    x = frames[:, limb.vertices]
+    r0 = point_line_distance(x, chain_frames[:, 0], chain_frames[:, 1])
+    r1 = point_line_distance(x, chain_frames[:, 1], chain_frames[:, 2])
+    r = np.where(limb.segment[None, :] == 0, r0, r1)
+    n_slabs = limb.slab_centre.shape[0]
+    count = np.bincount(limb.slab, minlength=n_slabs)
+    rest_sum = np.bincount(limb.slab, weights=limb.rest_radius, minlength=n_slabs)
+    valid = (count >= MIN_SLAB_VERTICES) & (rest_sum > 0)
+    # one bincount over (frame, slab) pairs: no loop over frames
+    f = frames.shape[0]
+    flat = (np.arange(f)[:, None] * n_slabs + limb.slab[None, :]).ravel()
+    sums = np.bincount(flat, weights=r.ravel(), minlength=f * n_slabs).reshape(f, n_slabs)
+    ratio = np.where(valid[None, :], sums / np.where(valid, rest_sum, 1.0)[None, :], np.inf)
+    if not np.any(valid):
+        return np.ones(f), np.zeros(f)
+    k = np.argmin(ratio, axis=1)
+    return ratio[np.arange(f), k], limb.slab_centre[k]
+
+
+def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Signed enclosed volume ``Σ v0 · (v1 × v2) / 6`` (divergence theorem) of (..., n, 3) meshes."""
+    v = np.asarray(vertices, dtype=np.float64)
+    a, b, c = (v[..., faces[:, i], :] for i in range(3))
+    return np.sum(np.einsum("...i,...i->...", a, np.cross(b, c)), axis=-1) / 6.0
+
+
+def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh)."""
+    v0 = enclosed_volume(rest, faces)
+    if abs(v0) < 1e-30:
+        return np.ones(np.asarray(frames).shape[0])
+    return enclosed_volume(frames, faces) / v0
+
+
+def frame_steps(frames: np.ndarray) -> np.ndarray:
+    """(f,) largest per-vertex displacement from the previous frame (0 for frame 0)."""
+    frames = np.asarray(frames, dtype=np.float64)
+    steps = np.zeros(frames.shape[0])
+    if frames.shape[0] > 1:
+        steps[1:] = np.linalg.norm(np.diff(frames, axis=0), axis=-1).max(axis=-1)
+    return steps
+
+
+def pop(steps: np.ndarray) -> tuple[float, np.ndarray]:
+    """Pop (SPEC §4): the largest per-vertex step between consecutive frames over the mean step.
+
+    ``steps`` is (f,) from :func:`frame_steps`; returns (max ratio, per-frame ratios (f,)). A smooth
+    clip gives values near 1–2; a visible jump (a weight switch) stands far above.
+    """
+    steps = np.asarray(steps, dtype=np.float64)
+    moving = steps[1:]
+    mean = float(moving.mean()) if moving.size else 0.0
+    if mean <= 0:
+        return 0.0, np.zeros_like(steps)
+    ratios = steps / mean
+    return float(ratios.max()), ratios
+
+
+def bend_fidelity(frames_dw: np.ndarray, frames_lbs: np.ndarray, bend_frames: np.ndarray) -> float:
+    """Largest distance between ``dw`` and ``lbs`` over the frames classified as bends (must be 0)."""
+    sel = np.flatnonzero(bend_frames)
+    if sel.size == 0:
+        return 0.0
+    d = np.linalg.norm(np.asarray(frames_dw)[sel].astype(np.float64) - np.asarray(frames_lbs)[sel], axis=-1)
+    return float(d.max())

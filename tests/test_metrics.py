@@ -1,0 +1,98 @@
+"""Metrics against closed forms: a tube twisted by hand, a box's volume, a known jump."""
+
+import numpy as np
+import pytest
+
+from dwskin.metrics import (
+    bend_fidelity,
+    collapse_ratio,
+    enclosed_volume,
+    frame_steps,
+    limb_slabs,
+    pop,
+    volume_ratio,
+)
+
+
+def tube(rings=81, segments=32, length=2.0, radius=0.1):
+    x = np.linspace(0, length, rings)
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    X, P = np.meshgrid(x, phi, indexing="ij")
+    return np.stack([X, radius * np.cos(P), radius * np.sin(P)], -1).reshape(-1, 3)
+
+
+def twist_about_x(points, angles):
+    """Rotate each point about the x axis by its own angle (hand-written, not dwskin's)."""
+    c, s = np.cos(angles), np.sin(angles)
+    y, z = points[..., 1], points[..., 2]
+    return np.stack([points[..., 0], c * y - s * z, s * y + c * z], -1)
+
+
+CHAIN = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
+
+
+@pytest.mark.parametrize("theta_deg", [0, 60, 120, 180])
+def test_collapse_ratio_of_lbs_ring_is_cos_half_angle(theta_deg):
+    rest = tube()
+    theta = np.radians(theta_deg)
+    # LBS of a 0.5/0.5 ring between identity and a twist by θ: the midpoint of the two images
+    w = np.clip((rest[:, 0] - 0.5), 0, 1)  # linear ramp 0 at x=0.5 .. 1 at x=1.5: 0.5 at the joint
+    lbs = (1 - w)[:, None] * rest + w[:, None] * twist_about_x(rest, np.full(len(rest), theta))
+    limb = limb_slabs(rest, CHAIN, np.ones(len(rest), bool))
+    ratio, where = collapse_ratio(lbs[None], CHAIN[None], limb)
+    # the joint ring (w = 0.5) keeps |cos(θ/2)| of its radius; its slab is centred on the joint
+    np.testing.assert_allclose(ratio[0], abs(np.cos(theta / 2)), atol=1e-9)
+    if theta_deg:
+        assert abs(where[0]) < 2.0 / 64
+
+
+def test_collapse_ratio_of_a_rigid_twist_is_one():
+    rest = tube()
+    twisted = twist_about_x(rest, np.radians(170) * np.clip(rest[:, 0] - 0.5, 0, 1))
+    limb = limb_slabs(rest, CHAIN, np.ones(len(rest), bool))
+    ratio, _ = collapse_ratio(twisted[None], CHAIN[None], limb)
+    np.testing.assert_allclose(ratio, 1.0, atol=1e-9)
+
+
+def test_collapse_ratio_follows_a_bent_chain():
+    rest = tube()
+    # bend the child segment 90° about z at the joint, rigidly: radii about the posed lines hold
+    x = rest.copy()
+    child = x[:, 0] > 1.0
+    d = x[child] - CHAIN[1]
+    x[child] = CHAIN[1] + np.stack([-d[:, 1], d[:, 0], d[:, 2]], -1)
+    posed = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1.0, 0]])
+    limb = limb_slabs(rest, CHAIN, np.ones(len(rest), bool))
+    ratio, _ = collapse_ratio(x[None], posed[None], limb)
+    np.testing.assert_allclose(ratio, 1.0, atol=1e-9)
+
+
+def test_enclosed_volume_of_a_box():
+    import trimesh
+
+    box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
+    assert enclosed_volume(box.vertices, box.faces) == pytest.approx(6.0)
+    scaled = np.stack([box.vertices, box.vertices * 2.0])
+    np.testing.assert_allclose(volume_ratio(scaled, box.vertices, box.faces), [1.0, 8.0])
+
+
+def test_pop_finds_a_jump():
+    f = 30
+    frames = np.zeros((f, 4, 3))
+    frames[:, :, 0] = np.arange(f)[:, None] * 0.01  # steady motion of 0.01 a frame
+    frames[15:, 2, 1] += 0.5  # one vertex jumps at frame 15
+    steps = frame_steps(frames)
+    assert steps[0] == 0
+    np.testing.assert_allclose(steps[1], 0.01)
+    worst, ratios = pop(steps)
+    assert np.argmax(ratios) == 15
+    expected_mean = (0.01 * 28 + np.hypot(0.01, 0.5)) / 29
+    assert worst == pytest.approx(np.hypot(0.01, 0.5) / expected_mean)
+
+
+def test_bend_fidelity_only_counts_bend_frames():
+    a = np.zeros((3, 2, 3))
+    b = a.copy()
+    b[2, 0, 0] = 0.25
+    assert bend_fidelity(a, b, np.array([True, True, False])) == 0.0
+    assert bend_fidelity(a, b, np.array([False, False, True])) == pytest.approx(0.25)
