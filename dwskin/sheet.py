@@ -1,0 +1,387 @@
+"""Comparison sheets: (H, W, 3) images in a labelled grid, colour maps, image files.
+
+Images here are numpy arrays, (H, W, 3) uint8 (or float in [0, 1]), row 0 at the top.
+OpenImageIO does the text, the pasting, the colour tables and the file formats; it is
+imported inside the functions that use it so importing dwskin stays fast.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from dwskin.errors import OptionError, OutputError, RenderError
+
+#: colour maps OpenImageIO's ``ImageBufAlgo.color_map`` knows
+COLORMAPS = ("viridis", "inferno", "magma", "plasma", "turbo", "blue-red", "spectrum", "heat")
+#: fonts tried in order (OpenImageIO bundles the Droid family); the first one found is used
+FONTS = ("DroidSans", "DejaVuSans", "LiberationSans", "Arial", "Helvetica")
+#: entries in each colour table
+_TABLE_SIZE = 256
+#: colour of values that are NaN
+NAN_COLOR = (0.5, 0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class SheetLayout:
+    """Sizes of a sheet, pixels.
+
+    margin : int            blank border on every side
+    gap : int               space between tiles, and between a tile and its caption block
+    title_size : int        font size of the title; the title band is ``round(1.6·title_size)``
+    label_size : int        font size of row labels and the colour bar's text
+    caption_size : int      largest font size of the two caption lines under each tile
+                            (smaller when a caption would be wider than its tile)
+    row_label_width : int or None   width of the row-label column; None: the widest label + 2·gap
+    colorbar_height : int   height of the colour bar strip
+    background : (3,) float sheet colour; text : (3,) float   text colour
+    """
+
+    margin: int = 16
+    gap: int = 8
+    title_size: int = 22
+    label_size: int = 16
+    caption_size: int = 14
+    row_label_width: int | None = None
+    colorbar_height: int = 16
+    background: tuple = (1.0, 1.0, 1.0)
+    text: tuple = (0.08, 0.08, 0.08)
+
+    def line_height(self, size: int) -> int:
+        """Height of one line of text of font ``size``: ``round(1.3·size)``."""
+        return int(round(1.3 * size))
+
+    def caption_height(self) -> int:
+        """Caption block under a tile: ``gap // 2 + 2·line_height(caption_size)``."""
+        return self.gap // 2 + 2 * self.line_height(self.caption_size)
+
+    def title_height(self, title: str) -> int:
+        """Title band: ``round(1.6·title_size)``, 0 without a title."""
+        return int(round(1.6 * self.title_size)) if title else 0
+
+    def colorbar_band(self) -> int:
+        """Colour-bar band: ``gap + colorbar_height + line_height(label_size)``."""
+        return self.gap + self.colorbar_height + self.line_height(self.label_size)
+
+
+DEFAULT_LAYOUT = SheetLayout()
+
+
+@lru_cache(maxsize=1)
+def font_name() -> str:
+    """The font used for every label: the first of :data:`FONTS` that OpenImageIO finds.
+
+    Returns "" (OpenImageIO's default font) when none of them is installed.
+    """
+    import OpenImageIO as oiio
+
+    found = set(filter(None, oiio.get_string_attribute("font_list").split(";")))
+    for name in FONTS:
+        if name in found:
+            return name
+    return sorted(found)[0] if found else ""
+
+
+def _text(buf, x: int, y: int, text: str, size: int, color, alignx: str = "left") -> None:
+    """Draw one line with its top at ``y``."""
+    import OpenImageIO as oiio
+
+    if not text:
+        return
+    ok = oiio.ImageBufAlgo.render_text(
+        buf, int(x), int(y), text, int(size), font_name(), tuple(float(c) for c in color),
+        alignx=alignx, aligny="top",
+    )
+    if not ok:
+        raise RenderError(
+            f"OpenImageIO cannot draw text: {buf.geterror() or oiio.geterror()}",
+            hint="install a TrueType font, e.g. apt-get install fonts-dejavu-core",
+        )
+
+
+def _text_width(text: str, size: int) -> int:
+    import OpenImageIO as oiio
+
+    if not text:
+        return 0
+    roi = oiio.ImageBufAlgo.text_size(text, int(size), font_name())
+    return int(roi.xend - roi.xbegin) if roi.defined else int(0.6 * size * len(text))
+
+
+def _as_float_image(image: np.ndarray, name: str) -> np.ndarray:
+    """(H, W, 3) float32 in [0, 1] from uint8 or float."""
+    arr = np.asarray(image)
+    if arr.ndim == 2:
+        arr = np.repeat(arr[:, :, None], 3, axis=2)
+    if arr.ndim != 3 or arr.shape[2] not in (3, 4):
+        raise ValueError(f"{name} must be (H, W, 3), got {arr.shape}")
+    arr = arr[:, :, :3]
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / 255.0
+    return np.clip(np.nan_to_num(arr.astype(np.float32)), 0.0, 1.0)
+
+
+def _caption_lines(label) -> list[str]:
+    if label is None:
+        return []
+    if isinstance(label, str):
+        return label.split("\n")[:2]
+    return [str(s) for s in label][:2]
+
+
+def compose_sheet(
+    cells: list[list[np.ndarray]],
+    row_labels: list[str],
+    cell_labels: list[list] | None = None,
+    title: str = "",
+    colorbar: tuple | None = None,
+    layout: SheetLayout = DEFAULT_LAYOUT,
+) -> np.ndarray:
+    """Lay thumbnails out in a labelled grid: one row per method, one column per frame.
+
+    Parameters
+    ----------
+    cells : list (rows) of list (columns) of (H, W, 3) uint8 or float in [0, 1]
+        The thumbnails; rows may be shorter than the longest one. Each slot is the size of
+        the largest tile; smaller tiles are centred in it.
+    row_labels : list[str], one per row
+        Drawn left of each row (the method name).
+    cell_labels : list of list of str or (str, str), or None
+        Two short caption lines under each tile ("frame 12  180°", "collapse 0.04"); a str
+        is split at its newline.
+    title : str
+        A line across the top.
+    colorbar : (name, vmin, vmax, cmap) or None
+        A colour bar under the grid, with ``name`` in the middle and ``vmin`` / ``vmax``
+        at its ends (formatted with ``.3g``); ``cmap`` is one of :data:`COLORMAPS`.
+    layout : SheetLayout
+
+    Returns
+    -------
+    (H, W, 3) uint8
+        ``W = 2·margin + row_label_width + cols·tile_w + (cols − 1)·gap``,
+        ``H = 2·margin + title_height + rows·(tile_h + caption_height) + (rows − 1)·gap
+        + (colorbar_band if colorbar)``.
+    """
+    import OpenImageIO as oiio
+
+    rows = len(cells)
+    if rows == 0 or max((len(r) for r in cells), default=0) == 0:
+        raise ValueError("cells must hold at least one image")
+    if len(row_labels) != rows:
+        raise ValueError(f"row_labels has {len(row_labels)} labels for {rows} rows")
+    cols = max(len(r) for r in cells)
+    tiles = [[_as_float_image(img, f"cells[{i}][{j}]") for j, img in enumerate(r)] for i, r in enumerate(cells)]
+    tile_h = max(t.shape[0] for r in tiles for t in r)
+    tile_w = max(t.shape[1] for r in tiles for t in r)
+    lay = layout
+    label_w = lay.row_label_width
+    if label_w is None:
+        label_w = max(_text_width(s, lay.label_size) for s in row_labels) + 2 * lay.gap
+    title_h = lay.title_height(title)
+    cap_h = lay.caption_height()
+    width = 2 * lay.margin + label_w + cols * tile_w + (cols - 1) * lay.gap
+    height = 2 * lay.margin + title_h + rows * (tile_h + cap_h) + (rows - 1) * lay.gap
+    if colorbar is not None:
+        height += lay.colorbar_band()
+
+    buf = oiio.ImageBuf(oiio.ImageSpec(width, height, 3, oiio.FLOAT))
+    oiio.ImageBufAlgo.fill(buf, tuple(float(c) for c in lay.background))
+    _text(buf, width // 2, lay.margin, title, lay.title_size, lay.text, alignx="center")
+
+    captions = [[_caption_lines(c) for c in r] for r in (cell_labels or [])]
+    widest = max((_text_width(s, lay.caption_size) for r in captions for c in r for s in c), default=0)
+    # shrink the captions together (not one by one) so the sheet reads evenly
+    cap_size = lay.caption_size
+    if widest > tile_w:
+        cap_size = max(8, int(lay.caption_size * tile_w / widest))
+    line_h = lay.line_height(lay.caption_size)
+
+    x0 = lay.margin + label_w
+    for i, row in enumerate(tiles):
+        y = lay.margin + title_h + i * (tile_h + cap_h + lay.gap)
+        label_top = y + (tile_h - lay.line_height(lay.label_size)) // 2
+        _text(buf, lay.margin, label_top, row_labels[i], lay.label_size, lay.text)
+        for j, tile in enumerate(row):
+            x = x0 + j * (tile_w + lay.gap)
+            src = oiio.ImageBuf(np.ascontiguousarray(tile))
+            ok = oiio.ImageBufAlgo.paste(
+                buf, x + (tile_w - tile.shape[1]) // 2, y + (tile_h - tile.shape[0]) // 2, 0, 0, src
+            )
+            if not ok:
+                raise RenderError(f"OpenImageIO cannot paste a tile: {buf.geterror()}")
+            lines = captions[i][j] if i < len(captions) and j < len(captions[i]) else []
+            for k, line in enumerate(lines):
+                top = y + tile_h + lay.gap // 2 + k * line_h
+                _text(buf, x + tile_w // 2, top, line, cap_size, lay.text, alignx="center")
+
+    if colorbar is not None:
+        _draw_colorbar(buf, colorbar, x0, cols * tile_w + (cols - 1) * lay.gap,
+                       height - lay.margin - lay.colorbar_band() + lay.gap, lay)
+
+    pixels = buf.get_pixels(oiio.FLOAT)
+    return (np.clip(pixels, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def _draw_colorbar(buf, colorbar: tuple, x: int, width: int, y: int, lay: SheetLayout) -> None:
+    """A horizontal bar ``width`` wide at (x, y), its name and range in a line under it."""
+    import OpenImageIO as oiio
+
+    name, vmin, vmax, cmap = colorbar
+    ramp = colormap(np.linspace(float(vmin), float(vmax), width), vmin, vmax, cmap)
+    strip = np.repeat(ramp[None].astype(np.float32), lay.colorbar_height, axis=0)
+    oiio.ImageBufAlgo.paste(buf, x, y, 0, 0, oiio.ImageBuf(np.ascontiguousarray(strip)))
+    top = y + lay.colorbar_height + 2
+    _text(buf, x, top, f"{float(vmin):.3g}", lay.label_size, lay.text, alignx="left")
+    _text(buf, x + width // 2, top, str(name), lay.label_size, lay.text, alignx="center")
+    _text(buf, x + width, top, f"{float(vmax):.3g}", lay.label_size, lay.text, alignx="right")
+
+
+def _srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1: ``12.92·c`` below 0.0031308, else ``1.055·c^(1/2.4) − 0.055``."""
+    c = np.clip(linear, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
+
+
+@lru_cache(maxsize=len(COLORMAPS))
+def _table(name: str) -> np.ndarray:
+    """(_TABLE_SIZE, 3) display colours of OpenImageIO's map ``name`` over [0, 1]."""
+    import OpenImageIO as oiio
+
+    ramp = oiio.ImageBuf(np.linspace(0.0, 1.0, _TABLE_SIZE, dtype=np.float32).reshape(1, -1, 1))
+    mapped = oiio.ImageBufAlgo.color_map(ramp, 0, name)
+    if mapped.has_error:
+        raise OptionError(f"OpenImageIO has no colour map {name!r}: {mapped.geterror()}")
+    # OpenImageIO's tables are scene-linear; thumbnails and sheets are display sRGB
+    return _srgb_encode(mapped.get_pixels(oiio.FLOAT).reshape(_TABLE_SIZE, 3).astype(np.float64))
+
+
+def colormap(values: np.ndarray, vmin: float, vmax: float, name: str = "viridis") -> np.ndarray:
+    """Display colours (n, 3) float64 in [0, 1] for ``values`` (n,).
+
+    ``t = clip((v − vmin) / (vmax − vmin), 0, 1)``, then linear interpolation in a
+    256-entry table of OpenImageIO's map ``name`` (one of :data:`COLORMAPS`), sRGB-encoded.
+    NaN gives :data:`NAN_COLOR`; ``vmax == vmin`` maps everything to the map's middle.
+    """
+    if name not in COLORMAPS:
+        raise OptionError(f"unknown colour map {name!r}", hint=f"use one of {', '.join(COLORMAPS)}")
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    span = float(vmax) - float(vmin)
+    if span != 0.0 and np.isfinite(span):
+        t = np.clip((v - float(vmin)) / span, 0.0, 1.0)
+    else:
+        t = np.full(v.shape, 0.5)
+    table = _table(name)
+    pos = np.nan_to_num(t, nan=0.0) * (_TABLE_SIZE - 1)
+    lo = np.minimum(pos.astype(np.int64), _TABLE_SIZE - 2)
+    frac = (pos - lo)[:, None]
+    out = table[lo] * (1.0 - frac) + table[lo + 1] * frac
+    out[np.isnan(v)] = NAN_COLOR
+    return out
+
+
+def writable_extensions() -> list[str]:
+    """The first file extension of every format OpenImageIO here can write, e.g. ``.png``."""
+    import OpenImageIO as oiio
+
+    writers = set(oiio.get_string_attribute("output_format_list").split(","))
+    out = []
+    for entry in oiio.get_string_attribute("extension_list").split(";"):
+        fmt, _, exts = entry.partition(":")
+        # "null" and "term" are not files a user would want
+        if fmt in writers and fmt not in ("null", "term") and exts:
+            out.append("." + exts.split(",")[0])
+    return out
+
+
+def write_image(path, image: np.ndarray, force: bool = False, protect=()) -> Path:
+    """Write (H, W, 3 or 4) uint8 / float [0, 1] (or (H, W)) ``image`` to ``path``, atomically.
+
+    The format follows the extension (``.png``, ``.exr``, ``.tif``, ``.jpg`` and the rest
+    OpenImageIO writes); no extension writes PNG. 8-bit formats get uint8 (float input is
+    rounded), EXR gets half floats (uint8 input divided by 255). Written through
+    :func:`dwskin.atomic.atomic_output`: a temporary sibling renamed when complete, so a
+    failure leaves no partial file; an existing ``path`` is replaced only with ``force``;
+    ``path`` may never be one of ``protect`` (the run's inputs).
+    """
+    import OpenImageIO as oiio
+
+    from dwskin.atomic import atomic_output
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    out = oiio.ImageOutput.create(path.name if ext else "png")
+    if out is None:
+        oiio.geterror()  # clear OpenImageIO's pending message; ours says it in one line
+        raise OutputError(
+            f"cannot write {ext!r} images", path=path,
+            hint=f"OpenImageIO writes {' '.join(writable_extensions())}",
+        )
+    fmt = out.format_name()
+
+    arr = np.asarray(image)
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    if arr.ndim != 3 or arr.shape[2] not in (1, 3, 4):
+        raise ValueError(f"image must be (H, W), (H, W, 3) or (H, W, 4), got {np.asarray(image).shape}")
+    high_range = fmt in ("openexr", "hdr", "fits")
+    if arr.dtype == np.uint8 and not high_range:
+        data, write_type = np.ascontiguousarray(arr), oiio.UINT8
+    else:
+        data = arr.astype(np.float32) / 255.0 if arr.dtype == np.uint8 else arr.astype(np.float32)
+        data = np.ascontiguousarray(data)
+        write_type = oiio.HALF if fmt == "openexr" else (oiio.FLOAT if high_range else oiio.UINT8)
+
+    with atomic_output(path, force=force, protect=protect) as tmp:
+        buf = oiio.ImageBuf(data)
+        # the temporary's name has no image extension, so the format is named
+        if not buf.write(str(tmp), write_type, fmt):
+            raise OutputError(f"cannot write the image: {buf.geterror() or oiio.geterror()}", path=path)
+    return path
+
+
+def silhouette_width(alpha: np.ndarray, row: int, threshold: float = 0.5) -> int:
+    """Pixels of image ``row`` (0 = top) covered by the mask: ``#{j : alpha[row, j] ≥ threshold}``.
+
+    ``alpha`` is the (H, W) coverage from ``render(..., return_alpha=True)``.
+    """
+    a = np.asarray(alpha)
+    if a.ndim != 2:
+        raise ValueError(f"alpha must be (H, W), got {a.shape}")
+    return int(np.count_nonzero(a[int(row)] >= threshold))
+
+
+def silhouette_width_along(
+    alpha: np.ndarray, p0_px, p1_px, threshold: float = 0.5, samples_per_px: int = 4
+) -> float:
+    """Length in pixels of the part of segment p0–p1 that lies inside the mask.
+
+    ``p0_px``, ``p1_px`` are continuous (x, y) pixel coordinates (``Camera.project``'s
+    form: pixel (i, j) has its centre at (j + 0.5, i + 0.5)). The coverage is sampled
+    bilinearly every ``1 / samples_per_px`` pixel; width = covered fraction × length.
+    """
+    a = np.asarray(alpha, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"alpha must be (H, W), got {a.shape}")
+    p0, p1 = np.asarray(p0_px, dtype=np.float64), np.asarray(p1_px, dtype=np.float64)
+    length = float(np.linalg.norm(p1 - p0))
+    if length == 0.0:
+        return 0.0
+    n = max(2, int(np.ceil(length * samples_per_px)))
+    # midpoints of n equal pieces, so each sample stands for length / n
+    t = (np.arange(n) + 0.5) / n
+    xy = p0[None] + t[:, None] * (p1 - p0)[None] - 0.5  # to array index coordinates
+    h, w = a.shape
+    x = np.clip(xy[:, 0], 0.0, w - 1.0)
+    y = np.clip(xy[:, 1], 0.0, h - 1.0)
+    x0 = np.minimum(np.floor(x).astype(np.int64), max(w - 2, 0))
+    y0 = np.minimum(np.floor(y).astype(np.int64), max(h - 2, 0))
+    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
+    fx, fy = x - x0, y - y0
+    val = (a[y0, x0] * (1 - fx) * (1 - fy) + a[y0, x1] * fx * (1 - fy)
+           + a[y1, x0] * (1 - fx) * fy + a[y1, x1] * fx * fy)
+    inside = (xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5)
+    return float(np.count_nonzero((val >= threshold) & inside)) * length / n
