@@ -1,0 +1,813 @@
+"""Skinned glTF 2.0 files (.glb, .gltf with data URIs or external .bin) to `dwskin.asset.Asset`.
+
+The only module besides the writer that touches pygltflib. Accessors are decoded exactly as
+the glTF 2.0 specification says (§3.6.2 accessors, §3.11 normalized integers, sparse
+substitution, 4-byte column alignment of matrices) by two small tables,
+componentType → dtype and type → (columns, rows), with `np.frombuffer` and
+`as_strided`: no Python loop over elements. Every problem the file can have is raised as one
+`InputError` line naming the file, what is wrong and what to do.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import hashlib
+import json
+import os
+import struct
+import urllib.parse
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+
+from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
+from .errors import InputError
+from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
+
+#: glTF componentType -> little-endian numpy dtype (glTF 2.0 §3.6.2.2)
+COMPONENT_DTYPES = {
+    5120: np.dtype("<i1"),  # BYTE
+    5121: np.dtype("<u1"),  # UNSIGNED_BYTE
+    5122: np.dtype("<i2"),  # SHORT
+    5123: np.dtype("<u2"),  # UNSIGNED_SHORT
+    5125: np.dtype("<u4"),  # UNSIGNED_INT
+    5126: np.dtype("<f4"),  # FLOAT
+}
+FLOAT = 5126
+
+#: glTF accessor type -> (columns, rows); vectors are one column, matrices are column-major
+TYPE_SHAPES = {
+    "SCALAR": (1, 1),
+    "VEC2": (1, 2),
+    "VEC3": (1, 3),
+    "VEC4": (1, 4),
+    "MAT2": (2, 2),
+    "MAT3": (3, 3),
+    "MAT4": (4, 4),
+}
+#: components per element for each accessor type
+TYPE_COUNTS = {name: cols * rows for name, (cols, rows) in TYPE_SHAPES.items()}
+
+#: primitive modes that make triangles
+TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
+#: components per keyframe value for each animation path (weights: the morph target count)
+PATH_WIDTHS = {"translation": 3, "rotation": 4, "scale": 3}
+INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
+
+#: dwskin's application-specific vertex attributes (written by ``dwskin weights``)
+TWIST_JOINTS = "_JOINTS_TWIST_"
+TWIST_WEIGHTS = "_WEIGHTS_TWIST_"
+CURVATURE = "_CURVATURE"
+
+GLB_MAGIC = b"glTF"
+GLB_CHUNK_JSON = 0x4E4F534A
+GLB_CHUNK_BIN = 0x004E4942
+
+_VALIDATOR_HINT = "check it with the Khronos glTF-Validator and re-export it"
+
+
+def load_asset(path: str | os.PathLike) -> Asset:
+    """Read a skinned glTF 2.0 file into plain arrays.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.glb``, or a ``.gltf`` whose buffers are data URIs or files relative to it.
+
+    Returns
+    -------
+    Asset
+        Nodes, skins, every primitive of every skinned mesh node (node-index order) with
+        weights normalized to sum 1, animations, the default scene's roots, the pygltflib
+        document and the sha256 of the file's bytes.
+
+    Raises
+    ------
+    InputError
+        For anything that keeps the file from being a usable skinned glTF 2.0 asset; an
+        unexpected failure while parsing is wrapped too, so no raw exception escapes.
+    """
+    name = os.fspath(path)
+    try:
+        return _load(Path(name), name)
+    except InputError:
+        raise
+    except Exception as exc:  # why: a malformed file must give one line, never a traceback
+        raise InputError(
+            f"cannot be read as a glTF 2.0 asset ({type(exc).__name__}: {exc})",
+            name,
+            hint=_VALIDATOR_HINT,
+        ) from exc
+
+
+def decode_components(raw: np.ndarray, component_type: int, normalized: bool) -> np.ndarray:
+    """Accessor components to numbers (glTF 2.0 §3.11).
+
+    Parameters
+    ----------
+    raw : (...) array of the component dtype
+    component_type : int
+        glTF componentType of ``raw``.
+    normalized : bool
+        The accessor's ``normalized`` flag.
+
+    Returns
+    -------
+    (...) float64 for FLOAT and normalized integers, int64 for plain integers. Normalized
+    unsigned ``c`` of n bits gives ``c / (2^n − 1)``; signed gives ``max(c / (2^(n−1) − 1), −1)``.
+    """
+    if component_type == FLOAT:
+        return raw.astype(np.float64)
+    if not normalized:
+        return raw.astype(np.int64)
+    bits = 8 * COMPONENT_DTYPES[component_type].itemsize
+    if COMPONENT_DTYPES[component_type].kind == "i":
+        return np.maximum(raw.astype(np.float64) / (2.0 ** (bits - 1) - 1.0), -1.0)
+    return raw.astype(np.float64) / (2.0**bits - 1.0)
+
+
+def triangles_from_indices(indices: np.ndarray, mode: int) -> np.ndarray:
+    """(m, 3) int64 triangles of a vertex index sequence (glTF 2.0 §3.7.2.1 topology).
+
+    Parameters
+    ----------
+    indices : (q,) int
+        The index buffer, or ``arange(n)`` for non-indexed geometry.
+    mode : int
+        4 TRIANGLES ``p_i = {v_3i, v_3i+1, v_3i+2}``; 5 TRIANGLE_STRIP
+        ``p_i = {v_i, v_i+(1+i%2), v_i+(2−i%2)}``; 6 TRIANGLE_FAN ``p_i = {v_i+1, v_i+2, v_0}``.
+        Points and lines (0–3) have no triangles: (0, 3).
+    """
+    v = np.asarray(indices, dtype=np.int64).reshape(-1)
+    if mode == TRIANGLES:
+        return v[: v.size - v.size % 3].reshape(-1, 3)
+    i = np.arange(max(v.size - 2, 0))
+    if mode == TRIANGLE_STRIP:
+        return np.stack([v[i], v[i + 1 + i % 2], v[i + 2 - i % 2]], axis=1)
+    if mode == TRIANGLE_FAN:
+        return np.stack([v[i + 1], v[i + 2], np.full(i.size, v[0] if v.size else 0)], axis=1)
+    return np.zeros((0, 3), dtype=np.int64)
+
+
+def read_accessor(asset: Asset, index: int) -> np.ndarray:
+    """Decode any accessor of a loaded asset (e.g. TEXCOORD_0 for rendering).
+
+    Returns (count,) SCALAR, (count, n) VECn or (count, r, c) MATn (``M[row, col]``);
+    float64 for FLOAT and normalized integers, int64 for plain integers.
+    """
+    document = asset.document
+    reader = _Reader(asset.path, document, document._dwskin_buffers)
+    return reader.accessor(index, "the requested accessor")
+
+
+def primitive_attribute(asset: Asset, primitive: SkinnedPrimitive, name: str) -> np.ndarray | None:
+    """The vertex attribute ``name`` (e.g. ``"TEXCOORD_0"``) of a skinned primitive, None if absent.
+
+    (n, k) or (n,) like `read_accessor`; its count must match the primitive's vertices.
+    """
+    gltf_primitive = asset.document.meshes[primitive.mesh].primitives[primitive.primitive]
+    attrs = _attributes(gltf_primitive.attributes)
+    if name not in attrs:
+        return None
+    reader = _Reader(asset.path, asset.document, asset.document._dwskin_buffers)
+    what = f"mesh {primitive.mesh} primitive {primitive.primitive}"
+    values = reader.accessor(attrs[name], f"{name} of {what}")
+    if len(values) != primitive.vertex_count:
+        reader.fail(f"{name} of {what} has {len(values)} elements, POSITION has "
+                    f"{primitive.vertex_count}")
+    return values
+
+
+# --------------------------------------------------------------------------- the file
+
+
+def _load(path: Path, name: str) -> Asset:
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or exc})", name,
+                         hint="check the path and the file's permissions") from exc
+    raw, json_text, bin_chunk = _parse_container(data, path, name)
+    _check_version(raw, name)
+    document = _make_document(json_text, path, bin_chunk)
+    buffers = _load_buffers(document, path.parent, bin_chunk, name)
+    # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
+    document._dwskin_buffers = buffers
+    document._dwskin_json = raw
+    reader = _Reader(name, document, buffers)
+    nodes = _read_nodes(reader, raw.get("nodes") or [])
+    skins = _read_skins(reader, nodes)
+    primitives = _read_primitives(reader, nodes, skins)
+    if not primitives:
+        reader.fail("has no skinned mesh (no node with both a mesh and a skin)",
+                    "export the mesh together with its armature / skin")
+    animations = _read_animations(reader, nodes)
+    return Asset(
+        path=name,
+        sha256=hashlib.sha256(data).hexdigest(),
+        nodes=nodes,
+        skins=skins,
+        primitives=primitives,
+        animations=animations,
+        scene_roots=_scene_roots(reader, nodes),
+        document=document,
+    )
+
+
+def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, str, bytes | None]:
+    """(raw JSON dict, JSON text, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
+    if data[:4] == GLB_MAGIC:
+        json_bytes, bin_chunk = _parse_glb(data, name)
+    elif path.suffix.lower() == ".glb":
+        raise InputError(f"is not a GLB file (it starts with {data[:4]!r}, not the magic b'glTF')",
+                         name, hint="give a .glb or .gltf file exported as glTF 2.0")
+    else:
+        json_bytes, bin_chunk = data, None
+    try:
+        text = json_bytes.decode("utf-8-sig")
+        raw = json.loads(text)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"is not a glTF file (its JSON is not UTF-8 text: {exc.reason})", name,
+                         hint="give a .glb or .gltf file exported as glTF 2.0") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"is not a glTF file (invalid JSON at line {exc.lineno} column "
+                         f"{exc.colno}: {exc.msg})", name,
+                         hint="give a .glb or .gltf file exported as glTF 2.0") from exc
+    if not isinstance(raw, dict):
+        raise InputError("is not a glTF file (its JSON is not an object)", name,
+                         hint="give a .glb or .gltf file exported as glTF 2.0")
+    return raw, text, bin_chunk
+
+
+def _parse_glb(data: bytes, name: str) -> tuple[bytes, bytes | None]:
+    """(JSON chunk, BIN chunk or None) of a GLB container (glTF 2.0 §4.4)."""
+    truncated = "re-export or re-download it; the file is cut short"
+    if len(data) < 12:
+        raise InputError(f"is a truncated GLB ({len(data)} bytes, shorter than its header)", name,
+                         hint=truncated)
+    _, version, length = struct.unpack_from("<4sII", data, 0)
+    if version != 2:
+        raise InputError(f"is a GLB container of version {version}; dwskin reads glTF 2.0 only",
+                         name, hint="convert it to glTF 2.0")
+    if length > len(data):
+        raise InputError(f"is a truncated GLB (its header says {length} bytes, the file has "
+                         f"{len(data)})", name, hint=truncated)
+    chunks = []
+    offset = 12
+    while offset < length:
+        if offset + 8 > length:
+            raise InputError(f"is a truncated GLB (chunk header at byte {offset} runs past the "
+                             f"end, {length})", name, hint=truncated)
+        chunk_length, chunk_type = struct.unpack_from("<II", data, offset)
+        offset += 8
+        if offset + chunk_length > length:
+            raise InputError(f"is a truncated GLB (chunk {len(chunks)} of {chunk_length} bytes "
+                             f"at byte {offset} runs past the end, {length})", name, hint=truncated)
+        chunks.append((chunk_type, data[offset:offset + chunk_length]))
+        offset += chunk_length
+    if not chunks or chunks[0][0] != GLB_CHUNK_JSON:
+        raise InputError("is not a valid GLB (its first chunk is not JSON)", name, hint=_VALIDATOR_HINT)
+    bins = [chunk for kind, chunk in chunks[1:] if kind == GLB_CHUNK_BIN]
+    # why: some exporters pad the JSON chunk with NUL instead of spaces
+    return chunks[0][1].rstrip(b"\x00 "), (bins[0] if bins else None)
+
+
+def _check_version(raw: dict, name: str) -> None:
+    asset = raw.get("asset")
+    version = asset.get("version") if isinstance(asset, dict) else None
+    if not isinstance(version, str):
+        raise InputError("is not a glTF 2.0 file (no asset.version)", name,
+                         hint="give a .glb or .gltf file exported as glTF 2.0")
+    if not version.startswith("2."):
+        raise InputError(f"is glTF {version}; dwskin reads glTF 2.0 only", name,
+                         hint="convert it to glTF 2.0, e.g. re-export it from Blender")
+
+
+def _make_document(json_text: str, path: Path, bin_chunk: bytes | None) -> Any:
+    """The pygltflib GLTF2 of the JSON (kept on the Asset for writing back)."""
+    import pygltflib
+
+    with warnings.catch_warnings():
+        # why: pygltflib warns about things we check ourselves with better messages
+        warnings.simplefilter("ignore")
+        document = pygltflib.GLTF2.gltf_from_json(json_text)
+    if bin_chunk is not None:
+        document.set_binary_blob(bin_chunk)
+    document._path = path.parent
+    document._name = path.name
+    return document
+
+
+def _load_buffers(document: Any, folder: Path, bin_chunk: bytes | None, name: str) -> list[np.ndarray]:
+    """(byteLength,) uint8 of every buffer: GLB chunk, data URI, or file relative to the .gltf."""
+    buffers = []
+    for i, buffer in enumerate(document.buffers):
+        uri = buffer.uri
+        if uri is None:
+            if i != 0 or bin_chunk is None:
+                raise InputError(f"buffer {i} has no uri and there is no GLB binary chunk for it",
+                                 name, hint=_VALIDATOR_HINT)
+            data, what = bin_chunk, "the GLB binary chunk"
+        elif uri.startswith("data:"):
+            head, comma, payload = uri.partition(",")
+            if not comma or not head.endswith(";base64"):
+                raise InputError(f"buffer {i} has a data URI that is not base64", name,
+                                 hint=_VALIDATOR_HINT)
+            try:
+                data = base64.b64decode(payload)
+            except (binascii.Error, ValueError) as exc:
+                raise InputError(f"buffer {i} has a broken base64 data URI ({exc})", name,
+                                 hint=_VALIDATOR_HINT) from exc
+            what = "its data URI"
+        else:
+            file = folder / urllib.parse.unquote(uri)
+            try:
+                data = file.read_bytes()
+            except OSError as exc:
+                raise InputError(f"external buffer {uri!r} (buffer {i}) cannot be read "
+                                 f"({exc.strerror or exc})", name,
+                                 hint=f"keep {uri} next to the .gltf, or export a .glb") from exc
+            what = repr(uri)
+        declared = buffer.byteLength
+        if not isinstance(declared, int) or declared < 0:
+            raise InputError(f"buffer {i} has no valid byteLength", name, hint=_VALIDATOR_HINT)
+        if len(data) < declared:
+            raise InputError(f"buffer {i} ({what}) has {len(data)} bytes, the file declares "
+                             f"{declared}", name,
+                             hint="the buffer file is truncated or belongs to another export")
+        buffers.append(np.frombuffer(data, dtype=np.uint8)[:declared])
+    return buffers
+
+
+# --------------------------------------------------------------------------- accessors
+
+
+class _Reader:
+    """Decodes accessors of one document; knows the file name for error lines."""
+
+    def __init__(self, name: str, document: Any, buffers: list[np.ndarray]):
+        self.name = name
+        self.doc = document
+        self.buffers = buffers
+
+    def fail(self, message: str, hint: str = _VALIDATOR_HINT):
+        raise InputError(message, self.name, hint=hint)
+
+    def item(self, items: list, index: Any, kind: str, what: str) -> Any:
+        """``items[index]`` with a clear error when ``index`` is not one of them."""
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(items):
+            self.fail(f"{what} refers to {kind} {index!r}, but the file has {len(items)} {kind}s")
+        return items[index]
+
+    def accessor(self, index: Any, what: str, types: tuple[str, ...] | None = None) -> np.ndarray:
+        """Decoded accessor ``index``: (count,) SCALAR, (count, n) VECn, (count, r, c) MATn.
+
+        float64 for FLOAT and normalized integers, int64 for plain integers. Sparse values
+        are substituted over the base view, or over zeros when there is no bufferView.
+        """
+        acc = self.item(self.doc.accessors, index, "accessor", what)
+        what = f"{what} (accessor {index})"
+        ctype, atype, count = acc.componentType, acc.type, acc.count
+        if ctype not in COMPONENT_DTYPES:
+            self.fail(f"{what} has unknown componentType {ctype!r}")
+        if atype not in TYPE_SHAPES:
+            self.fail(f"{what} has unknown type {atype!r}")
+        if types is not None and atype not in types:
+            self.fail(f"{what} is {atype}, expected {' or '.join(types)}")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            self.fail(f"{what} has no valid count")
+        cols, rows = TYPE_SHAPES[atype]
+        if acc.bufferView is None:
+            raw = np.zeros((count, cols, rows), dtype=COMPONENT_DTYPES[ctype])
+        else:
+            stride = self.item(self.doc.bufferViews, acc.bufferView, "bufferView", what).byteStride
+            raw = self._elements(acc.bufferView, acc.byteOffset or 0, count, ctype, atype, stride, what)
+        if acc.sparse is not None:
+            raw = self._apply_sparse(raw, acc.sparse, ctype, atype, what)
+        values = decode_components(raw, ctype, bool(acc.normalized))
+        if atype == "SCALAR":
+            return values.reshape(count)
+        if cols == 1:
+            return values.reshape(count, rows)
+        return values.transpose(0, 2, 1)  # why: stored column by column; M[row, col]
+
+    def _elements(self, view_index: int, offset: int, count: int, ctype: int, atype: str,
+                  stride: int | None, what: str) -> np.ndarray:
+        """(count, cols, rows) raw components of ``count`` elements from a bufferView.
+
+        Element k starts at ``view.byteOffset + offset + k·stride``; a matrix column starts
+        every ``ceil(rows·size / 4)·4`` bytes (the spec's column alignment), and the last
+        column's padding may be absent at the very end.
+        """
+        view = self.item(self.doc.bufferViews, view_index, "bufferView", what)
+        buffer = self.item(self.buffers, view.buffer, "buffer", f"bufferView {view_index}")
+        dtype = COMPONENT_DTYPES[ctype]
+        cols, rows = TYPE_SHAPES[atype]
+        column = rows * dtype.itemsize
+        column_stride = column if cols == 1 else -(-column // 4) * 4
+        packed = column_stride * cols
+        step = packed if stride is None else stride
+        view_start, view_length = view.byteOffset or 0, view.byteLength
+        if not isinstance(view_length, int) or view_length < 0:
+            self.fail(f"bufferView {view_index} has no valid byteLength")
+        if step < packed:
+            self.fail(f"bufferView {view_index} has byteStride {step}, smaller than the "
+                      f"{packed}-byte elements of {what}")
+        if view_start + view_length > buffer.size:
+            self.fail(f"bufferView {view_index} ends at byte {view_start + view_length}, past the "
+                      f"end of buffer {view.buffer} ({buffer.size} bytes)")
+        needed = offset + step * (count - 1) + column_stride * (cols - 1) + column if count else 0
+        if offset < 0 or needed > view_length:
+            self.fail(f"{what} needs {needed} bytes of bufferView {view_index}, which has "
+                      f"{view_length}")
+        start = view_start + offset
+        data = buffer[start:start + max(needed - offset, 0)]
+        strided = as_strided(data, shape=(count, cols, column), strides=(step, column_stride, 1),
+                             writeable=False)
+        # why: copying to contiguous bytes first makes unaligned offsets and strides safe
+        return np.ascontiguousarray(strided).view(dtype).reshape(count, cols, rows)
+
+    def _apply_sparse(self, raw: np.ndarray, sparse: Any, ctype: int, atype: str,
+                      what: str) -> np.ndarray:
+        """Substitute ``sparse.values`` at ``sparse.indices`` (glTF 2.0 §3.6.2.3)."""
+        count = sparse.count
+        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= len(raw):
+            self.fail(f"{what} has sparse.count {count!r} for {len(raw)} elements")
+        index_type = sparse.indices.componentType
+        if index_type not in (5121, 5123, 5125):
+            self.fail(f"{what} has sparse indices of componentType {index_type!r}")
+        where = self._elements(sparse.indices.bufferView, sparse.indices.byteOffset or 0, count,
+                               index_type, "SCALAR", None, f"sparse indices of {what}")
+        where = where.reshape(count).astype(np.int64)
+        values = self._elements(sparse.values.bufferView, sparse.values.byteOffset or 0, count,
+                                ctype, atype, None, f"sparse values of {what}")
+        if count and where.max() >= len(raw):
+            self.fail(f"{what} has sparse index {int(where.max())} past its {len(raw)} elements")
+        out = raw.copy()
+        out[where] = values
+        return out
+
+
+# --------------------------------------------------------------------------- nodes, skins
+
+
+def _read_nodes(reader: _Reader, raw_nodes: list) -> list[Node]:
+    """Nodes with parents, names and rest transforms; one parent each, no cycles."""
+    gltf_nodes = reader.doc.nodes
+    count = len(gltf_nodes)
+    parent = np.full(count, -1, dtype=np.int64)
+    for i, node in enumerate(gltf_nodes):
+        for child in node.children or []:
+            reader.item(gltf_nodes, child, "node", f"the children of node {i}")
+            if child == i:
+                reader.fail(f"node {i} is its own child (a cycle in the node graph)")
+            if parent[child] >= 0:
+                reader.fail(f"node {child} has two parents (nodes {parent[child]} and {i}); "
+                            "glTF nodes form a forest")
+            parent[child] = i
+    cyclic = _nodes_in_cycles(parent)
+    if cyclic.size:
+        reader.fail(f"the node graph has a cycle (through node {int(cyclic[0])})")
+    nodes = []
+    for i, node in enumerate(gltf_nodes):
+        raw = raw_nodes[i] if i < len(raw_nodes) and isinstance(raw_nodes[i], dict) else {}
+        nodes.append(_read_node(reader, i, node, int(parent[i]), raw.get("weights")))
+    return nodes
+
+
+def _nodes_in_cycles(parent: np.ndarray) -> np.ndarray:
+    """Indices of nodes that never reach a root by walking up ``parent`` (pointer doubling)."""
+    n = parent.size
+    up = np.append(np.where(parent >= 0, parent, n), n)  # why: n is a sentinel root above all
+    for _ in range(max(n, 1).bit_length() + 1):
+        up = up[up]
+    return np.flatnonzero(up[:n] != n)
+
+
+def _read_node(reader: _Reader, index: int, node: Any, parent: int, weights: Any) -> Node:
+    what = f"node {index}"
+    if node.matrix is not None:
+        m = _finite_array(reader, node.matrix, (16,), f"the matrix of {what}")
+        matrix = m.reshape(4, 4).T  # why: glTF stores matrices column by column
+        t, r, s = decompose_matrix(matrix)
+    else:
+        t = _finite_array(reader, node.translation if node.translation is not None else [0, 0, 0],
+                          (3,), f"the translation of {what}")
+        r = quat_normalize(_finite_array(reader, node.rotation if node.rotation is not None
+                                         else [0, 0, 0, 1], (4,), f"the rotation of {what}"))
+        s = _finite_array(reader, node.scale if node.scale is not None else [1, 1, 1], (3,),
+                          f"the scale of {what}")
+        matrix = trs_to_matrix(t, r, s)
+    for kind, ref, items in (("mesh", node.mesh, reader.doc.meshes), ("skin", node.skin, reader.doc.skins)):
+        if ref is not None:
+            reader.item(items, ref, kind, what)
+    return Node(
+        index=index,
+        name=node.name or f"node{index}",
+        parent=parent,
+        children=[int(c) for c in node.children or []],
+        translation=t,
+        rotation=r,
+        scale=s,
+        matrix=matrix,
+        has_matrix=node.matrix is not None,
+        mesh=node.mesh,
+        skin=node.skin,
+        weights=None if weights is None else _finite_array(reader, weights, None, f"the weights of {what}"),
+    )
+
+
+def _finite_array(reader: _Reader, values: Any, shape: tuple | None, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        reader.fail(f"{what} is not a list of numbers")
+    if (shape is not None and a.shape != shape) or (shape is None and a.ndim != 1):
+        reader.fail(f"{what} has {a.size} numbers, expected {shape[0] if shape else 'a list'}")
+    if not np.all(np.isfinite(a)):
+        reader.fail(f"{what} contains NaN or infinity")
+    return a
+
+
+def _read_skins(reader: _Reader, nodes: list[Node]) -> list[Skin]:
+    """Skins with joint node indices and (J, 4, 4) inverse bind matrices (identity if absent)."""
+    skins = []
+    for k, skin in enumerate(reader.doc.skins):
+        what = f"skin {k}"
+        joints = np.asarray(skin.joints or [], dtype=np.int64).reshape(-1)
+        if joints.size == 0:
+            reader.fail(f"{what} has no joints")
+        bad = joints[(joints < 0) | (joints >= len(nodes))]
+        if bad.size:
+            reader.fail(f"{what} lists joint {int(bad[0])}, which is not a node "
+                        f"(the file has {len(nodes)} nodes)")
+        if skin.inverseBindMatrices is None:
+            inverse_bind = np.broadcast_to(np.eye(4), (joints.size, 4, 4)).copy()
+        else:
+            m = reader.accessor(skin.inverseBindMatrices, f"the inverseBindMatrices of {what}", ("MAT4",))
+            if len(m) < joints.size:
+                reader.fail(f"{what} has {joints.size} joints but only {len(m)} inverse bind matrices")
+            inverse_bind = m[: joints.size]
+            if not np.all(np.isfinite(inverse_bind)):
+                reader.fail(f"the inverse bind matrices of {what} contain NaN or infinity")
+        if skin.skeleton is not None:
+            reader.item(nodes, skin.skeleton, "node", f"the skeleton of {what}")
+        skins.append(Skin(index=k, name=skin.name or f"skin{k}", joints=joints,
+                          inverse_bind=inverse_bind, skeleton=skin.skeleton))
+    return skins
+
+
+def _scene_roots(reader: _Reader, nodes: list[Node]) -> list[int]:
+    """Root nodes of the default scene (scene 0 when unset; every root when no scenes)."""
+    scenes = reader.doc.scenes
+    if not scenes:
+        return [n.index for n in nodes if n.parent < 0]
+    scene = reader.item(scenes, reader.doc.scene if reader.doc.scene is not None else 0,
+                        "scene", "the default scene")
+    roots = []
+    for r in scene.nodes or []:
+        reader.item(nodes, r, "node", "the default scene")
+        if nodes[r].parent >= 0:
+            reader.fail(f"the default scene lists node {r}, which is not a root "
+                        f"(its parent is node {nodes[r].parent})")
+        roots.append(int(r))
+    return roots
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+def _attributes(attributes: Any) -> dict[str, int]:
+    """Attribute name -> accessor index of a pygltflib Attributes object or target dict."""
+    if attributes is None:
+        return {}
+    items = attributes.items() if isinstance(attributes, dict) else vars(attributes).items()
+    return {k: v for k, v in items if v is not None}
+
+
+def _read_primitives(reader: _Reader, nodes: list[Node], skins: list[Skin]) -> list[SkinnedPrimitive]:
+    """Every primitive of every node with a mesh and a skin, in node-index order."""
+    out = []
+    for node in nodes:
+        if node.mesh is None or node.skin is None:
+            continue
+        mesh = reader.doc.meshes[node.mesh]
+        for p, primitive in enumerate(mesh.primitives or []):
+            out.append(_read_primitive(reader, node, mesh, p, primitive, skins[node.skin]))
+    return out
+
+
+def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: Any,
+                    skin: Skin) -> SkinnedPrimitive:
+    what = f"mesh {node.mesh} primitive {p}"
+    attrs = _attributes(primitive.attributes)
+    if "POSITION" not in attrs:
+        reader.fail(f"{what} has no POSITION")
+    positions = _vertex_attribute(reader, attrs, "POSITION", what, ("VEC3",), None)
+    n = len(positions)
+    if not np.all(np.isfinite(positions)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
+        reader.fail(f"{what} has NaN or infinite positions (first at vertex {bad})")
+    normals = _vertex_attribute(reader, attrs, "NORMAL", what, ("VEC3",), n)
+    if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs:
+        reader.fail(f"{what} is drawn by skinned node {node.index} but has no JOINTS_0/WEIGHTS_0",
+                    "export the mesh with its vertex groups / skin weights")
+    joints, weights = _influences(reader, attrs, "JOINTS_", "WEIGHTS_", n, skin, what)
+    twist_joints = twist_weights = None
+    if f"{TWIST_JOINTS}0" in attrs or f"{TWIST_WEIGHTS}0" in attrs:
+        twist_joints, twist_weights = _influences(reader, attrs, TWIST_JOINTS, TWIST_WEIGHTS, n,
+                                                  skin, what)
+    curvature = _vertex_attribute(reader, attrs, CURVATURE, what, ("SCALAR",), n)
+    if curvature is not None and not np.all(np.isfinite(curvature)):
+        reader.fail(f"{what} has NaN or infinite {CURVATURE} values",
+                    "recompute them with `dwskin weights`")
+    mode = TRIANGLES if primitive.mode is None else primitive.mode
+    if mode not in range(7):
+        reader.fail(f"{what} has unknown mode {mode!r}")
+    indices = _indices(reader, primitive.indices, n, what)
+    faces = _faces(reader, np.arange(n) if indices is None else indices, mode, what)
+    targets = [_morph_target(reader, target, t, n, what) for t, target in enumerate(primitive.targets or [])]
+    return SkinnedPrimitive(
+        node=node.index,
+        mesh=node.mesh,
+        primitive=p,
+        skin=skin.index,
+        positions=positions,
+        normals=normals,
+        joints=joints,
+        weights=weights,
+        faces=faces,
+        indices=indices,
+        mode=int(mode),
+        material=primitive.material,
+        targets=targets,
+        morph_weights=_morph_weights(reader, node, mesh, len(targets), what),
+        twist_joints=twist_joints,
+        twist_weights=twist_weights,
+        curvature=curvature,
+    )
+
+
+def _vertex_attribute(reader: _Reader, attrs: dict, key: str, what: str, types: tuple[str, ...],
+                      n: int | None) -> np.ndarray | None:
+    """The attribute ``key`` as float64, None when absent; its count must be ``n``."""
+    if key not in attrs:
+        return None
+    values = reader.accessor(attrs[key], f"{key} of {what}", types).astype(np.float64)
+    if n is not None and len(values) != n:
+        reader.fail(f"{key} of {what} has {len(values)} elements, POSITION has {n}")
+    return values
+
+
+def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str, n: int,
+                skin: Skin, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """(n, k) int64 joints and (n, k) float64 weights of all sets side by side, normalized.
+
+    Weights are divided by their per-vertex sum (as three.js does). Joint slots with zero
+    weight that point past the skin are set to 0: they have no effect, and that keeps every
+    joint index usable as an index into the skin.
+    """
+    joint_sets, weight_sets = [], []
+    s = 0
+    while f"{joints_key}{s}" in attrs or f"{weights_key}{s}" in attrs:
+        jk, wk = f"{joints_key}{s}", f"{weights_key}{s}"
+        if jk not in attrs or wk not in attrs:
+            reader.fail(f"{what} has {jk if jk in attrs else wk} without "
+                        f"{wk if jk in attrs else jk}")
+        j = reader.accessor(attrs[jk], f"{jk} of {what}", ("VEC4",))
+        if j.dtype.kind == "f":
+            reader.fail(f"{jk} of {what} is not an integer accessor")
+        w = reader.accessor(attrs[wk], f"{wk} of {what}", ("VEC4",)).astype(np.float64)
+        for key, values in ((jk, j), (wk, w)):
+            if len(values) != n:
+                reader.fail(f"{key} of {what} has {len(values)} elements, POSITION has {n}")
+        joint_sets.append(j)
+        weight_sets.append(w)
+        s += 1
+    joints = np.concatenate(joint_sets, axis=1).astype(np.int64)
+    weights = np.concatenate(weight_sets, axis=1)
+    label = f"{weights_key}n of {what}"
+    if not np.all(np.isfinite(weights)):
+        reader.fail(f"{label} contain NaN or infinity (first at vertex "
+                    f"{int(np.flatnonzero(~np.all(np.isfinite(weights), axis=1))[0])})",
+                    "repaint or re-export the skin weights")
+    if np.any(weights < 0):
+        reader.fail(f"{label} contain negative weights (first at vertex "
+                    f"{int(np.flatnonzero(np.any(weights < 0, axis=1))[0])})",
+                    "repaint or re-export the skin weights")
+    total = weights.sum(axis=1)
+    if np.any(total <= 0):
+        zero = np.flatnonzero(total <= 0)
+        reader.fail(f"{label} are all zero at {zero.size} vertices (first at vertex {int(zero[0])})",
+                    "assign every vertex to at least one joint")
+    outside = (joints < 0) | (joints >= skin.joints.size)
+    used_outside = outside & (weights > 0)
+    if np.any(used_outside):
+        v, slot = np.argwhere(used_outside)[0]
+        reader.fail(f"{joints_key}n of {what} uses joint {int(joints[v, slot])} at vertex {int(v)}, "
+                    f"but skin {skin.index} has {skin.joints.size} joints",
+                    "re-export the mesh with its skin")
+    joints = np.where(outside, 0, joints)
+    return joints, weights / total[:, None]
+
+
+def _indices(reader: _Reader, index: Any, n: int, what: str) -> np.ndarray | None:
+    """(q,) int64 index buffer, None for non-indexed geometry; every index below ``n``."""
+    if index is None:
+        return None
+    indices = reader.accessor(index, f"the indices of {what}", ("SCALAR",))
+    if indices.dtype.kind == "f":
+        reader.fail(f"the indices of {what} are not integers")
+    if indices.size and (indices.min() < 0 or indices.max() >= n):
+        reader.fail(f"the indices of {what} reach vertex {int(indices.max())}, but it has {n} "
+                    "vertices")
+    return indices.astype(np.int64)
+
+
+def _faces(reader: _Reader, indices: np.ndarray, mode: int, what: str) -> np.ndarray:
+    q = indices.size
+    if mode == TRIANGLES and q % 3:
+        reader.fail(f"{what} has {q} vertex indices, not a multiple of 3 for TRIANGLES")
+    if mode in (TRIANGLE_STRIP, TRIANGLE_FAN) and q < 3:
+        reader.fail(f"{what} has {q} vertex indices, fewer than 3 for a triangle strip or fan")
+    return triangles_from_indices(indices, mode)
+
+
+def _morph_target(reader: _Reader, target: Any, t: int, n: int, what: str) -> MorphTarget:
+    attrs = _attributes(target)
+    label = f"morph target {t} of {what}"
+    deltas = {key: _vertex_attribute(reader, attrs, key, label, ("VEC3",), n)
+              for key in ("POSITION", "NORMAL")}
+    for key, values in deltas.items():
+        if values is not None and not np.all(np.isfinite(values)):
+            reader.fail(f"{key} of {label} contains NaN or infinity")
+    return MorphTarget(positions=deltas["POSITION"], normals=deltas["NORMAL"])
+
+
+def _morph_weights(reader: _Reader, node: Node, mesh: Any, targets: int, what: str) -> np.ndarray:
+    """(t,) default morph weights: node.weights, else mesh.weights, else zeros (glTF §3.7.2.2)."""
+    if node.weights is not None:
+        weights, source = node.weights, f"node {node.index}"
+    elif mesh.weights:
+        weights, source = _finite_array(reader, mesh.weights, None, f"the weights of mesh {node.mesh}"), \
+            f"mesh {node.mesh}"
+    else:
+        return np.zeros(targets)
+    if weights.size != targets:
+        reader.fail(f"{source} has {weights.size} morph weights but {what} has {targets} morph targets")
+    return weights
+
+
+# --------------------------------------------------------------------------- animations
+
+
+def _read_animations(reader: _Reader, nodes: list[Node]) -> list[Animation]:
+    """Every animation; channels without a node or with a path outside PATHS are skipped."""
+    animations = []
+    for a, animation in enumerate(reader.doc.animations):
+        channels = []
+        for c, channel in enumerate(animation.channels or []):
+            target = channel.target
+            if target is None or target.node is None or target.path not in PATHS:
+                continue  # why: extensions (e.g. KHR_animation_pointer) target other things
+            what = f"animation {a} channel {c}"
+            reader.item(nodes, target.node, "node", what)
+            sampler = reader.item(animation.samplers or [], channel.sampler, "sampler", what)
+            channels.append(_read_channel(reader, nodes[target.node], target.path, sampler, what))
+        animations.append(Animation(index=a, name=animation.name or f"animation{a}", channels=channels))
+    return animations
+
+
+def _read_channel(reader: _Reader, node: Node, path: str, sampler: Any, what: str) -> Channel:
+    interpolation = sampler.interpolation or "LINEAR"
+    if interpolation not in INTERPOLATIONS:
+        reader.fail(f"{what} has unknown interpolation {interpolation!r}")
+    times = reader.accessor(sampler.input, f"the keyframe times of {what}", ("SCALAR",)).astype(np.float64)
+    if times.size == 0:
+        reader.fail(f"{what} has no keyframes")
+    if not np.all(np.isfinite(times)):
+        reader.fail(f"the keyframe times of {what} contain NaN or infinity", "re-export the animation")
+    if np.any(np.diff(times) < 0):
+        k = int(np.flatnonzero(np.diff(times) < 0)[0])
+        reader.fail(f"the keyframe times of {what} decrease ({times[k]:g} s then {times[k + 1]:g} s "
+                    f"at key {k + 1})", "re-export the animation")
+    if path == "weights":
+        if node.mesh is None:
+            reader.fail(f"{what} animates the morph weights of node {node.index}, which has no mesh")
+        primitives = reader.doc.meshes[node.mesh].primitives or []
+        width = len(primitives[0].targets or []) if primitives else 0
+    else:
+        width = PATH_WIDTHS[path]
+    values = reader.accessor(sampler.output, f"the keyframe values of {what}").astype(np.float64)
+    shape = (times.size, 3, width) if interpolation == "CUBICSPLINE" else (times.size, width)
+    if values.size != int(np.prod(shape)):
+        reader.fail(f"{what} ({path}, {interpolation}) has {values.size} output numbers, "
+                    f"expected {int(np.prod(shape))} for {times.size} keyframes")
+    values = values.reshape(shape)
+    if not np.all(np.isfinite(values)):
+        reader.fail(f"the keyframe values of {what} contain NaN or infinity", "re-export the animation")
+    return Channel(node=node.index, path=path, interpolation=interpolation, times=times, values=values)

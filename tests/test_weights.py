@@ -1,0 +1,245 @@
+"""Rotation weights on a synthetic tube arm (elbow at x = 1) and the weight transfer by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dwskin.asset import Asset, Node, Skin
+from dwskin.errors import OptionError
+from dwskin.transforms import trs_to_matrix
+from dwskin.twist import find_twist_joints, rest_global_matrices
+from dwskin.weights import (DEFAULTS, WeightParams, falloff, rotation_weights, transfer_weight,
+                            twist_region)
+
+RINGS, SEGMENTS, RADIUS = 81, 16, 0.1
+
+
+def arm_asset():
+    """upper (0,0,0) > fore (1,0,0) > hand (2,0,0): shoulder, elbow, wrist on the x axis."""
+    nodes = []
+    for i, name in enumerate(["upper", "fore", "hand"]):
+        t = np.array([0.0 if i == 0 else 1.0, 0, 0])
+        r, s = np.array([0, 0, 0, 1.0]), np.ones(3)
+        nodes.append(Node(index=i, name=name, parent=i - 1, children=[i + 1] if i < 2 else [],
+                          translation=t, rotation=r, scale=s, matrix=trs_to_matrix(t, r, s)))
+    asset = Asset(path="mem", sha256="", nodes=nodes, skins=[], primitives=[], animations=[], scene_roots=[0])
+    g = rest_global_matrices(asset)
+    asset.skins = [Skin(index=0, name="arm", joints=np.array([0, 1, 2]), inverse_bind=np.linalg.inv(g))]
+    return asset
+
+
+def tube(seam_split=False):
+    """Rings around the x axis from x = 0 to 2; weights blend upper→fore over x in [0.8, 1.2].
+
+    With ``seam_split`` the first column of every ring is duplicated (a UV seam), and the
+    weld map is returned too.
+    """
+    x = np.linspace(0.0, 2.0, RINGS)
+    cols = SEGMENTS + 1 if seam_split else SEGMENTS
+    a = 2 * np.pi * (np.arange(cols) % SEGMENTS) / SEGMENTS
+    X, A = np.meshgrid(x, a, indexing="ij")
+    pos = np.stack([X, RADIUS * np.cos(A), RADIUS * np.sin(A)], axis=-1).reshape(-1, 3)
+    vid = np.arange(RINGS * cols).reshape(RINGS, cols)
+    nxt = np.roll(vid, -1, axis=1) if not seam_split else vid[:, 1:]
+    cur = vid if not seam_split else vid[:, :-1]
+    q = [cur[:-1], nxt[:-1], nxt[1:], cur[1:]]
+    faces = np.concatenate([np.stack([q[0], q[1], q[2]], -1).reshape(-1, 3),
+                            np.stack([q[0], q[2], q[3]], -1).reshape(-1, 3)])
+    t = np.clip((pos[:, 0] - 0.8) / 0.4, 0, 1)
+    wc = t * t * (3 - 2 * t)
+    joints = np.tile(np.array([0, 1, 2, 0]), (len(pos), 1))
+    weights = np.stack([1 - wc, wc, np.zeros_like(wc), np.zeros_like(wc)], axis=1)
+    # curvature "given": high near the elbow, small noise elsewhere
+    rng = np.random.default_rng(7)
+    k = 50.0 * np.exp(-((pos[:, 0] - 1.0) / 0.15) ** 2) + rng.normal(0, 0.01, len(pos))
+    if seam_split:
+        k = k.reshape(RINGS, cols)
+        k[:, -1] = k[:, 0]
+        k = k.reshape(-1)
+        weld = (vid % SEGMENTS + (vid // cols) * SEGMENTS).reshape(-1)
+        return pos, faces, joints, weights, k, weld
+    return pos, faces, joints, weights, k
+
+
+def setup():
+    asset = arm_asset()
+    tj = find_twist_joints(asset, ["fore"])[0]
+    return asset, tj, rest_global_matrices(asset)
+
+
+def test_falloff_closed_form():
+    t = np.array([0.0, 0.25, 0.5, 1.0, 2.0, -0.5])
+    np.testing.assert_allclose(falloff(t), [1, 1 - (3 / 16 - 2 / 64), 0.5, 0, 0, 0.5])
+    np.testing.assert_allclose(falloff(t, "linear"), [1, 0.75, 0.5, 0, 0, 0.5])
+
+
+def test_region_is_the_band_around_the_elbow():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    skin = asset.skins[0]
+    mask, axial = twist_region(pos, joints, weights, tj, g, skin.joints, 0.5, skin.inverse_bind)
+    np.testing.assert_allclose(axial, pos[:, 0] - 1.0, atol=1e-12)
+    # every vertex has upper or fore weight, so R is exactly |x − 1| <= 0.5
+    np.testing.assert_array_equal(mask, np.abs(pos[:, 0] - 1.0) <= 0.5 + 1e-12)
+    # a vertex on the hand alone is not in R
+    joints2, weights2 = joints.copy(), weights.copy()
+    joints2[0], weights2[0] = [2, 0, 0, 0], [1, 0, 0, 0]
+    pos2 = pos.copy()
+    pos2[0] = [1.0, 0, 0.1]
+    assert not twist_region(pos2, joints2, weights2, tj, g, skin.joints, 0.5, skin.inverse_bind)[0][0]
+
+
+def test_rotation_weights_closed_form_without_smoothing():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    skin = asset.skins[0]
+    params = WeightParams(reach=0.5, strength=0.8, curvature_threshold=1.0, smooth=0)
+    j2, w2, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, params,
+                                    inverse_bind=skin.inverse_bind)
+    s = pos[:, 0] - 1.0
+    sel = (np.abs(s) <= 0.5 + 1e-12) & (np.abs(k) > 1.0)
+    t = np.clip(np.abs(s) / 0.5, 0, 1)
+    beta = np.where(sel, 0.8 * (1 - (3 * t**2 - 2 * t**3)), 0.0)
+    np.testing.assert_array_equal(j2, joints)
+    np.testing.assert_allclose(w2[:, 0], (1 - beta) * weights[:, 0], atol=1e-12)
+    np.testing.assert_allclose(w2[:, 1], weights[:, 1] + beta * weights[:, 0], atol=1e-12)
+    assert info[0]["selected_vertices"] == int(sel.sum())
+    assert info[0]["region_vertices"] == int((np.abs(s) <= 0.5 + 1e-12).sum())
+    assert info[0]["threshold"] == 1.0
+    assert info[0]["changed_vertices"] == int((sel & (weights[:, 0] > 0)).sum())
+
+
+def test_rotation_weights_defaults_invariants():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    j0, w0 = joints.copy(), weights.copy()
+    skin = asset.skins[0]
+    j2, w2, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints,
+                                    inverse_bind=skin.inverse_bind)
+    np.testing.assert_array_equal(joints, j0)  # inputs untouched
+    np.testing.assert_array_equal(weights, w0)
+    region = np.abs(pos[:, 0] - 1.0) <= 0.5 + 1e-12
+    outside = ~region
+    np.testing.assert_array_equal(j2[outside], joints[outside])
+    np.testing.assert_array_equal(w2[outside], weights[outside])
+    np.testing.assert_allclose(w2.sum(axis=1), 1.0, atol=1e-12)
+    assert np.all(w2[:, 1] >= weights[:, 1] - 1e-15)
+    assert np.all(w2[:, 0] <= weights[:, 0] + 1e-15)
+    gained = w2[:, 1] - weights[:, 1]
+    selected = region & (np.abs(k) > info[0]["threshold"])
+    assert gained[selected & (weights[:, 0] > 0.05)].min() > 0.01
+    assert np.all((w2 > 0).sum(axis=1) <= 4)
+    assert info[0]["changed_vertices"] == int((np.abs(w2 - weights).max(axis=1) > 1e-12).sum())
+    # the default threshold is the median |K| in R
+    assert info[0]["threshold"] == pytest.approx(np.percentile(np.abs(k[region]), 50))
+
+
+def test_smoothing_evens_out_beta_between_neighbours():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    # checkerboard curvature: every other vertex selected
+    k = np.where(np.arange(len(k)) % 2 == 0, 10.0, 0.0)
+    skin = asset.skins[0]
+
+    def worst_jump(smooth):
+        p = WeightParams(curvature_threshold=1.0, smooth=smooth)
+        _, w2, _ = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, p,
+                                    inverse_bind=skin.inverse_bind)
+        d = w2[:, 1] - weights[:, 1]
+        return np.abs(d[faces[:, 0]] - d[faces[:, 1]]).max()
+
+    assert worst_jump(3) < 0.5 * worst_jump(0)
+
+
+def test_seam_copies_get_the_same_weights_when_welded():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k, weld = tube(seam_split=True)
+    skin = asset.skins[0]
+    k = np.where(np.arange(len(k)) % 3 == 0, 10.0, 0.0)
+    k = k[np.unique(weld, return_index=True)[1]][weld]  # copies share K
+    _, w2, _ = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints,
+                                WeightParams(curvature_threshold=1.0), inverse_bind=skin.inverse_bind,
+                                weld_inverse=weld)
+    cols = SEGMENTS + 1
+    w2 = w2.reshape(RINGS, cols, 4)
+    np.testing.assert_allclose(w2[:, 0], w2[:, -1], atol=1e-12)
+
+
+def test_transfer_when_twist_joint_is_not_an_influence():
+    # k = 2; vertex 0: [p, q] 0.7/0.3, β 0.5 -> candidates p 0.35, q 0.3, c 0.35: q dropped
+    # vertex 1: 0.9/0.1, β 0.05 -> c would get 0.045, the smallest: dropped, rest renormalized
+    # vertex 2: [p, pad] 1/0, β 0.25 -> c takes the empty slot
+    j = np.array([[0, 3], [0, 3], [0, 0]])
+    w = np.array([[0.7, 0.3], [0.9, 0.1], [1.0, 0.0]])
+    j2, w2 = transfer_weight(j, w, ip=0, ic=1, beta=np.array([0.5, 0.05, 0.25]))
+    np.testing.assert_array_equal(j2, [[0, 1], [0, 3], [0, 1]])
+    np.testing.assert_allclose(w2, [[0.5, 0.5], [0.855 / 0.955, 0.1 / 0.955], [0.75, 0.25]])
+    np.testing.assert_array_equal(j, [[0, 3], [0, 3], [0, 0]])
+
+
+def test_skin_without_parent_joint_gives_empty_region():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    mask, _ = twist_region(pos, joints, weights, tj, g, np.array([1, 2, 5]), 0.5)
+    assert not mask.any()
+
+
+@pytest.mark.parametrize("bad", [dict(reach=0), dict(strength=1.5), dict(curvature_percentile=101),
+                                 dict(smooth=-1), dict(smooth=1.5), dict(falloff="cubic")])
+def test_bad_params_are_option_errors(bad):
+    with pytest.raises(OptionError):
+        WeightParams(**bad).validate()
+
+
+def test_defaults():
+    assert DEFAULTS == WeightParams(reach=0.5, strength=0.8, curvature_percentile=50.0,
+                                    curvature_threshold=None, smooth=3, falloff="smoothstep")
+
+
+# --- real assets ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("rel", ["CesiumMan/CesiumMan.glb", "Fox/Fox.glb", "RiggedFigure/RiggedFigure.glb"])
+def test_real_asset_rotation_weights(rel):
+    import os
+
+    from dwskin.gltf_io import load_asset
+    from dwskin.weights import asset_rotation_weights
+
+    path = os.path.join("/work/shared/assets", rel)
+    if not os.path.exists(path):
+        pytest.skip(f"{path} not present")
+    a = load_asset(path)
+    tjs = find_twist_joints(a)
+    prim = a.primitives[0]
+    j0, w0 = prim.joints.copy(), prim.weights.copy()
+    # exact-position weld: seam copies are one vertex
+    _, first, weld = np.unique(prim.positions, axis=0, return_index=True, return_inverse=True)
+    rng = np.random.default_rng(1)
+    k = rng.normal(size=len(first))[weld.reshape(-1)]
+    (j2, w2, info), = asset_rotation_weights(a, [k], tjs, DEFAULTS, [weld.reshape(-1)])
+    np.testing.assert_array_equal(prim.joints, j0)
+    np.testing.assert_array_equal(prim.weights, w0)
+    np.testing.assert_allclose(w2.sum(axis=1), 1, atol=1e-9)
+    assert j2.shape == j0.shape
+    skin = a.skins[prim.skin]
+    region = np.zeros(prim.vertex_count, dtype=bool)
+    g = rest_global_matrices(a)
+    for tj, entry in zip(tjs, info):
+        r, _ = twist_region(prim.positions, j0, w0, tj, g, skin.joints, DEFAULTS.reach, skin.inverse_bind)
+        region |= r
+        assert 0 < entry["changed_vertices"] <= entry["region_vertices"] == r.sum()
+    changed = np.any((j2 != j0) | (np.abs(w2 - w0) > 1e-12), axis=1)
+    assert not np.any(changed & ~region)
+    # the twist joints gained weight (summed over the mesh), their parents lost it
+    for tj in tjs:
+        ic = int(np.flatnonzero(skin.joints == tj.joint)[0])
+        ip = int(np.flatnonzero(skin.joints == tj.parent)[0])
+        assert (w2 * (j2 == ic)).sum() > (w0 * (j0 == ic)).sum()
+        assert (w2 * (j2 == ip)).sum() < (w0 * (j0 == ip)).sum()
+    # copies of one position keep identical influences (README: they start identical)
+    order = np.argsort(weld.reshape(-1), kind="stable")
+    same = weld.reshape(-1)[order][1:] == weld.reshape(-1)[order][:-1]
+    a_, b_ = order[1:][same], order[:-1][same]
+    np.testing.assert_array_equal(j2[a_], j2[b_])
+    np.testing.assert_allclose(w2[a_], w2[b_], atol=1e-12)
