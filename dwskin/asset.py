@@ -141,7 +141,7 @@ class Channel:
 
 @dataclass
 class Animation:
-    """index : int; name : str (``"anim:INDEX"``-style fallback when unnamed); channels."""
+    """index : int; name : str (the glTF name, ``"animation{index}"`` when unnamed); channels."""
 
     index: int
     name: str

@@ -5,11 +5,11 @@ dense enough to show the candy-wrapper collapse of linear blend skinning:
 
 * ``arm.glb``: joints ``UpperArm`` (root, at the origin), ``ForeArm`` (elbow, x = 1) and
   ``Hand`` (x = 2, a leaf with no weights: it gives the forearm its bone axis). The tube runs
-  along +X from x = 0 to x = 2, radius 0.12. Across the elbow the forearm weight rises by a
+  along +X from x = 0 to x = 2, radius 0.12 tapering to 0.09 with a 12% bulge at the elbow. Across the elbow the forearm weight rises by a
   smoothstep from x = 0.8 to x = 1.2, so the ring at x = 1 carries exactly 0.5 / 0.5.
   One animation, ``wave``: the elbow bends 60° and back over 2 s.
 * ``leg.glb``: joints ``Thigh`` (hip, y = 1), ``Shin`` (knee, y = 0.5), ``Foot`` (ankle,
-  y = 0.08); the tube runs down from y = 1 to y = 0, radius 0.09, smooth weights across
+  y = 0.08); the tube runs down from y = 1 to y = 0, radius 0.09 tapering to 0.06 with a knee bulge, smooth weights across
   knee (0.4 … 0.6) and ankle (0.03 … 0.13). One animation, ``kick``.
 
 Run ``python samples/make_samples.py [OUTDIR]`` (``make samples``). The output is a pure
@@ -33,8 +33,11 @@ def smoothstep(x, a, b):
     return t * t * (3.0 - 2.0 * t)
 
 
-def capped_tube(length: float, radius: float, rings: int, segments: int = RING_SEGMENTS):
+def capped_tube(length: float, radius, rings: int, segments: int = RING_SEGMENTS):
     """A closed tube along +X from 0 to ``length``; returns positions, normals, faces, axial x.
+
+    ``radius`` is a function of x (a limb's profile: taper and a bulge at the joint, so the
+    surface has the curvature the paper's threshold selects on).
 
     The side has ``rings`` rings of ``segments`` vertices; each cap is a separate fan with its
     own centre and its own ring copy so cap normals are flat (a normal seam, as in real assets).
@@ -42,8 +45,12 @@ def capped_tube(length: float, radius: float, rings: int, segments: int = RING_S
     x = np.linspace(0.0, length, rings)
     phi = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
     X, P = np.meshgrid(x, phi, indexing="ij")
-    side = np.stack([X, radius * np.cos(P), radius * np.sin(P)], axis=-1).reshape(-1, 3)
-    side_n = np.stack([np.zeros_like(X), np.cos(P), np.sin(P)], axis=-1).reshape(-1, 3)
+    R = radius(X)
+    h = 1e-5
+    slope = (radius(X + h) - radius(X - h)) / (2 * h)
+    side = np.stack([X, R * np.cos(P), R * np.sin(P)], axis=-1).reshape(-1, 3)
+    side_n = np.stack([-slope, np.cos(P), np.sin(P)], axis=-1).reshape(-1, 3)
+    side_n /= np.linalg.norm(side_n, axis=1, keepdims=True)
     r = np.arange(rings - 1)[:, None]
     s = np.arange(segments)[None, :]
     a = r * segments + s
@@ -57,7 +64,8 @@ def capped_tube(length: float, radius: float, rings: int, segments: int = RING_S
     fac = [faces]
     base = side.shape[0]
     for end, sign in ((0.0, -1.0), (length, 1.0)):
-        ring = np.stack([np.full(segments, end), radius * np.cos(phi), radius * np.sin(phi)], -1)
+        r_end = float(radius(np.array(end)))
+        ring = np.stack([np.full(segments, end), r_end * np.cos(phi), r_end * np.sin(phi)], -1)
         centre = np.array([[end, 0.0, 0.0]])
         verts = np.concatenate([centre, ring])
         normal = np.tile([sign, 0.0, 0.0], (segments + 1, 1))
@@ -153,8 +161,22 @@ def build_asset(joint_names, joint_offsets, joint_axis, positions, normals, face
     return b"".join(gltf.save_to_bytes())
 
 
+def bump(x, centre, width):
+    return np.exp(-0.5 * ((x - centre) / width) ** 2)
+
+
+def arm_radius(x):
+    """Upper arm 0.12 tapering to 0.09 at the wrist, a 12% bulge at the elbow (x = 1)."""
+    return (0.12 - 0.015 * x) * (1.0 + 0.12 * bump(x, 1.0, 0.08))
+
+
+def leg_radius(depth):
+    """Thigh 0.09 tapering to 0.06 at the ankle, a 12% bulge at the knee (depth 0.5)."""
+    return (0.09 - 0.03 * depth) * (1.0 + 0.12 * bump(depth, 0.5, 0.05))
+
+
 def arm() -> bytes:
-    positions, normals, faces, x = capped_tube(2.0, 0.12, rings=81)
+    positions, normals, faces, x = capped_tube(2.0, arm_radius, rings=81)
     w_fore = smoothstep(x, 0.8, 1.2)
     joints = np.tile([0, 1, 0, 0], (len(x), 1))
     weights = np.stack([1.0 - w_fore, w_fore, np.zeros_like(x), np.zeros_like(x)], -1)
@@ -163,7 +185,7 @@ def arm() -> bytes:
 
 
 def leg() -> bytes:
-    positions, normals, faces, x = capped_tube(1.0, 0.09, rings=101)
+    positions, normals, faces, x = capped_tube(1.0, leg_radius, rings=101)
     # the tube was built along +X; turn it to run from the hip (y = 1) down to y = 0
     to_leg = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x -> -y, y -> x
     positions = positions @ to_leg.T + np.array([0.0, 1.0, 0.0])

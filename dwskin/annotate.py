@@ -1,0 +1,62 @@
+"""The ``weights`` stage end to end: an asset in, a copy with rotation weights out, and a report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dwskin import __version__
+from dwskin.atomic import check_output
+from dwskin.gltf_io import load_asset
+from dwskin.gltf_write import write_weights_copy
+from dwskin.errors import OptionError
+from dwskin.rig import build_rig
+from dwskin.weights import WeightParams
+
+
+def default_output(input_path: str | Path) -> Path:
+    """``INPUT-stem.dw.glb`` in the current folder (the input's folder may be read-only)."""
+    return Path.cwd() / f"{Path(input_path).stem}.dw.glb"
+
+
+def write_rotation_weights(input_path: str | Path, output_path: str | Path | None = None,
+                           joints: list[str] | None = None, params: WeightParams | None = None,
+                           force: bool = False) -> dict:
+    """Compute curvature and rotation weights; write the annotated copy; return the report.
+
+    Each skinned primitive gains ``_JOINTS_TWIST_0`` / ``_WEIGHTS_TWIST_0`` (same joint index
+    space as ``JOINTS_0``) and ``_CURVATURE``; ``asset.extras.dwskin`` records the version, the
+    twist joints, their regions' sizes and every parameter.
+    """
+    input_path = Path(input_path)
+    output_path = Path(output_path) if output_path is not None else default_output(input_path)
+    check_output(output_path, force, protect=[input_path])
+    asset = load_asset(input_path)
+    rig = build_rig(asset, joints, params, recompute=True)
+    if not rig.twist_joints:
+        names = ", ".join(asset.nodes[j].name for s in asset.skins for j in s.joints)
+        raise OptionError("no twist joint found by name or limb chain", path=str(input_path),
+                          hint=f"name one with --joint; the joints are: {names}")
+    attributes = {}
+    for pr in rig.primitives:
+        prim = pr.prim
+        k = prim.joints.shape[1]
+        if k > 4:
+            # the attribute is one VEC4 set: keep the four largest rotation weights, renormalized
+            order = np.argsort(-pr.rot_weights, axis=1, kind="stable")[:, :4]
+            j = np.take_along_axis(pr.rot_joints, order, axis=1)
+            w = np.take_along_axis(pr.rot_weights, order, axis=1)
+            w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-30)
+        else:
+            j, w = pr.rot_joints, pr.rot_weights
+        j = np.where(w > 0, j, 0)  # a joint carried with zero weight is a validator warning
+        attributes[(prim.mesh, prim.primitive)] = {"_JOINTS_TWIST_0": j, "_WEIGHTS_TWIST_0": w,
+                                                   "_CURVATURE": pr.curvature}
+    extras = {
+        "version": __version__,
+        "twist_joints": [{**tj.to_json(), **info} for tj, info in zip(rig.twist_joints, rig.info)],
+        "parameters": rig.params.to_json(),
+    }
+    write_weights_copy(input_path, output_path, attributes, extras, force=force)
+    return {"input": str(input_path), "output": str(output_path), **extras}

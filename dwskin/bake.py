@@ -1,0 +1,355 @@
+"""Bake a clip: frames → per-frame .glb, baked.glb, positions.npy and manifest.json (SPEC §3).
+
+The output folder is built under a temporary name and renamed when complete, so a failed or
+interrupted run leaves nothing behind. Frames are skinned in chunks and streamed to disk
+(``positions.npy`` through ``numpy.lib.format.open_memmap``, ``baked.glb`` through a streamed
+BIN chunk), so memory does not grow with the number of frames.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from dwskin import __version__
+from dwskin.animation import frame_times
+from dwskin.asset import Animation, Asset
+from dwskin.atomic import atomic_directory
+from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
+from dwskin.clips import procedural_twist_angles, resolve_clip
+from dwskin.deform import METHODS, Motion, analyse_motion, parse_methods, skin_chunk
+from dwskin.errors import OptionError
+from dwskin.gltf_io import load_asset
+from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
+from dwskin.metrics import (LimbSlabs, bend_fidelity, collapse_ratio, enclosed_volume, limb_slabs, pop)
+from dwskin.poses import Pose, pose
+from dwskin.rig import Rig, build_rig
+from dwskin.transforms import transform_points
+from dwskin.twist import subtree_skin_indices
+from dwskin.weights import WeightParams
+
+OUTPUTS = ("frames", "baked", "positions")
+#: frames skinned at once: large enough for the kernels' speed, small enough to stream
+CHUNK_FRAMES = 32
+DEFAULT_FPS = 30.0
+
+
+def parse_outputs(text: str | list[str]) -> list[str]:
+    """``"frames,positions"`` → list; unknown names raise OptionError."""
+    names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
+    bad = [m for m in names if m not in OUTPUTS]
+    if bad or not names:
+        raise OptionError(f"unknown output {', '.join(bad) or '(none)'}", hint=f"outputs: {', '.join(OUTPUTS)}")
+    return [o for o in OUTPUTS if o in names]
+
+
+def default_outdir(input_path: str | Path) -> Path:
+    """``INPUT-stem.bake`` in the current folder (the input's folder may be read-only)."""
+    return Path.cwd() / f"{Path(input_path).stem}.bake"
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class Limb:
+    """The collapse metric's view of one twist joint: slabs, and the bone chain per frame."""
+
+    name: str
+    slabs: LimbSlabs
+    chain: np.ndarray  # (f, 3, 3) posed p, c, cc
+    parent_length: float
+
+
+@dataclass
+class Plan:
+    """Everything a bake needs before skinning: asset, rig, clip, times, pose, motion, rest."""
+
+    asset: Asset
+    rig: Rig
+    clip: Animation
+    clip_name: str
+    times: np.ndarray
+    pose: Pose
+    motion: Motion
+    rest: list  # per primitive (n, 3) float32 world-space rest-pose positions
+    rest_normals: list
+    limbs: list[Limb] = field(default_factory=list)
+    twist_target_deg: np.ndarray | None = None
+
+
+def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[str] | None = None,
+              params: WeightParams | None = None, duration: float = CLIP_DEFAULTS["duration"],
+              keys: int = CLIP_DEFAULTS["keys"]) -> Plan:
+    """Resolve the clip, sample it at ``start + k / fps``, pose the asset and classify the motion."""
+    if not (np.isfinite(fps) and fps > 0):
+        raise OptionError(f"--fps {fps}: must be a positive number")
+    rig = build_rig(asset, joints, params)
+    tj = rig.twist_joints
+    animation = resolve_clip(asset, clip, [t.joint for t in tj], {t.joint: t.axis_local for t in tj},
+                             duration=duration, keys=keys)
+    times = frame_times(animation.start, animation.end, fps)
+    posed = pose(asset, animation, times)
+    motion = analyse_motion(rig, posed)
+    rest_pose = pose(asset, None, np.zeros(1))
+    rest_motion = analyse_motion(rig, rest_pose)
+    rest = skin_chunk(rig, rest_pose, rest_motion, "lbs", slice(0, 1))
+    plan = Plan(asset, rig, animation, clip, times, posed, motion,
+                [p[0] for p, _ in rest], [None if n is None else n[0] for _, n in rest])
+    plan.limbs = [_limb(plan, rest_pose, i) for i in range(len(tj))]
+    plan.twist_target_deg = procedural_twist_angles(animation, times)
+    return plan
+
+
+def _limb(plan: Plan, rest_pose: Pose, i: int) -> Limb:
+    """Slabs from the parent joint to the child's child (or one parent length past the joint)."""
+    rig, tj = plan.rig, plan.rig.twist_joints[i]
+    asset = rig.asset
+    rest_chain = _chain(rest_pose.world, tj, None)
+    length = float(np.linalg.norm(rest_chain[0, 1] - rest_chain[0, 0]))
+    chain = _chain(plan.pose.world, tj, length)
+    rest_chain = _chain(rest_pose.world, tj, length)
+    masks = []
+    for pr in rig.primitives:
+        skin = asset.skins[pr.prim.skin]
+        ids = np.concatenate([subtree_skin_indices(asset, skin.joints, tj.joint),
+                              np.flatnonzero(skin.joints == tj.parent)])
+        share = np.sum(np.where(np.isin(pr.prim.joints, ids), pr.prim.weights, 0.0), axis=1)
+        masks.append(share > 0.5)
+    rest = np.concatenate(plan.rest).astype(np.float64)
+    return Limb(tj.name, limb_slabs(rest, rest_chain[0], np.concatenate(masks)), chain, length)
+
+
+def _chain(world: np.ndarray, tj, length: float | None) -> np.ndarray:
+    """(f, 3, 3) world positions of p, c and cc (a leaf's cc lies one parent length along its axis)."""
+    p = world[:, tj.parent, :3, 3]
+    c = world[:, tj.joint, :3, 3]
+    if tj.axis_child >= 0:
+        cc = world[:, tj.axis_child, :3, 3]
+    else:
+        if length is None:
+            length = float(np.linalg.norm(c[0] - p[0]))
+        step = np.linalg.norm(world[0, tj.joint, :3, :3] @ tj.axis_local)
+        cc = transform_points(world[:, tj.joint], np.asarray(tj.axis_local) * length / max(step, 1e-30))
+    return np.stack([p, c, cc], axis=1)
+
+
+def frame_records(plan: Plan, methods: list[str]) -> list[dict]:
+    """The manifest's per-frame entries: time, files, and per twist joint its class and angles."""
+    m = plan.motion
+    records = []
+    for k, t in enumerate(plan.times):
+        joints = []
+        for i, tj in enumerate(plan.rig.twist_joints):
+            joints.append({
+                "joint": int(tj.joint), "name": tj.name, "class": str(m.classes[k, i]),
+                "swing_deg": round(float(np.degrees(m.swing[k, i])), 6),
+                "twist_deg": round(float(np.degrees(m.twist[k, i])), 6),
+                "dw_weights": "rotation" if m.use_rotation[k, i] else "original",
+                "dw_blend_factor": round(float(m.blend[k, i]), 6),
+            })
+        record = {"index": k, "time": round(float(t), 9),
+                  "files": {meth: f"{meth}/frames/frame_{k:04d}.glb" for meth in methods}, "joints": joints}
+        if plan.twist_target_deg is not None:
+            record["clip_twist_deg"] = round(float(plan.twist_target_deg[k]), 6)
+        records.append(record)
+    return records
+
+
+class MetricsAccumulator:
+    """Per-frame metrics of one method, filled chunk by chunk (SPEC §4)."""
+
+    def __init__(self, plan: Plan):
+        self.plan = plan
+        f = len(plan.times)
+        self.welded = [(pr.weld_inverse, pr.welded_faces) for pr in plan.rig.primitives]
+        self.rest_volume = sum(_welded_volume(r.astype(np.float64)[None], w)[0]
+                               for r, w in zip(plan.rest, self.welded))
+        self.collapse = np.ones((len(plan.limbs), f))
+        self.where = np.zeros((len(plan.limbs), f))
+        self.volume = np.ones(f)
+        self.steps = np.zeros(f)
+        self.bend_distance = np.zeros((len(plan.limbs), f))
+        self._last: np.ndarray | None = None
+
+    def add(self, frames: slice, chunk: list, lbs_chunk: list | None) -> None:
+        positions = np.concatenate([p for p, _ in chunk], axis=1).astype(np.float64)
+        for i, limb in enumerate(self.plan.limbs):
+            self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
+                                                                            limb.slabs)
+        vol = sum(_welded_volume(p.astype(np.float64), w) for (p, _), w in zip(chunk, self.welded))
+        self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
+        prev = positions[:1] if self._last is None else self._last[None]
+        seq = np.concatenate([prev, positions])
+        self.steps[frames] = np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
+        self._last = positions[-1]
+        if lbs_chunk is not None:
+            ref = np.concatenate([p for p, _ in lbs_chunk], axis=1).astype(np.float64)
+            d = np.linalg.norm(positions - ref, axis=-1)
+            for i in range(len(self.plan.limbs)):
+                region = np.concatenate([pr.regions[:, i] for pr in self.plan.rig.primitives])
+                self.bend_distance[i, frames] = d[:, region].max(axis=1) if region.any() else 0.0
+
+    def summary(self, method: str) -> dict:
+        plan = self.plan
+        out: dict = {"collapse": {}, "volume_ratio": {}, "pop": {}}
+        for i, limb in enumerate(plan.limbs):
+            k = int(np.argmin(self.collapse[i]))
+            out["collapse"][limb.name] = {
+                "min": _r(self.collapse[i, k]), "frame": k,
+                "where": _r(self.where[i, k]),
+                "where_fraction_of_parent_bone": _r(self.where[i, k] / limb.parent_length) if limb.parent_length else 0.0,
+                "per_frame": [_r(x) for x in self.collapse[i]],
+            }
+        out["volume_ratio"] = {"min": _r(self.volume.min()), "max": _r(self.volume.max()),
+                               "per_frame": [_r(x) for x in self.volume]}
+        worst, ratios = pop(self.steps)
+        out["pop"] = {"max": _r(worst), "frame": int(np.argmax(ratios)) if ratios.size else 0,
+                      "per_frame": [_r(x) for x in ratios]}
+        if method != "lbs" and method != "dqs":
+            bends = plan.motion.classes == "bend"
+            per_joint = {limb.name: _r(float(self.bend_distance[i][bends[:, i]].max()) if bends[:, i].any() else 0.0)
+                         for i, limb in enumerate(plan.limbs)}
+            out["bend_fidelity"] = {"max": max(per_joint.values(), default=0.0), "per_joint": per_joint,
+                                    "bend_frames": int(bends.any(axis=1).sum())}
+        return out
+
+
+def _welded_volume(positions: np.ndarray, welded) -> np.ndarray:
+    inverse, faces = welded
+    # every copy of a welded vertex moves alike, so the first copy stands for it
+    first = np.zeros(inverse.max() + 1 if inverse.size else 0, dtype=np.int64)
+    first[inverse[::-1]] = np.arange(inverse.size)[::-1]
+    return enclosed_volume(positions[:, first], faces)
+
+
+def _r(x: float) -> float:
+    x = float(x)
+    return round(x, 6) if np.isfinite(x) else 0.0
+
+
+def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",), fps: float = DEFAULT_FPS,
+         outdir: str | Path | None = None, outputs: list[str] | str = OUTPUTS, joints: list[str] | None = None,
+         params: WeightParams | None = None, duration: float = CLIP_DEFAULTS["duration"],
+         keys: int = CLIP_DEFAULTS["keys"], force: bool = False,
+         progress: Callable[[int, int], None] | None = None) -> dict:
+    """Bake ``clip`` of ``input_path`` with each method into ``outdir``; returns the manifest.
+
+    Parameters
+    ----------
+    input_path : path of a skinned .glb / .gltf
+    clip : procedural name (``twist180``…), an animation name, ``anim:INDEX`` or a clip .json
+    methods : subset of :data:`dwskin.deform.METHODS`
+    fps : frames per second; frames at ``start + k / fps``, both ends included
+    outdir : the output folder (default :func:`default_outdir`); replaced only with ``force``
+    outputs : subset of ``frames``, ``baked``, ``positions``
+    progress : called as ``progress(done, total)`` with frames finished over all methods, per chunk
+    """
+    methods = parse_methods(methods)
+    outputs = parse_outputs(outputs)
+    input_path = Path(input_path)
+    outdir = Path(outdir) if outdir is not None else default_outdir(input_path)
+    # refuse an existing output before any work is done
+    from dwskin.atomic import check_output
+
+    check_output(outdir, force, protect=[input_path])
+    asset = load_asset(input_path)
+    plan = plan_bake(asset, clip, fps, joints, params, duration, keys)
+    source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
+    f = len(plan.times)
+    total_v = asset.vertex_count
+    manifest = {
+        "dwskin": __version__,
+        "outdir": str(outdir),
+        "input": {"file": input_path.name, "sha256": sha256_file(input_path)},
+        "clip": {"name": clip, "start": _r(plan.clip.start), "end": _r(plan.clip.end),
+                 "duration": _r(plan.clip.end - plan.clip.start), "frames": f},
+        "methods": methods,
+        "fps": float(fps),
+        "outputs": outputs,
+        "parameters": {**plan.rig.params.to_json(), "rotation_weights": plan.rig.source,
+                       "bend_tolerance_deg": 0.5, "twist_tolerance_deg": 0.5,
+                       "duration": duration, "keys": keys},
+        "primitives": [{"node": p.node, "mesh": p.mesh, "primitive": p.primitive,
+                        "vertex_offset": int(o), "vertex_count": p.vertex_count}
+                       for p, o in zip(asset.primitives, asset.vertex_offsets()[:-1])],
+        "twist_joints": [tj.to_json() for tj in plan.rig.twist_joints],
+        "regions": plan.rig.info,
+        "frames": frame_records(plan, methods),
+        "metrics": {},
+    }
+    done = 0
+    need_lbs = any(m in ("dw", "dw-blend", "dw-twist") for m in methods)
+    with atomic_directory(outdir, force, protect=[input_path]) as tmp:
+        for method in methods:
+            folder = tmp / method
+            folder.mkdir()
+            if "frames" in outputs:
+                (folder / "frames").mkdir()
+            positions = (np.lib.format.open_memmap(folder / "positions.npy", mode="w+", dtype=np.float32,
+                                                   shape=(f, total_v, 3)) if "positions" in outputs else None)
+            baked = (BakedGlbWriter(folder / "baked.glb", asset.primitives, plan.rest, f, fps,
+                                    rest_normals=plan.rest_normals if all(n is not None for n in plan.rest_normals)
+                                    else None, materials_source=source, animation_name=f"{clip} ({method})")
+                     if "baked" in outputs else None)
+            acc = MetricsAccumulator(plan)
+            try:
+                for start in range(0, f, CHUNK_FRAMES):
+                    frames = slice(start, min(f, start + CHUNK_FRAMES))
+                    chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames)
+                    lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
+                                 if need_lbs and method != "lbs" else None)
+                    acc.add(frames, chunk, lbs_chunk)
+                    if positions is not None:
+                        positions[frames] = np.concatenate([p for p, _ in chunk], axis=1)
+                    for k in range(frames.stop - frames.start):
+                        pk = [p[k] for p, _ in chunk]
+                        nk = [None if n is None else n[k] for _, n in chunk]
+                        if "frames" in outputs:
+                            write_frame_glb(folder / "frames" / f"frame_{start + k:04d}.glb", asset.primitives,
+                                            pk, nk, materials_source=source)
+                        if baked is not None:
+                            baked.add_frame(pk, nk if baked_has_normals(plan) else None)
+                    done += frames.stop - frames.start
+                    if progress is not None:
+                        progress(done, f * len(methods))
+                if baked is not None:
+                    baked.close()
+            except BaseException:
+                if baked is not None:
+                    baked.abort()
+                raise
+            finally:
+                if positions is not None:
+                    positions.flush()
+                    del positions
+            manifest["metrics"][method] = acc.summary(method)
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+    return manifest
+
+
+def baked_has_normals(plan: Plan) -> bool:
+    return all(n is not None for n in plan.rest_normals)
+
+
+def bake_positions(path: str | Path, clip: str, method: str = "lbs", fps: float = DEFAULT_FPS,
+                   joints: list[str] | None = None) -> np.ndarray:
+    """(f, V, 3) float32 skinned positions of every frame, in ``positions.npy`` order, in memory."""
+    asset = load_asset(path)
+    plan = plan_bake(asset, clip, fps, joints)
+    chunk = skin_chunk(plan.rig, plan.pose, plan.motion, parse_methods([method])[0],
+                       slice(0, len(plan.times)), with_normals=False)
+    return np.concatenate([p for p, _ in chunk], axis=1)
+
+
+__all__ = ["bake", "bake_positions", "plan_bake", "parse_outputs", "OUTPUTS", "METHODS", "Plan"]

@@ -1,0 +1,49 @@
+"""``dwskin inspect``: what an asset holds."""
+
+from __future__ import annotations
+
+import click
+
+from dwskin.cli.options import emit_json, input_arg, joint_opt, json_opt
+
+
+@click.command("inspect")
+@input_arg
+@joint_opt
+@json_opt
+def inspect_command(input, joints, as_json):
+    """Skins, joints (twist joints marked), skinned primitives, animations, curvature.
+
+    \b
+    Example:
+      dwskin inspect CesiumMan.glb
+      dwskin inspect model.glb --json | jq .twist_joints
+    """
+    from dwskin.describe import describe_asset, tree_lines
+    from dwskin.gltf_io import load_asset
+
+    info = describe_asset(load_asset(input), list(joints) or None)
+    if as_json:
+        emit_json(info)
+        return
+    out = [f"{input}: {info['nodes']} nodes, {len(info['skins'])} skin(s), "
+           f"{len(info['primitives'])} skinned primitive(s), {len(info['animations'])} animation(s)"]
+    out.append("joints (* = twist joint):")
+    out += ["  " + line for line in tree_lines(info["joint_tree"])]
+    out.append("skinned primitives:")
+    for p in info["primitives"]:
+        c = p["curvature"] or {}
+        out.append(f"  node {p['node']} mesh {p['mesh']} primitive {p['primitive']}: {p['vertices']} vertices "
+                   f"({p['welded_vertices']} welded), {p['triangles']} triangles, up to {p['influences_max']} "
+                   f"influences, {'indexed' if p['indexed'] else 'non-indexed'}, "
+                   f"{'normals' if p['normals'] else 'no normals'}, {p['morph_targets']} morph targets"
+                   + (", rotation weights" if p["rotation_weights"] else ""))
+        if c:
+            out.append(f"    curvature K: min {c['min']:.4g}, median {c['median']:.4g}, max {c['max']:.4g} (1/length²)")
+    out.append("animations:")
+    for a in info["animations"] or []:
+        out.append(f"  anim:{a['index']} {a['name']!r}: {a['duration']:.3f} s, {a['channels']} channels, "
+                   f"{'/'.join(a['interpolation'])}")
+    if not info["animations"]:
+        out.append("  (none; procedural clips still work)")
+    click.echo("\n".join(out))

@@ -1,0 +1,107 @@
+"""Shared click options, stacked as decorators (rasterio's ``rio`` style).
+
+Defaults come from the library (``dwskin.weights.DEFAULTS``, ``dwskin.clips.DEFAULTS``), so a
+default lives in one place.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+
+import click
+
+from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
+from dwskin.weights import DEFAULTS as WEIGHT_DEFAULTS
+
+
+def _stack(*decorators):
+    def apply(f):
+        for d in reversed(decorators):
+            f = d(f)
+        return f
+
+    return apply
+
+
+input_arg = click.argument("input", type=click.Path(dir_okay=False))
+inputs_arg = click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+force_opt = click.option("--force", is_flag=True, help="Replace existing outputs.")
+json_opt = click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
+quiet_opt = click.option("--quiet", "-q", is_flag=True, help="No progress bars and no report on stderr.")
+joint_opt = click.option("--joint", "joints", multiple=True, metavar="NAME",
+                         help="A twist joint by node name (repeatable); default: detect them.")
+
+weight_opts = _stack(
+    click.option("--reach", type=float, default=WEIGHT_DEFAULTS.reach, show_default=True,
+                 help="Region half-length along the parent bone, as a fraction of its length."),
+    click.option("--strength", type=float, default=WEIGHT_DEFAULTS.strength, show_default=True,
+                 help="Share of the parent's weight handed to the twist joint at the joint."),
+    click.option("--curvature-threshold", type=float, default=None,
+                 help="Absolute threshold on |K| (1/length²); overrides the percentile."),
+    click.option("--curvature-percentile", type=float, default=WEIGHT_DEFAULTS.curvature_percentile,
+                 show_default=True, help="Threshold = this percentile of |K| in the region."),
+    click.option("--smooth", type=int, default=WEIGHT_DEFAULTS.smooth, show_default=True,
+                 help="Smoothing steps over mesh neighbours inside the region."),
+)
+
+clip_opts = _stack(
+    click.option("--clip", required=True, metavar="CLIP",
+                 help="twist90|twist150|twist180|bend45|bend90|bend135|bend90-twist180, an animation "
+                      "name, anim:INDEX, or a clip .json file."),
+    click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per second."),
+    click.option("--duration", type=float, default=CLIP_DEFAULTS["duration"], show_default=True,
+                 help="Seconds, for procedural clips."),
+    click.option("--keys", type=int, default=CLIP_DEFAULTS["keys"], show_default=True,
+                 help="Keyframes, for procedural clips (raised so no segment exceeds 90°)."),
+)
+
+
+def weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth):
+    """The WeightParams the options describe (validated; a bad value is an OptionError)."""
+    return replace(WEIGHT_DEFAULTS, reach=reach, strength=strength, curvature_threshold=curvature_threshold,
+                   curvature_percentile=curvature_percentile, smooth=smooth).validate()
+
+
+def weights_given(ctx: click.Context) -> bool:
+    """Whether any rotation-weight option was given on the command line (not just defaulted)."""
+    names = ("reach", "strength", "curvature_threshold", "curvature_percentile", "smooth")
+    return any(ctx.get_parameter_source(n) == click.core.ParameterSource.COMMANDLINE for n in names)
+
+
+def show_progress(quiet: bool) -> bool:
+    """Progress bars only on a terminal and never with --quiet."""
+    return not quiet and sys.stderr.isatty()
+
+
+def emit_json(data) -> None:
+    click.echo(json.dumps(data, indent=1, sort_keys=False))
+
+
+def report(quiet: bool, text: str) -> None:
+    if not quiet:
+        click.echo(text, err=True)
+
+
+class Progress:
+    """A click progress bar on stderr, made on the first ``(done, total)`` call; a no-op when disabled."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label = label
+        self.enabled = enabled
+        self.bar = None
+
+    def __enter__(self):
+        return self if self.enabled else None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = click.progressbar(length=total, label=self.label, file=click.get_text_stream("stderr"))
+            self.bar.__enter__()
+        self.bar.update(done - self.bar.pos)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+        return False

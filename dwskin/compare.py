@@ -1,0 +1,262 @@
+"""The before/after picture: methods × frames, rendered offscreen, on one labelled sheet.
+
+Data flow: :func:`dwskin.bake.plan_bake` (clip, pose, motion) → skinned frames per method →
+one camera framed on the twist joint's region (the same for every cell, so cells compare pixel
+for pixel) → :func:`dwskin.render.render` per cell → :func:`dwskin.sheet.compose_sheet` →
+:func:`dwskin.sheet.write_image` (OpenImageIO; PNG, EXR, TIFF, JPEG by extension).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dwskin.atomic import check_output
+from dwskin.bake import CHUNK_FRAMES, DEFAULT_FPS, Plan, plan_bake
+from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
+from dwskin.deform import parse_methods, skin_chunk
+from dwskin.errors import OptionError
+from dwskin.gltf_io import load_asset
+from dwskin.metrics import collapse_ratio
+from dwskin.weights import WeightParams
+
+DEFAULT_METHODS = ("lbs", "dw", "dw-twist")
+HEATMAPS = ("curvature", "weights", "displacement")
+VIEWS = ("front", "side", "top", "three-quarter")
+THUMBNAIL = 320
+#: default columns of a twist clip, degrees (clipped to the clip's own range)
+DEFAULT_TWIST_COLUMNS = (0.0, 90.0, 150.0, 180.0)
+
+
+def default_output(input_path: str | Path) -> Path:
+    """``INPUT-stem.compare.png`` in the current folder."""
+    return Path.cwd() / f"{Path(input_path).stem}.compare.png"
+
+
+def choose_frames(spec: str | None, plan: Plan) -> list[int]:
+    """Frame indices for ``--frames``.
+
+    ``spec``: comma-separated items, each ``last``, ``first``, a frame index (``12`` or
+    ``f12``), or an angle (``150deg``, ``150°``). For a procedural twist clip a plain number is
+    an angle (``90,150,180``); elsewhere it is an index. None: four columns spread over the clip
+    (for twist clips 0°, 90°, 150°, 180° as far as the clip reaches).
+    """
+    f = len(plan.times)
+    angles = plan.twist_target_deg
+    twist_clip = angles is not None and np.ptp(angles) > 0
+    if spec is None or not spec.strip():
+        if twist_clip:
+            top = float(np.max(np.abs(angles)))
+            wanted = sorted({min(a, top) for a in DEFAULT_TWIST_COLUMNS})
+            return _dedupe([_nearest_angle(a, angles) for a in wanted])
+        return _dedupe([int(round(x)) for x in np.linspace(0, f - 1, min(4, f))])
+    out = []
+    for item in (s.strip().lower() for s in spec.split(",") if s.strip()):
+        if item == "last":
+            out.append(f - 1)
+        elif item == "first":
+            out.append(0)
+        elif m := re.fullmatch(r"f(\d+)", item):
+            out.append(_index(int(m.group(1)), f, item))
+        elif m := re.fullmatch(r"(-?\d+(?:\.\d+)?)(deg|°)?", item):
+            value = float(m.group(1))
+            if m.group(2) or twist_clip:
+                if angles is None:
+                    raise OptionError(f"--frames {item}: angles need a procedural twist clip",
+                                      hint="give frame indices, first or last")
+                out.append(_nearest_angle(value, angles))
+            else:
+                if value != int(value):
+                    raise OptionError(f"--frames {item}: a frame index is a whole number")
+                out.append(_index(int(value), f, item))
+        else:
+            raise OptionError(f"--frames {item}: not a frame", hint="use indices, first, last or angles like 150deg")
+    return out
+
+
+def _index(k: int, f: int, item: str) -> int:
+    if not 0 <= k < f:
+        raise OptionError(f"--frames {item}: the clip has frames 0 to {f - 1}")
+    return k
+
+
+def _nearest_angle(a: float, angles: np.ndarray) -> int:
+    return int(np.argmin(np.abs(np.abs(angles) - abs(a))))
+
+
+def _dedupe(frames: list[int]) -> list[int]:
+    return list(dict.fromkeys(frames))
+
+
+@dataclass
+class Cells:
+    """Skinned meshes of the chosen frames: ``positions[method][j]`` (V, 3), normals alike."""
+
+    positions: dict
+    normals: dict
+
+
+def skin_selected(plan: Plan, methods: list[str], frames: list[int]) -> Cells:
+    """Skin the whole clip (``dw`` needs the frames before) and keep the chosen frames."""
+    f = len(plan.times)
+    pos: dict = {m: [None] * len(frames) for m in methods}
+    nrm: dict = {m: [None] * len(frames) for m in methods}
+    where = {k: j for j, k in enumerate(frames)}
+    for method in methods:
+        for start in range(0, f, CHUNK_FRAMES):
+            stop = min(f, start + CHUNK_FRAMES)
+            hits = [k for k in range(start, stop) if k in where]
+            if not hits:
+                continue
+            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(start, stop))
+            for k in hits:
+                pos[method][where[k]] = np.concatenate([p[k - start] for p, _ in chunk]).astype(np.float64)
+                if all(n is not None for _, n in chunk):
+                    nrm[method][where[k]] = np.concatenate([n[k - start] for _, n in chunk]).astype(np.float64)
+    return Cells(pos, nrm)
+
+
+def all_faces(plan: Plan) -> np.ndarray:
+    """(m, 3) faces of every skinned primitive, indexed into the concatenated vertices."""
+    offsets = plan.asset.vertex_offsets()
+    return np.concatenate([p.faces + o for p, o in zip(plan.asset.primitives, offsets[:-1])])
+
+
+def focus_vertices(plan: Plan, joint: int) -> np.ndarray:
+    """(V,) bool: the twist joint's region, or its limb when the region is empty."""
+    region = np.concatenate([pr.regions[:, joint] for pr in plan.rig.primitives])
+    if region.sum() >= 8:
+        return region
+    mask = np.zeros(plan.asset.vertex_count, dtype=bool)
+    mask[plan.limbs[joint].slabs.vertices] = True
+    return mask
+
+
+def heat_values(kind: str, plan: Plan, positions: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """(V,) scalar per vertex for ``--heatmap``: K, the weight change, or distance to rest."""
+    if kind == "curvature":
+        return np.concatenate([pr.curvature for pr in plan.rig.primitives])
+    if kind == "weights":
+        return np.concatenate([weight_change(pr.prim.joints, pr.prim.weights, pr.rot_joints, pr.rot_weights)
+                               for pr in plan.rig.primitives])
+    if kind == "displacement":
+        return np.linalg.norm(positions - rest, axis=1)
+    raise OptionError(f"--heatmap {kind}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
+
+
+def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray) -> np.ndarray:
+    """(n,) total variation ``½ Σ_j |w1(j) − w0(j)|`` between two weight sets, over the union of joints."""
+    union = np.concatenate([j0, j1], axis=1)
+    # a joint listed twice in the union counts once
+    first = ~np.any(np.triu(union[:, :, None] == union[:, None, :], k=1), axis=1)
+    a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
+    b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
+    return 0.5 * np.sum(np.abs(a - b) * first, axis=1)
+
+
+def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAULT_METHODS,
+            frames: str | None = None, output: str | Path | None = None, view: str = "front",
+            whole: bool = False, heatmap: str | None = None, size: int = THUMBNAIL, fps: float = DEFAULT_FPS,
+            joints: list[str] | None = None, params: WeightParams | None = None,
+            duration: float = CLIP_DEFAULTS["duration"], keys: int = CLIP_DEFAULTS["keys"],
+            force: bool = False) -> dict:
+    """Render the comparison sheet and write it; returns what was drawn (frames, metrics, camera)."""
+    from dwskin.render import frame_camera, render
+    from dwskin.sheet import colormap, compose_sheet, write_image, writable_extensions
+
+    methods = parse_methods(methods)
+    if view not in VIEWS:
+        raise OptionError(f"--view {view}: unknown", hint=f"views: {', '.join(VIEWS)}")
+    if heatmap is not None and heatmap not in HEATMAPS:
+        raise OptionError(f"--heatmap {heatmap}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
+    input_path = Path(input_path)
+    output = Path(output) if output is not None else default_output(input_path)
+    ext = output.suffix.lower().lstrip(".") or "png"
+    if ext not in [e.lstrip(".") for e in writable_extensions()]:
+        raise OptionError(f"cannot write '.{ext}' images", path=str(output),
+                          hint=f"OpenImageIO writes {' '.join(writable_extensions())}")
+    check_output(output, force, protect=[input_path])
+    asset = load_asset(input_path)
+    plan = plan_bake(asset, clip, fps, joints, params, duration, keys)
+    chosen = choose_frames(frames, plan)
+    cells = skin_selected(plan, methods, chosen)
+    faces = all_faces(plan)
+    rest = np.concatenate(plan.rest).astype(np.float64)
+
+    focus_joint = 0 if plan.rig.twist_joints else None
+    if whole or focus_joint is None:
+        focus = np.ones(len(rest), dtype=bool)
+    else:
+        focus = focus_vertices(plan, focus_joint)
+    # one camera for every cell: the focus vertices at rest and in every chosen frame
+    pts = [rest[focus]] + [cells.positions[m][j][focus] for m in methods for j in range(len(chosen))]
+    everything = np.concatenate([rest] + [cells.positions[m][j] for m in methods for j in range(len(chosen))])
+    camera = frame_camera(np.concatenate(pts), view=view, all_points=everything)
+
+    heat_range = None
+    if heatmap:
+        values = {(m, j): heat_values(heatmap, plan, cells.positions[m][j], rest)
+                  for m in methods for j in range(len(chosen))}
+        vals = np.concatenate(list(values.values()))
+        lo, hi = _heat_range(heatmap, vals)
+        heat_range = (lo, hi)
+    grid, labels = [], []
+    collapse: dict = {m: [] for m in methods}
+    for m in methods:
+        row, row_labels = [], []
+        for j, k in enumerate(chosen):
+            colors = colormap(values[(m, j)], *heat_range, name=_cmap(heatmap)) if heatmap else None
+            image = render(cells.positions[m][j], faces, camera, size=(size, size), normals=cells.normals[m][j],
+                           colors=colors)
+            row.append(image)
+            collapse[m].append(cell_collapse(plan, cells.positions[m][j], k, focus_joint))
+            row_labels.append(_caption(plan, k, collapse[m][-1]))
+        grid.append(row)
+        labels.append(row_labels)
+    name = plan.rig.twist_joints[focus_joint].name if focus_joint is not None else "whole model"
+    title = f"{input_path.name} · {clip} · {name} · {view} view"
+    colorbar = (heatmap, heat_range[0], heat_range[1], _cmap(heatmap)) if heatmap else None
+    sheet = compose_sheet(grid, methods, labels, title=title, colorbar=colorbar)
+    write_image(output, sheet, force=force, protect=[input_path])
+    return {
+        "input": str(input_path), "output": str(output), "clip": clip, "methods": methods, "frames": chosen,
+        "times": [float(plan.times[k]) for k in chosen], "view": view, "heatmap": heatmap,
+        "focus": name, "size": [int(sheet.shape[1]), int(sheet.shape[0])],
+        "camera": {"eye": [float(x) for x in camera.eye], "target": [float(x) for x in camera.target]},
+        "collapse": collapse,
+    }
+
+
+def _cmap(heatmap: str) -> str:
+    return {"curvature": "blue-red", "weights": "viridis", "displacement": "inferno"}[heatmap]
+
+
+def _heat_range(kind: str, values: np.ndarray) -> tuple[float, float]:
+    if kind == "curvature":
+        # symmetric about 0 so the sign reads; robust to a few extreme vertices
+        a = float(np.percentile(np.abs(values), 98)) or 1.0
+        return -a, a
+    hi = float(values.max()) if values.size else 1.0
+    return 0.0, hi if hi > 0 else 1.0
+
+
+def cell_collapse(plan: Plan, positions: np.ndarray, k: int, joint: int | None) -> float | None:
+    """Collapse ratio (SPEC §4) of the focus twist joint in one skinned frame."""
+    if joint is None:
+        return None
+    limb = plan.limbs[joint]
+    ratio, _ = collapse_ratio(positions[None], limb.chain[k:k + 1], limb.slabs)
+    return float(ratio[0])
+
+
+def _caption(plan: Plan, k: int, collapse: float | None) -> tuple[str, str]:
+    if plan.twist_target_deg is not None:
+        angle = f"{plan.twist_target_deg[k]:.0f}°"
+    elif plan.rig.twist_joints:
+        angle = f"{np.degrees(plan.motion.twist[k, 0]):.0f}° twist"
+    else:
+        angle = ""
+    return (f"frame {k}  {angle}".strip(), "collapse -" if collapse is None else f"collapse {collapse:.2f}")

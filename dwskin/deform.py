@@ -1,0 +1,172 @@
+"""Skinned frames per method: the motion of each twist joint per frame, then the kernels.
+
+Data flow: a :class:`~dwskin.rig.Rig` and a :class:`~dwskin.poses.Pose` → :func:`analyse_motion`
+(classes, swing/twist angles, blend factors, the swing-only pose for ``dw-twist``) →
+:func:`skin_chunk` (positions and normals of every skinned primitive for a range of frames).
+
+Methods (SPEC §2): ``lbs``, ``dw`` (the paper), ``dw-blend``, ``dw-twist``, ``dqs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dwskin import skinning
+from dwskin.errors import OptionError
+from dwskin.motion import (blend_factor, bone_directions, classify_motion, joint_swing_twist,
+                           remove_twist, twist_axis_world)
+from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices
+from dwskin.rig import Rig
+
+METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
+
+#: a bone whose direction changes by more than this between frames BENDS (paper §4)
+BEND_TOLERANCE_DEG = 0.5
+#: a change of twist angle above this, with no bend, is a TWIST
+TWIST_TOLERANCE_DEG = 0.5
+
+
+def parse_methods(text: str | list[str]) -> list[str]:
+    """``"lbs,dw"`` → ``["lbs", "dw"]``; an unknown name raises OptionError listing the methods."""
+    names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
+    bad = [m for m in names if m not in METHODS]
+    if bad or not names:
+        raise OptionError(f"unknown method {', '.join(bad) or '(none)'}", hint=f"methods: {', '.join(METHODS)}")
+    return list(dict.fromkeys(names))
+
+
+@dataclass
+class Motion:
+    """Per frame (f) and twist joint (T).
+
+    classes : (f, T) str              "bend" / "twist" / "rest" (the paper's frame-to-frame test)
+    use_rotation : (f, T) bool        ``dw``: rotation weights in that joint's region
+    swing : (f, T) float              swing angle from rest, radians
+    twist : (f, T) float              signed twist angle about the bone axis from rest, radians
+    blend : (f, T) float              ``dw-blend``: share of rotation weights
+    swing_world : (f, N, 4, 4) float  global matrices with the twist joints' twist removed
+    axis_origin, axis_dir : (f, T, 3) twist axis per frame in the swing pose (world)
+    """
+
+    classes: np.ndarray
+    use_rotation: np.ndarray
+    swing: np.ndarray
+    twist: np.ndarray
+    blend: np.ndarray
+    swing_world: np.ndarray
+    axis_origin: np.ndarray
+    axis_dir: np.ndarray
+
+
+def analyse_motion(rig: Rig, pose: Pose) -> Motion:
+    """Classify every frame for every twist joint and build the swing-only pose."""
+    asset = rig.asset
+    f, t = len(pose.times), len(rig.twist_joints)
+    classes = np.full((f, t), "rest", dtype="<U5")
+    use = np.zeros((f, t), dtype=bool)
+    swing = np.zeros((f, t))
+    twist = np.zeros((f, t))
+    rotation = pose.rotation.copy()
+    rest_world = rig.rest_global[None]
+    for i, tj in enumerate(rig.twist_joints):
+        rest_rot = asset.nodes[tj.joint].rotation
+        swing[:, i], twist[:, i] = joint_swing_twist(pose.rotation[:, tj.joint], rest_rot, tj.axis_local)
+        classes[:, i], use[:, i] = classify_motion(
+            bone_directions(pose.world, tj), twist[:, i], rest_direction=bone_directions(rest_world, tj)[0],
+            bend_tol_deg=BEND_TOLERANCE_DEG, twist_tol_deg=TWIST_TOLERANCE_DEG)
+        rotation[:, tj.joint] = remove_twist(pose.rotation[:, tj.joint], rest_rot, tj.axis_local)
+    if t:
+        swing_world = global_matrices(asset.parents(),
+                                      local_matrices(asset, pose.translation, rotation, pose.scale))
+    else:
+        swing_world = pose.world
+    origin = np.zeros((f, t, 3))
+    direction = np.zeros((f, t, 3))
+    for i, tj in enumerate(rig.twist_joints):
+        origin[:, i], direction[:, i] = twist_axis_world(swing_world, tj)
+    return Motion(classes, use, swing, twist, blend_factor(swing, twist), swing_world, origin, direction)
+
+
+def morphed(prim, morph_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Rest positions (f, n, 3) and normals with morph targets applied (glTF §3.7.2.2), before skinning."""
+    w = np.asarray(morph_weights, dtype=np.float64)
+    pos = prim.positions[None] + sum((w[:, k, None, None] * tg.positions[None]
+                                      for k, tg in enumerate(prim.targets) if tg.positions is not None),
+                                     np.zeros((1,) + prim.positions.shape))
+    nrm = None
+    if prim.normals is not None:
+        nrm = prim.normals[None] + sum((w[:, k, None, None] * tg.normals[None]
+                                        for k, tg in enumerate(prim.targets) if tg.normals is not None),
+                                       np.zeros((1,) + prim.normals.shape))
+    return pos, nrm
+
+
+def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
+               with_normals: bool = True) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """Skin every primitive of ``rig`` for the frames ``frames`` with ``method``.
+
+    Returns, per primitive in ``asset.primitives`` order, positions (fc, n, 3) float32 in world
+    space and normals (fc, n, 3) float32 (None when the primitive has none or not asked).
+    """
+    if method not in METHODS:
+        parse_methods([method])
+    asset = rig.asset
+    world = pose.world[frames]
+    out = []
+    for i, pr in enumerate(rig.primitives):
+        prim = pr.prim
+        skin = asset.skins[prim.skin]
+        mats = joint_matrices(world, skin)
+        normals = prim.normals if with_normals else None
+        mw = pose.morph_weights[i][frames] if pose.morph_weights else None
+        if prim.targets and mw is not None and np.any(mw != 0):
+            # morph targets vary per frame: the kernel runs once per frame on the morphed rest shape
+            pos_f, nrm_f = morphed(prim, mw)
+            parts = [_skin(rig, pr, motion, method, mats[k:k + 1], world, frames, k, pos_f[k],
+                           None if nrm_f is None or not with_normals else nrm_f[k])
+                     for k in range(mats.shape[0])]
+            p = np.concatenate([a for a, _ in parts])
+            n = None if parts[0][1] is None else np.concatenate([b for _, b in parts])
+            out.append((p, n))
+        else:
+            out.append(_skin(rig, pr, motion, method, mats, world, frames, None, prim.positions, normals))
+    return out
+
+
+def _frame_range(frames: slice, count: int, single: int | None) -> slice:
+    start = frames.start or 0
+    if single is not None:
+        return slice(start + single, start + single + 1)
+    return slice(start, start + count)
+
+
+def _skin(rig, pr, motion: Motion, method, mats, world, frames, single, positions, normals):
+    prim = pr.prim
+    fr = _frame_range(frames, mats.shape[0], single)
+    if method == "lbs" or not rig.twist_joints:
+        if method == "dqs":
+            return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
+        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
+    if method == "dqs":
+        return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
+    if method in ("dw", "dw-blend"):
+        factor = (motion.use_rotation[fr].astype(np.float64) if method == "dw" else motion.blend[fr])
+        # s[f, v]: the largest factor over the twist regions the vertex lies in
+        select = np.max(factor[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
+        return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
+                                           select, mats, normals=normals))
+    if method == "dw-twist":
+        skin = rig.asset.skins[prim.skin]
+        swing_mats = joint_matrices(motion.swing_world[fr], skin)
+        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
+                                       motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
+                                       normals=normals))
+    raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
+
+
+def _pair(result) -> tuple[np.ndarray, np.ndarray | None]:
+    if isinstance(result, tuple):
+        return result[0], result[1]
+    return result, None

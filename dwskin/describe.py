@@ -1,0 +1,66 @@
+"""A summary of an asset for ``dwskin inspect``: skins, joint tree, primitives, animations, curvature."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dwskin.asset import Asset
+from dwskin.curvature import gaussian_curvature
+from dwskin.twist import find_twist_joints, skin_joint_set
+from dwskin.weld import weld_vertices
+
+
+def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
+    """A JSON-ready dict describing ``asset`` (the schema of ``dwskin inspect --json``)."""
+    twist = {tj.joint: tj for tj in find_twist_joints(asset, joint_names)}
+    joints = skin_joint_set(asset)
+    skins = [{"index": s.index, "name": s.name, "joints": [int(j) for j in s.joints],
+              "joint_names": [asset.nodes[j].name for j in s.joints]} for s in asset.skins]
+    prims = []
+    for p in asset.primitives:
+        welded, _ = weld_vertices(p.positions)
+        k = gaussian_curvature(p.positions, p.faces)
+        influences = np.count_nonzero(p.weights > 0, axis=1)
+        prims.append({
+            "node": p.node, "mesh": p.mesh, "primitive": p.primitive, "skin": p.skin,
+            "vertices": p.vertex_count, "triangles": int(p.faces.shape[0]),
+            "welded_vertices": int(welded.shape[0]), "indexed": p.indices is not None,
+            "normals": p.normals is not None, "morph_targets": len(p.targets),
+            "influences_max": int(influences.max()) if influences.size else 0,
+            "influences_histogram": {str(i): int(c) for i, c in enumerate(np.bincount(influences)) if c and i},
+            "rotation_weights": p.twist_weights is not None,
+            "curvature": {"min": float(k.min()), "median": float(np.median(k)), "max": float(k.max()),
+                          "mean_abs": float(np.abs(k).mean())} if k.size else None,
+        })
+    anims = [{"index": a.index, "name": a.name, "start": a.start, "end": a.end,
+              "duration": a.end - a.start, "channels": len(a.channels),
+              "interpolation": sorted({c.interpolation for c in a.channels}),
+              "paths": sorted({c.path for c in a.channels})} for a in asset.animations]
+    return {
+        "file": asset.path, "sha256": asset.sha256, "nodes": len(asset.nodes), "skins": skins,
+        "joint_tree": _tree(asset, joints, twist), "primitives": prims, "animations": anims,
+        "twist_joints": [tj.to_json() for tj in twist.values()],
+    }
+
+
+def _tree(asset: Asset, joints: set[int], twist: dict) -> list[dict]:
+    """Joints as a forest (roots: joints whose parent is not a joint), twist joints marked."""
+    def node(i: int) -> dict:
+        kids = [node(c) for c in asset.nodes[i].children if c in joints]
+        entry = {"node": i, "name": asset.nodes[i].name, "children": kids}
+        if i in twist:
+            entry["twist"] = twist[i].reason
+        return entry
+
+    return [node(j) for j in sorted(joints) if asset.nodes[j].parent not in joints]
+
+
+def tree_lines(forest: list[dict], indent: str = "") -> list[str]:
+    """Text lines of the joint tree, twist joints marked with ``*`` and the reason."""
+    lines = []
+    for i, entry in enumerate(forest):
+        last = i == len(forest) - 1
+        mark = f"  * twist ({entry['twist']})" if "twist" in entry else ""
+        lines.append(f"{indent}{'└─ ' if last else '├─ '}{entry['name']} [{entry['node']}]{mark}")
+        lines.extend(tree_lines(entry["children"], indent + ("   " if last else "│  ")))
+    return lines

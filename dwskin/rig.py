@@ -1,0 +1,162 @@
+"""An asset made ready for skinning: twist joints, curvature, rotation weights, regions, τ.
+
+``build_rig`` is the one place where the stages curvature → twist joints → rotation weights
+meet. Rotation weights (and curvature) come from the file when it carries them (the output
+of ``dwskin weights``), else they are computed here with the given parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dwskin.asset import Asset, SkinnedPrimitive
+from dwskin.curvature import gaussian_curvature
+from dwskin.motion import twist_fraction
+from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, subtree_skin_indices
+from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region
+from dwskin.weld import weld_vertices
+
+
+@dataclass
+class PrimitiveRig:
+    """One skinned primitive with what every method needs.
+
+    prim : SkinnedPrimitive
+    curvature : (n,) float64          Gaussian curvature K (1/length²)
+    weld_inverse : (n,) int64         vertex → welded vertex (seams merged by position)
+    welded_faces : (m, 3) int64       faces over welded vertices (for volume)
+    rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
+    rot_weights : (n, k) float64
+    regions : (n, T) bool             vertex in twist joint t's region
+    tau : (n, T) float64              rotation weight on twist joint t and its descendants
+    tau_original : (n, T) float64     the same over the original weights
+    """
+
+    prim: SkinnedPrimitive
+    curvature: np.ndarray
+    weld_inverse: np.ndarray
+    welded_faces: np.ndarray
+    rot_joints: np.ndarray
+    rot_weights: np.ndarray
+    regions: np.ndarray
+    tau: np.ndarray
+    tau_original: np.ndarray
+
+
+@dataclass
+class Rig:
+    """asset; twist_joints (T); params used; primitives in ``asset.primitives`` order;
+    source of the rotation weights: ``"file"`` or ``"computed"``; info per twist joint."""
+
+    asset: Asset
+    twist_joints: list[TwistJoint]
+    params: WeightParams
+    primitives: list[PrimitiveRig]
+    source: str
+    rest_global: np.ndarray
+    info: list[dict] = field(default_factory=list)
+
+
+def params_from_file(asset: Asset) -> WeightParams | None:
+    """The WeightParams recorded in ``asset.extras.dwskin`` by ``dwskin weights``, if any."""
+    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    recorded = extras.get("dwskin", {}).get("parameters") if isinstance(extras, dict) else None
+    if not isinstance(recorded, dict):
+        return None
+    known = {k: recorded[k] for k in WeightParams.__dataclass_fields__ if k in recorded}
+    try:
+        return replace(DEFAULTS, **known).validate()
+    except Exception:  # a hand-edited record: fall back to the defaults
+        return None
+
+
+def recorded_twist_joint_names(asset: Asset) -> list[str] | None:
+    """Names of the twist joints ``dwskin weights`` recorded, if the file carries the record."""
+    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    record = extras.get("dwskin", {}) if isinstance(extras, dict) else {}
+    joints = record.get("twist_joints") if isinstance(record, dict) else None
+    if not isinstance(joints, list):
+        return None
+    names = [j.get("name") for j in joints if isinstance(j, dict) and isinstance(j.get("name"), str)]
+    return names or None
+
+
+def build_rig(asset: Asset, joint_names: list[str] | None = None, params: WeightParams | None = None,
+              recompute: bool = False) -> Rig:
+    """Twist joints, curvature and rotation weights of every skinned primitive.
+
+    Parameters
+    ----------
+    asset : Asset
+    joint_names : list of str or None
+        ``--joint`` values; None detects twist joints (or takes the ones the file recorded).
+    params : WeightParams or None
+        None: the parameters the file recorded, else :data:`dwskin.weights.DEFAULTS`.
+    recompute : bool
+        Ignore rotation weights the file carries and compute them anew (``dwskin weights``).
+    """
+    file_params = params_from_file(asset)
+    carried = all(p.twist_weights is not None for p in asset.primitives) and not recompute
+    if not joint_names and carried:
+        joint_names = recorded_twist_joint_names(asset)
+    params = (params or file_params or DEFAULTS).validate()
+    rest_global = rest_global_matrices(asset)
+    twist_joints = find_twist_joints(asset, joint_names, rest_global=rest_global)
+
+    prims: list[PrimitiveRig] = []
+    info: dict[int, dict] = {}
+    for prim in asset.primitives:
+        skin = asset.skins[prim.skin]
+        _, weld_inv = weld_vertices(prim.positions)
+        welded_faces = weld_inv[prim.faces]
+        if prim.curvature is not None and not recompute:
+            curvature = prim.curvature
+        else:
+            curvature = gaussian_curvature(prim.positions, prim.faces)
+        if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
+            rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
+        elif twist_joints:
+            rot_j, rot_w, entries = rotation_weights(
+                prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
+                rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=weld_inv)
+        else:
+            rot_j, rot_w, entries = prim.joints.copy(), prim.weights.copy(), []
+        n, t = prim.vertex_count, len(twist_joints)
+        regions = np.zeros((n, t), dtype=bool)
+        tau = np.zeros((n, t))
+        tau0 = np.zeros((n, t))
+        for i, tj in enumerate(twist_joints):
+            regions[:, i], _ = twist_region(prim.positions, prim.joints, prim.weights, tj, rest_global,
+                                            skin.joints, params.reach, inverse_bind=skin.inverse_bind)
+            below = subtree_skin_indices(asset, skin.joints, tj.joint)
+            tau[:, i] = twist_fraction(rot_j, rot_w, tj, below)
+            tau0[:, i] = twist_fraction(prim.joints, prim.weights, tj, below)
+        for i, entry in enumerate(entries):
+            total = info.setdefault(i, {"joint": int(twist_joints[i].joint), "name": twist_joints[i].name,
+                                        "region_vertices": 0, "changed_vertices": 0})
+            total["region_vertices"] += int(entry.get("region_vertices", 0))
+            total["changed_vertices"] += int(entry.get("changed_vertices", 0))
+        prims.append(PrimitiveRig(prim, np.asarray(curvature, dtype=np.float64), weld_inv, welded_faces,
+                                  np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
+                                  regions, tau, tau0))
+    if not info:
+        for i, tj in enumerate(twist_joints):
+            region = int(sum(p.regions[:, i].sum() for p in prims))
+            changed = int(sum(np.any(np.abs(p.rot_weights - _as_dense(p)) > 1e-9, axis=1)[p.regions[:, i]].sum()
+                              for p in prims))
+            info[i] = {"joint": int(tj.joint), "name": tj.name, "region_vertices": region,
+                       "changed_vertices": changed}
+    return Rig(asset, twist_joints, params, prims, "file" if carried else "computed", rest_global,
+               [info[i] for i in sorted(info)])
+
+
+def _as_dense(p: PrimitiveRig) -> np.ndarray:
+    """The original weights re-expressed on the rotation weights' joint slots (for change counts)."""
+    prim = p.prim
+    out = np.zeros_like(p.rot_weights)
+    for slot in range(p.rot_joints.shape[1]):
+        match = prim.joints == p.rot_joints[:, slot:slot + 1]
+        out[:, slot] = np.sum(np.where(match, prim.weights, 0.0), axis=1)
+    return out

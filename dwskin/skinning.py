@@ -1,0 +1,546 @@
+"""Skinning kernels: arrays in, float32 (frames, vertices, 3) positions (and normals) out.
+
+Methods (SPEC §2): ``lbs`` (glTF 2.0 §3.7.3), ``lbs_switched`` (the weights of ``dw`` and
+``dw-blend``: two weight sets mixed per frame and vertex), ``dqs`` (Kavan et al. 2007 with
+the two-phase scale split) and ``dw_twist`` (LBS of the swing, then the twist as a rotation
+about the bone axis by τ(v)·θ).
+
+Conventions: column vectors; ``joint_mats[f, j] = G_j(f) · IBM_j``, (frames, J, 4, 4)
+float; ``joints`` (n, k) int index into J; weights are used as given (glTF says they sum to
+1; nothing here renormalizes LBS weights).
+
+Two implementations compute the same numbers: numba kernels (``dwskin._kernels``, float32,
+SIMD across frames) when numba imports, pure numpy (float64, cast at the end) otherwise or
+when the environment sets ``DWSKIN_NO_NUMBA=1``. They agree to ~1e-6 of the coordinates'
+size.
+
+Streaming to disk: every function takes ``out`` (and ``normals_out``), an array of the
+result's shape and dtype float32 (an ``np.lib.format.open_memmap`` works). To bound memory,
+skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``select[s]``,
+``theta[s]`` ...) with ``out=memmap[s]`` for each ``s`` in ``frame_chunks(...)``.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+
+from dwskin import transforms as tf
+from dwskin.errors import InputError, OutputError
+
+try:  # the fast path is optional: numpy computes the same numbers
+    from dwskin import _kernels
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _kernels = None
+
+#: Largest |S − I| (entries) for which a joint counts as rigid and DQS skips phase 1.
+RIGID_TOLERANCE = 1e-6
+#: Default budget of ``frame_chunks``: bytes of float32 output per chunk.
+CHUNK_BYTES = 256 * 1024 * 1024
+
+_LOCK = threading.Lock()  # one kernel at a time: its prange already uses every core
+
+
+def numba_enabled() -> bool:
+    """True when the numba kernels are used: numba imports and ``DWSKIN_NO_NUMBA`` is not set to 1."""
+    return _kernels is not None and os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in ("1", "true", "yes")
+
+
+def frame_chunks(n_frames: int, n_vertices: int, max_bytes: int = CHUNK_BYTES) -> list[slice]:
+    """Slices of ``range(n_frames)`` whose (frames, n_vertices, 3) float32 output fits in ``max_bytes``."""
+    per_frame = max(1, 12 * int(n_vertices))
+    step = max(1, int(max_bytes) // per_frame)
+    return [slice(s, min(s + step, n_frames)) for s in range(0, n_frames, step)]
+
+
+# ---------------------------------------------------------------------------------------------
+# input checks
+
+
+def _as_points(a, name: str, n: int | None = None) -> np.ndarray:
+    a = np.asarray(a)
+    if a.ndim != 2 or a.shape[1] != 3 or (n is not None and a.shape[0] != n):
+        want = "(n, 3)" if n is None else f"({n}, 3)"
+        raise InputError(f"skinning: {name} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"skinning: {name} holds NaN or infinite values")
+    return a
+
+
+def _as_influences(joints, weights, n: int, n_joints: int, name: str = "joints") -> tuple[np.ndarray, np.ndarray]:
+    """(n, k) joints and weights, checked; out-of-range joints with zero weight point at joint 0."""
+    joints = np.asarray(joints)
+    weights = np.asarray(weights, dtype=np.float64)
+    if joints.ndim != 2 or joints.shape[0] != n:
+        raise InputError(f"skinning: {name} must have shape ({n}, k), got {joints.shape}")
+    if weights.shape != joints.shape:
+        raise InputError(f"skinning: weights for {name} must have shape {joints.shape}, got {weights.shape}")
+    if joints.size and not np.issubdtype(joints.dtype, np.integer):
+        raise InputError(f"skinning: {name} must be integer joint indices, got {joints.dtype}")
+    if not np.all(np.isfinite(weights)):
+        raise InputError(f"skinning: weights for {name} hold NaN or infinite values")
+    joints = joints.astype(np.int64)
+    bad = (joints < 0) | (joints >= n_joints)
+    if np.any(bad & (weights != 0)):
+        v, i = np.argwhere(bad & (weights != 0))[0]
+        raise InputError(f"skinning: vertex {v} uses joint {joints[v, i]}, but there are {n_joints} joints",
+                         hint="JOINTS_n must index the skin's joints")
+    joints = np.where(bad, 0, joints)
+    return joints, weights
+
+
+def _as_mats(m, name: str) -> np.ndarray:
+    m = np.asarray(m, dtype=np.float64)
+    if m.ndim != 4 or m.shape[2:] != (4, 4):
+        raise InputError(f"skinning: {name} must have shape (frames, joints, 4, 4), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise InputError(f"skinning: {name} hold NaN or infinite values")
+    return m
+
+
+def _output(out, shape: tuple[int, ...], name: str) -> np.ndarray:
+    if out is None:
+        return np.empty(shape, dtype=np.float32)
+    if not isinstance(out, np.ndarray) or out.dtype != np.float32 or out.shape != shape:
+        got = (getattr(out, "shape", None), getattr(out, "dtype", None))
+        raise OutputError(f"skinning: {name} must be a float32 array of shape {shape}, got {got}")
+    if not out.flags.writeable:
+        raise OutputError(f"skinning: {name} is read-only")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# weight sets for dw / dw-blend
+
+
+def union_influences(joints_a, weights_a, joints_b, weights_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both weight sets on one influence list: (joints (n, ka+kb), wa (n, ka+kb), wb (n, ka+kb)).
+
+    Columns are A's influences in A's order, then B's. A B influence on a joint that A also
+    lists (first such column) is moved into that A column and its own column gets zero
+    weights, so ``(1 − s)·wa + s·wb`` is the per-vertex blend of the two sets and s = 0 gives
+    A's weights exactly, column by column.
+    """
+    ja = np.asarray(joints_a, dtype=np.int64)
+    jb = np.asarray(joints_b, dtype=np.int64)
+    wa = np.asarray(weights_a, dtype=np.float64)
+    wb_in = np.asarray(weights_b, dtype=np.float64)
+    n, ka = ja.shape
+    kb = jb.shape[1]
+    joints = np.concatenate([ja, jb], axis=1)
+    w_a = np.concatenate([wa, np.zeros((n, kb))], axis=1)
+    w_b = np.concatenate([np.zeros((n, ka)), wb_in], axis=1)
+    rows = np.arange(n)
+    for c in range(kb):  # loop over influence columns (few), vectorised over vertices
+        eq = ja == jb[:, c:c + 1]
+        hit = np.any(eq, axis=1)
+        col = np.argmax(eq, axis=1)
+        w_b[rows[hit], col[hit]] += wb_in[hit, c]
+        w_b[hit, ka + c] = 0.0
+    return joints, w_a, w_b
+
+
+def blend_weight_sets(weights_a, weights_b, factor) -> np.ndarray:
+    """(n, k) weights ``(1 − s)·w_a + s·w_b`` of two sets on the same joint columns; factor s (n,) or scalar in [0, 1]."""
+    wa = np.asarray(weights_a, dtype=np.float64)
+    wb = np.asarray(weights_b, dtype=np.float64)
+    s = np.asarray(factor, dtype=np.float64)
+    s = s[..., None] if s.ndim else s
+    return (1.0 - s) * wa + s * wb
+
+
+def select_from_regions(regions, factors) -> np.ndarray:
+    """Per-frame per-vertex blend factors (frames, n) float32 from twist regions.
+
+    regions : (R, n) bool       vertex v lies in region r (the twist joint r's rotation-weight region)
+    factors : (frames, R) float the factor of region r at frame f: 0 original weights, 1 rotation
+                                weights (``dw`` uses only 0 and 1; ``dw-blend`` anything between)
+
+    A vertex outside every region gets 0; in several regions it takes the largest factor.
+    """
+    regions = np.asarray(regions, dtype=bool)
+    factors = np.asarray(factors, dtype=np.float32)
+    if regions.ndim != 2 or factors.ndim != 2 or factors.shape[1] != regions.shape[0]:
+        raise InputError(f"skinning: regions (R, n) and factors (frames, R) do not match: {regions.shape}, {factors.shape}")
+    sel = np.zeros((factors.shape[0], regions.shape[1]), dtype=np.float32)
+    for r in range(regions.shape[0]):  # few regions; vectorised over frames and vertices
+        idx = np.flatnonzero(regions[r])
+        sel[:, idx] = np.maximum(sel[:, idx], factors[:, r:r + 1])
+    return sel
+
+
+# ---------------------------------------------------------------------------------------------
+# rigid / scale split and dual quaternions
+
+
+def rigid_scale_split(joint_mats) -> tuple[np.ndarray, np.ndarray]:
+    """Split ``M = [A | t]`` into ``Rigid · Scale``: (rigid (..., 4, 4), scale (..., 3, 3)).
+
+    Polar decomposition ``A = R S`` (R a rotation, S symmetric; from the SVD
+    ``A = U Σ Vᵀ``: ``R = U D Vᵀ`` with D = diag(1, 1, det(U Vᵀ)), ``S = Rᵀ A``). Then
+    ``Rigid = [R | t]`` and ``Scale = Rigid⁻¹ M = [S | 0]``: the scale/shear acts about the
+    bind-space origin first and the whole translation stays in the rigid part, so a joint with
+    no scale gives S = I and DQS reduces to plain DQS. A reflection (det A < 0) stays in S.
+    """
+    m = np.asarray(joint_mats, dtype=np.float64)
+    a = m[..., :3, :3]
+    u, _, vt = np.linalg.svd(a)
+    d = np.sign(np.linalg.det(u @ vt))
+    d = np.where(d == 0, 1.0, d)
+    u = u.copy()
+    u[..., :, 2] *= d[..., None]
+    r = u @ vt
+    s = np.swapaxes(r, -1, -2) @ a
+    s = 0.5 * (s + np.swapaxes(s, -1, -2))
+    rigid = np.zeros(m.shape)
+    rigid[..., :3, :3] = r
+    rigid[..., :3, 3] = m[..., :3, 3]
+    rigid[..., 3, 3] = 1.0
+    return rigid, s
+
+
+def dual_quaternions(rigid) -> np.ndarray:
+    """(..., 8) unit dual quaternions (real x, y, z, w, dual x, y, z, w) of rigid (..., 4, 4): ``q_e = ½ (t, 0) q``."""
+    rigid = np.asarray(rigid, dtype=np.float64)
+    q = tf.matrix3_to_quat(rigid[..., :3, :3])
+    t = np.concatenate([rigid[..., :3, 3], np.zeros(rigid.shape[:-2] + (1,))], axis=-1)
+    return np.concatenate([q, 0.5 * tf.quat_multiply(t, q)], axis=-1)
+
+
+def _dqs_prep(mats: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    rigid, scale = rigid_scale_split(mats)
+    with_scale = bool(scale.size) and float(np.max(np.abs(scale - np.eye(3)))) > RIGID_TOLERANCE
+    return dual_quaternions(rigid), scale, with_scale
+
+
+def _reference_joint(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(n,) the most-weighted joint of each vertex: its quaternion fixes the vertex's hemisphere."""
+    if joints.shape[1] == 0:
+        return np.zeros(joints.shape[0], dtype=np.int64)
+    return joints[np.arange(joints.shape[0]), np.argmax(weights, axis=1)]
+
+
+# ---------------------------------------------------------------------------------------------
+# numpy implementation (float64)
+
+
+def _chunk(n: int) -> int:
+    return max(1, int(24e6 // max(1, 12 * 8 * n)))
+
+
+def _inverse_transpose_apply(a: np.ndarray, nrm: np.ndarray) -> np.ndarray:
+    """normalize(A⁻ᵀ n) for (..., 3, 3) A and (n, 3) normals, as sign(det A)·cof(A) n (no division)."""
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    c0 = np.cross(a1, a2)
+    cof = np.stack([c0, np.cross(a2, a0), np.cross(a0, a1)], axis=-2)
+    det = np.sum(a0 * c0, axis=-1)
+    r = np.einsum("...ij,...j->...i", cof, nrm) * np.where(det < 0, -1.0, 1.0)[..., None]
+    return r / np.maximum(np.linalg.norm(r, axis=-1, keepdims=True), 1e-300)
+
+
+def _lbs_numpy(pos, nrm, joints, w, mats):
+    """Blend ``B = Σ_i w_i J_i`` (columns in order) then ``p' = B (p, 1)``; w (n, m) or (c, n, m). float64."""
+    c = mats.shape[0]
+    blended = np.zeros((c, pos.shape[0], 3, 4))
+    for i in range(joints.shape[1]):  # influences, few; each vectorised over frames and vertices
+        blended += w[..., i, None, None] * mats[:, joints[:, i], :3, :]
+    p = np.einsum("fnij,nj->fni", blended[..., :3], pos) + blended[..., 3]
+    n = None if nrm is None else _inverse_transpose_apply(blended[..., :3], nrm)
+    return p, n
+
+
+def _rotate_about_lines(p, nrm, tau, origin, direction, theta):
+    """Rotate (c, n, 3) p (and nrm) about lines (c, T, 3) by tau (n, T)·theta (c, T), t in order; displacement form."""
+    for t in range(tau.shape[1]):
+        a = tau[None, :, t] * theta[:, t, None]
+        sin_a = np.sin(a)[..., None]
+        versin = (2.0 * np.sin(0.5 * a) ** 2)[..., None]  # 1 − cos a without cancellation, exactly 0 at 0
+        d = direction[:, None, t, :]
+        r = p - origin[:, None, t, :]
+        cr = np.cross(d, r)
+        p = p + (sin_a * cr + versin * np.cross(d, cr))
+        if nrm is not None:
+            cr = np.cross(d, nrm)
+            nrm = nrm + (sin_a * cr + versin * np.cross(d, cr))
+    return p, nrm
+
+
+def _dqs_numpy(pos, nrm, joints, weights, ref, dq, scale, with_scale):
+    c = dq.shape[0]
+    qi = dq[:, joints]                      # (c, n, k, 8)
+    qr = dq[:, ref]                         # (c, n, 8)
+    dots = np.sum(qi[..., :4] * qr[:, :, None, :4], axis=-1)
+    ws = weights[None] * np.where(dots < 0, -1.0, 1.0)
+    b = np.einsum("fnk,fnkc->fnc", ws, qi)
+    b = b / np.maximum(np.linalg.norm(b[..., :4], axis=-1, keepdims=True), 1e-300)
+    q, e = b[..., :4], b[..., 4:]
+    p = np.broadcast_to(pos, (c,) + pos.shape)
+    n = None if nrm is None else np.broadcast_to(nrm, (c,) + nrm.shape)
+    if with_scale:
+        sb = np.einsum("nk,fnkij->fnij", weights, scale[:, joints])
+        p = np.einsum("fnij,nj->fni", sb, pos)
+        if nrm is not None:
+            n = _inverse_transpose_apply(sb, nrm)
+    qv, qw, ev, ew = q[..., :3], q[..., 3:], e[..., :3], e[..., 3:]
+    trans = 2.0 * (qw * ev - ew * qv + np.cross(qv, ev))
+    p = tf.quat_rotate(q, p) + trans
+    n = None if n is None else tf.quat_rotate(q, n)
+    return p, n
+
+
+# ---------------------------------------------------------------------------------------------
+# numba plumbing
+
+
+def _pad4(joints: np.ndarray, *weights: np.ndarray):
+    """Pad the influence columns to a multiple of 4 (joint 0, weight 0) for the kernels' groups of four."""
+    k = joints.shape[1]
+    kp = max(4, -(-k // 4) * 4)
+    pad = ((0, 0), (0, kp - k))
+    j = np.ascontiguousarray(np.pad(joints, pad), dtype=np.int32)
+    return (j,) + tuple(np.ascontiguousarray(np.pad(w, pad), dtype=np.float32) for w in weights)
+
+
+def _mats12(mats: np.ndarray) -> np.ndarray:
+    f, j = mats.shape[:2]
+    return _kernels.arrange_frames(mats[:, :, :3, :].reshape(f, j, 12))
+
+
+def _f32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+def _run(kernel, pos, nrm, out, nout, *args):
+    """Call a kernel with flat contiguous outputs (via a temporary where the caller's array is strided)."""
+    o = out if out.flags.c_contiguous else np.empty(out.shape, np.float32)
+    no = None if nout is None else (nout if nout.flags.c_contiguous else np.empty(nout.shape, np.float32))
+    nrm32 = _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)
+    with _LOCK:
+        kernel(_f32(pos), nrm32, *args, o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
+    if o is not out:
+        np.copyto(out, o)
+    if nout is not None and no is not nout:
+        np.copyto(nout, no)
+
+
+def _finish(out, nout):
+    return out if nout is None else (out, nout)
+
+
+# ---------------------------------------------------------------------------------------------
+# public kernels
+
+
+def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):
+    """Linear blend skinning, glTF 2.0 §3.7.3: ``v' = Σ_i w_i J_i v``.
+
+    Parameters
+    ----------
+    positions : (n, 3) float        rest (bind-space) positions
+    joints : (n, k) int             joint indices (all JOINTS_i sets side by side)
+    weights : (n, k) float          matching weights, used as given
+    joint_mats : (f, J, 4, 4) float ``J_j = G_j · IBM_j`` per frame
+    normals : (n, 3) float or None  skinned with the inverse transpose of the blended 3×3
+                                    ``Σ_i w_i A_i`` and renormalized
+    out, normals_out : (f, n, 3) float32 or None   preallocated results (a memmap works)
+
+    Returns
+    -------
+    (f, n, 3) float32 positions, or (positions, normals) when normals are given.
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, "joint_mats")
+    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    if shape[0] == 0 or n == 0:
+        return _finish(out, nout)
+    if numba_enabled():
+        j32, w32 = _pad4(jnt, w)
+        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), shape[0], nrm is not None)
+        return _finish(out, nout)
+    step = _chunk(n)
+    for s in range(0, shape[0], step):
+        p, nn = _lbs_numpy(pos, nrm, jnt, w, mats[s:s + step])
+        out[s:s + step] = p
+        if nout is not None:
+            nout[s:s + step] = nn
+    return _finish(out, nout)
+
+
+def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, joint_mats,
+                 normals=None, out=None, normals_out=None):
+    """LBS with two weight sets mixed per frame and vertex: the skinning of ``dw`` and ``dw-blend``.
+
+    At frame f vertex v is skinned with ``(1 − s)·A + s·B``, ``s = select[f, v]``, over the
+    union of both sets' influences (``union_influences``: A's and B's joints may differ, up to
+    ka + kb influences). s = 0 reproduces ``lbs`` with set A bit for bit; ``dw`` uses s in
+    {0, 1} (the weight set its motion test chose), ``dw-blend`` any s in [0, 1].
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    joints_a, weights_a : (n, ka) int, (n, ka) float   set A (the original weights)
+    joints_b, weights_b : (n, kb) int, (n, kb) float   set B (the rotation weights)
+    select : (f, n) float in [0, 1]                    ``select_from_regions`` builds it
+    joint_mats : (f, J, 4, 4) float
+    normals, out, normals_out : as ``lbs``
+
+    Returns
+    -------
+    (f, n, 3) float32 positions, or (positions, normals).
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, "joint_mats")
+    ja, wa = _as_influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = _as_influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    sel = np.asarray(select, dtype=np.float32)
+    if sel.shape != (mats.shape[0], n):
+        raise InputError(f"skinning: select must have shape ({mats.shape[0]}, {n}), got {sel.shape}")
+    if not np.all(np.isfinite(sel)):
+        raise InputError("skinning: select holds NaN or infinite values")
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    if shape[0] == 0 or n == 0:
+        return _finish(out, nout)
+    if numba_enabled():
+        # pad each set to the kernel's groups of four first, so that A's columns sit exactly as in lbs
+        ja4, wa4 = _pad4(ja, wa)
+        jb4, wb4 = _pad4(jb, wb)
+        ju, wua, wub = union_influences(ja4, wa4, jb4, wb4)
+        ju, wua, wub = _pad4(ju, wua, wub)
+        varies = np.any(wua != wub, axis=1)
+        _run(_kernels.lbs_switched, pos, nrm, out, nout, ju, wua, wub, varies, _f32(sel).reshape(-1),
+             _mats12(mats), shape[0], nrm is not None)
+        return _finish(out, nout)
+    ju, wua, wub = union_influences(ja, wa, jb, wb)
+    step = _chunk(n)
+    for s in range(0, shape[0], step):
+        sc = sel[s:s + step].astype(np.float64)[..., None]
+        p, nn = _lbs_numpy(pos, nrm, ju, (1.0 - sc) * wua + sc * wub, mats[s:s + step])
+        out[s:s + step] = p
+        if nout is not None:
+            nout[s:s + step] = nn
+    return _finish(out, nout)
+
+
+def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):
+    """Dual quaternion skinning (Kavan, Collins, Žára, O'Sullivan 2007) with the two-phase scale split.
+
+    Each joint matrix is split ``M_i = Rigid_i · Scale_i`` (``rigid_scale_split``: polar
+    decomposition ``A_i = R_i S_i``, ``Rigid_i = [R_i | t_i]``, ``Scale_i = [S_i | 0]``).
+
+    - phase 1 (LBS of the scale/shear parts): ``v₁ = (Σ_i w_i S_i) v``; skipped when every
+      joint is rigid (|S − I| ≤ RIGID_TOLERANCE), then v₁ = v;
+    - phase 2 (DQS of the rigid parts): ``q̂_i`` the unit dual quaternion of Rigid_i, flipped
+      to ``−q̂_i`` where its real part has a negative dot product with that of the vertex's
+      most-weighted joint (hemisphere alignment, per vertex and frame);
+      ``b̂ = Σ_i w_i q̂_i``, ``q̂ = b̂ / |b₀|``, ``v' = q̂ v₁ q̂*`` (rotation by q₀ plus the
+      translation ``2 (w₀ e − e_w q₀ + q₀ × e)``).
+
+    Normals: the inverse transpose of phase 1's ``Σ w_i S_i`` (renormalized), then rotated by
+    the blended rotation q₀.
+
+    Parameters and returns as ``lbs``. Known behaviour kept on purpose: two joints more than
+    180° apart blend along the shorter arc, so the result flips between 179° and 181°.
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, "joint_mats")
+    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    if shape[0] == 0 or n == 0:
+        return _finish(out, nout)
+    dq, scale, with_scale = _dqs_prep(mats)
+    ref = _reference_joint(jnt, w)
+    if numba_enabled():
+        j32, w32 = _pad4(jnt, w)
+        f, nj = dq.shape[:2]
+        dqb = _kernels.arrange_frames(dq)
+        scb = _kernels.arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, _kernels.FB), np.float32)
+        _run(_kernels.dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
+             with_scale, nrm is not None)
+        return _finish(out, nout)
+    step = _chunk(n)
+    for s in range(0, shape[0], step):
+        p, nn = _dqs_numpy(pos, nrm, jnt, w, ref, dq[s:s + step], scale[s:s + step], with_scale)
+        out[s:s + step] = p
+        if nout is not None:
+            nout[s:s + step] = nn
+    return _finish(out, nout)
+
+
+def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axis_dir, theta,
+             normals=None, out=None, normals_out=None):
+    """SPEC §2 ``dw-twist``: LBS of the swing pose, then each joint's twist spread by τ.
+
+    ``v₁ = Σ_i w_i J_i^swing v`` (``lbs`` with the original weights and the pose with every
+    twist joint's twist removed), then for t = 0 … T−1 in order ``v ← Rot(o_t, d_t, τ_t(v)·θ_t) v``:
+    a rotation by τ[v, t]·θ[f, t] radians about the world line through ``axis_origin[f, t]``
+    along ``axis_dir[f, t]`` (Rodrigues). No two rotated copies of a vertex are ever blended,
+    so nothing collapses at any angle. θ = 0 gives ``lbs`` bit for bit; a vertex with τ = 1
+    moves by the full twist.
+
+    Parameters
+    ----------
+    positions, joints, weights : as ``lbs``
+    swing_joint_mats : (f, J, 4, 4) float
+    tau : (n, T) float              rotation weight of vertex v on twist joint t (and its descendants)
+    axis_origin : (f, T, 3) float   a point of twist joint t's bone axis at frame f (world)
+    axis_dir : (f, T, 3) float      the axis direction (normalized here)
+    theta : (f, T) float            twist angle, radians, right-handed about axis_dir
+    normals, out, normals_out : as ``lbs``; normals are rotated the same way
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(swing_joint_mats, "swing_joint_mats")
+    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
+    f = mats.shape[0]
+    tau = np.asarray(tau, dtype=np.float64)
+    if tau.ndim != 2 or tau.shape[0] != n:
+        raise InputError(f"skinning: tau must have shape ({n}, T), got {tau.shape}")
+    nt = tau.shape[1]
+    origin = np.asarray(axis_origin, dtype=np.float64)
+    direction = np.asarray(axis_dir, dtype=np.float64)
+    theta = np.asarray(theta, dtype=np.float64)
+    if origin.shape != (f, nt, 3) or direction.shape != (f, nt, 3) or theta.shape != (f, nt):
+        raise InputError(f"skinning: axis_origin / axis_dir must be ({f}, {nt}, 3) and theta ({f}, {nt}), "
+                         f"got {origin.shape}, {direction.shape}, {theta.shape}")
+    for name, a in (("tau", tau), ("axis_origin", origin), ("axis_dir", direction), ("theta", theta)):
+        if not np.all(np.isfinite(a)):
+            raise InputError(f"skinning: {name} holds NaN or infinite values")
+    length = np.linalg.norm(direction, axis=-1, keepdims=True)
+    if np.any(length < 1e-12):
+        raise InputError("skinning: axis_dir has a zero-length twist axis")
+    direction = direction / length
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (f, n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    if f == 0 or n == 0:
+        return _finish(out, nout)
+    if numba_enabled():
+        j32, w32 = _pad4(jnt, w)
+        twist = _kernels.arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
+        _run(_kernels.dw_twist, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f,
+             nrm is not None)
+        return _finish(out, nout)
+    step = _chunk(n)
+    for s in range(0, f, step):
+        p, nn = _lbs_numpy(pos, nrm, jnt, w, mats[s:s + step])
+        p, nn = _rotate_about_lines(p, nn, tau, origin[s:s + step], direction[s:s + step], theta[s:s + step])
+        out[s:s + step] = p
+        if nout is not None:
+            nout[s:s + step] = nn
+    return _finish(out, nout)
