@@ -57,7 +57,8 @@ def capped_tube(length: float, radius, rings: int, segments: int = RING_SEGMENTS
     b = r * segments + (s + 1) % segments
     c = a + segments
     d = b + segments
-    faces = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
+    # counter-clockwise seen from outside: (b - a) x (c - a) points away from the axis
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([b, d, c], -1).reshape(-1, 3)])
 
     pos = [side]
     nor = [side_n]
