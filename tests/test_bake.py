@@ -1,0 +1,185 @@
+"""`dwskin bake` end to end: the candy-wrapper closed form, the outputs, and nothing lost.
+
+Truths here are independent of dwskin's code: the arm sample is built so the ring at x = 1
+carries 0.5 / 0.5 weights, and LBS of a point and its copy turned by θ about the bone axis is
+their midpoint, at radius r·|cos(θ/2)|; the baked .glb is decoded with pygltflib and numpy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pygltflib
+import pytest
+import trimesh
+
+from dwskin.bake import bake, bake_positions
+from dwskin.errors import DwskinError, OutputError
+
+from tests.validator import assert_valid
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = ROOT / "samples" / "arm.glb"
+LEG = ROOT / "samples" / "leg.glb"
+
+
+def read_raw_glb(path: Path) -> tuple[dict, bytes]:
+    """JSON and BIN chunk of a .glb, parsed by hand (independent of dwskin's readers)."""
+    data = path.read_bytes()
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF" and version == 2 and length == len(data)
+    json_len, _ = struct.unpack_from("<II", data, 12)
+    doc = json.loads(data[20:20 + json_len])
+    bin_len, _ = struct.unpack_from("<II", data, 20 + json_len)
+    return doc, data[28 + json_len:28 + json_len + bin_len]
+
+
+def float_accessor(doc: dict, blob: bytes, index: int) -> np.ndarray:
+    acc = doc["accessors"][index]
+    assert acc["componentType"] == 5126
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    stride = view.get("byteStride", 4 * width)
+    assert stride == 4 * width
+    return np.frombuffer(blob, np.float32, acc["count"] * width, start).reshape(acc["count"], width)
+
+
+def elbow_ring(positions: np.ndarray) -> np.ndarray:
+    """Indices of the side vertices of the ring at x = 1 (the caps are at x = 0 and 2)."""
+    return np.flatnonzero(np.abs(positions[:, 0] - 1.0) < 1e-6)
+
+
+@pytest.mark.parametrize("clip,angle", [("twist90", 90.0), ("twist150", 150.0), ("twist180", 180.0)])
+def test_lbs_candy_wrapper_follows_cos_half_angle(clip, angle):
+    frames = bake_positions(ARM, clip, "lbs", fps=30)
+    rest = frames[0].astype(np.float64)
+    ring = elbow_ring(rest)
+    assert ring.size == 48
+    r0 = np.hypot(rest[ring, 1], rest[ring, 2])
+    # the procedural twist turns at a constant rate: θ_k = angle · k / (f − 1)
+    theta = np.radians(angle) * np.arange(len(frames)) / (len(frames) - 1)
+    r = np.hypot(frames[:, ring, 1], frames[:, ring, 2])
+    np.testing.assert_allclose(r, r0[None] * np.abs(np.cos(theta / 2))[:, None], atol=2e-6)
+    # and the ring stays in its plane (the midpoint of two points turned about the x axis)
+    np.testing.assert_allclose(frames[:, ring, 0], 1.0, atol=1e-6)
+
+
+def test_identity_pose_gives_the_rest_mesh():
+    import pygltflib
+
+    frames = bake_positions(ARM, "twist180", "lbs", fps=10)
+    gltf = pygltflib.GLTF2().load(str(ARM))
+    acc = gltf.accessors[gltf.meshes[0].primitives[0].attributes.POSITION]
+    view = gltf.bufferViews[acc.bufferView]
+    blob = gltf.binary_blob()
+    rest = np.frombuffer(blob, np.float32, acc.count * 3, view.byteOffset + (acc.byteOffset or 0)).reshape(-1, 3)
+    # frame 0 of a procedural clip is the rest pose; the sample's bind pose is its rest pose
+    np.testing.assert_allclose(frames[0], rest, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def arm_bake(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bake") / "arm.bake"
+    digest = hashlib.sha256(ARM.read_bytes()).hexdigest()
+    manifest = bake(ARM, "twist180", ["lbs", "dw"], fps=10, outdir=out)
+    assert hashlib.sha256(ARM.read_bytes()).hexdigest() == digest  # the input is never touched
+    return out, manifest
+
+
+def test_bake_writes_every_output(arm_bake):
+    out, manifest = arm_bake
+    f = 21  # 2 s at 10 fps, both ends
+    assert len(manifest["frames"]) == f
+    for method in ("lbs", "dw"):
+        frames = sorted((out / method / "frames").glob("frame_*.glb"))
+        assert [p.name for p in frames] == [f"frame_{k:04d}.glb" for k in range(f)]
+        positions = np.load(out / method / "positions.npy")
+        assert positions.dtype == np.float32 and positions.shape == (f, 3986, 3)
+        assert (out / method / "baked.glb").is_file()
+    on_disk = json.loads((out / "manifest.json").read_text())
+    assert on_disk["primitives"] == [{"node": 3, "mesh": 0, "primitive": 0, "vertex_offset": 0,
+                                      "vertex_count": 3986}]
+    assert on_disk["input"]["sha256"] == hashlib.sha256(ARM.read_bytes()).hexdigest()
+    assert on_disk["twist_joints"][0]["name"] == "ForeArm" and on_disk["twist_joints"][0]["parent"] == 0
+    assert on_disk["twist_joints"][0]["axis_child"] == 2
+    assert on_disk["frames"][5]["files"]["dw"] == "dw/frames/frame_0005.glb"
+
+
+def test_every_written_glb_passes_the_validator(arm_bake):
+    out, _ = arm_bake
+    for method in ("lbs", "dw"):
+        for k in (0, 10, 20):
+            assert_valid(out / method / "frames" / f"frame_{k:04d}.glb")
+        assert_valid(out / method / "baked.glb")
+
+
+def test_frame_glb_holds_the_frame_in_original_order(arm_bake):
+    out, _ = arm_bake
+    positions = np.load(out / "lbs" / "positions.npy")
+    for k in (0, 13, 20):
+        doc, blob = read_raw_glb(out / "lbs" / "frames" / f"frame_{k:04d}.glb")
+        prim = doc["meshes"][0]["primitives"][0]
+        assert "JOINTS_0" not in prim["attributes"] and "skins" not in doc  # static, unskinned
+        np.testing.assert_array_equal(float_accessor(doc, blob, prim["attributes"]["POSITION"]), positions[k])
+        normals = float_accessor(doc, blob, prim["attributes"]["NORMAL"])
+        np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+        # a second reader agrees, with the input's index buffer
+        mesh = trimesh.load(out / "lbs" / "frames" / f"frame_{k:04d}.glb", force="mesh", process=False)
+        np.testing.assert_allclose(mesh.vertices, positions[k], atol=1e-6)
+        source = pygltflib.GLTF2().load(str(ARM))
+        assert len(mesh.faces) == source.accessors[source.meshes[0].primitives[0].indices].count // 3
+
+
+def test_baked_glb_played_at_frame_k_reproduces_positions(arm_bake):
+    out, _ = arm_bake
+    positions = np.load(out / "dw" / "positions.npy")
+    doc, blob = read_raw_glb(out / "dw" / "baked.glb")
+    prim = doc["meshes"][0]["primitives"][0]
+    rest = float_accessor(doc, blob, prim["attributes"]["POSITION"])
+    channel = doc["animations"][0]["channels"][0]
+    sampler = doc["animations"][0]["samplers"][channel["sampler"]]
+    assert channel["target"]["path"] == "weights"
+    times = float_accessor(doc, blob, sampler["input"])[:, 0]
+    weights = float_accessor(doc, blob, sampler["output"])[:, 0].reshape(len(times), -1)
+    np.testing.assert_allclose(times, np.arange(len(positions)) / 10.0, atol=1e-6)
+    for k in range(len(positions)):
+        deltas = np.stack([float_accessor(doc, blob, t["POSITION"]) for t in prim["targets"]])
+        played = rest + np.tensordot(weights[k], deltas, axes=1)  # glTF §3.7.2.2 at key k
+        # float32 rest + delta is exact to rounding: a few ulps of the larger magnitude
+        bound = 4 * np.finfo(np.float32).eps * (np.abs(rest) + np.abs(positions[k]))
+        assert np.all(np.abs(played - positions[k]) <= bound + 1e-12)
+
+
+def test_existing_output_needs_force(arm_bake, tmp_path):
+    out = tmp_path / "again.bake"
+    bake(ARM, "twist90", ["lbs"], fps=5, outdir=out, outputs=["positions"])
+    before = (out / "manifest.json").read_bytes()
+    with pytest.raises(OutputError, match="force"):
+        bake(ARM, "twist150", ["lbs"], fps=5, outdir=out, outputs=["positions"])
+    assert (out / "manifest.json").read_bytes() == before
+    manifest = bake(ARM, "twist150", ["lbs"], fps=5, outdir=out, outputs=["positions"], force=True)
+    assert manifest["clip"]["name"] == "twist150"
+    assert sorted(p.name for p in out.iterdir()) == ["lbs", "manifest.json"]
+    assert sorted(p.name for p in (out / "lbs").iterdir()) == ["positions.npy"]
+
+
+def test_a_failed_bake_leaves_nothing(tmp_path):
+    out = tmp_path / "failed.bake"
+    with pytest.raises(DwskinError, match="twist181"):
+        bake(ARM, "twist181", ["lbs"], fps=5, outdir=out)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_leg_sample_bakes_with_its_own_animation(tmp_path):
+    manifest = bake(LEG, "anim:0", ["lbs", "dw-twist"], fps=10, outdir=tmp_path / "leg.bake",
+                    outputs=["positions"])
+    assert [tj["name"] for tj in manifest["twist_joints"]] == ["Shin"]
+    positions = np.load(tmp_path / "leg.bake" / "lbs" / "positions.npy")
+    # the kick bends the knee and returns: the last frame is the first
+    np.testing.assert_allclose(positions[-1], positions[0], atol=1e-6)
+    assert np.abs(positions[10] - positions[0]).max() > 0.1
