@@ -32,6 +32,7 @@ from dwskin.rig import Rig, build_rig
 from dwskin.transforms import transform_points
 from dwskin.twist import subtree_skin_indices
 from dwskin.weights import WeightParams
+from dwskin.weld import first_copies
 
 OUTPUTS = ("frames", "baked", "positions")
 #: frames skinned at once: large enough for the kernels' speed, small enough to stream
@@ -227,10 +228,7 @@ class MetricsAccumulator:
 
 def _welded_volume(positions: np.ndarray, welded) -> np.ndarray:
     inverse, faces = welded
-    # every copy of a welded vertex moves alike, so the first copy stands for it
-    first = np.zeros(inverse.max() + 1 if inverse.size else 0, dtype=np.int64)
-    first[inverse[::-1]] = np.arange(inverse.size)[::-1]
-    return enclosed_volume(positions[:, first], faces)
+    return enclosed_volume(positions[:, first_copies(inverse)], faces)
 
 
 def _r(x: float) -> float:

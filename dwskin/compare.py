@@ -22,11 +22,14 @@ from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
 from dwskin.weights import WeightParams
+from dwskin.weld import first_copies
 
 DEFAULT_METHODS = ("lbs", "dw", "dw-twist")
 HEATMAPS = ("curvature", "weights", "displacement")
 VIEWS = ("front", "side", "top", "three-quarter")
 THUMBNAIL = 320
+#: the twist region fills the middle of a thumbnail, with the limb around it for context
+FOCUS_MARGIN = 1.5
 #: default columns of a twist clip, degrees (clipped to the clip's own range)
 DEFAULT_TWIST_COLUMNS = (0.0, 90.0, 150.0, 180.0)
 
@@ -114,9 +117,22 @@ def skin_selected(plan: Plan, methods: list[str], frames: list[int]) -> Cells:
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(start, stop))
             for k in hits:
                 pos[method][where[k]] = np.concatenate([p[k - start] for p, _ in chunk]).astype(np.float64)
-                if all(n is not None for _, n in chunk):
-                    nrm[method][where[k]] = np.concatenate([n[k - start] for _, n in chunk]).astype(np.float64)
+                nrm[method][where[k]] = np.concatenate([
+                    n[k - start] if n is not None else welded_normals(p[k - start], pr)
+                    for (p, n), pr in zip(chunk, plan.rig.primitives)]).astype(np.float64)
     return Cells(pos, nrm)
+
+
+def welded_normals(positions: np.ndarray, pr) -> np.ndarray:
+    """(n, 3) smooth normals of a primitive without NORMAL, over its welded mesh.
+
+    A triangle soup (Fox) has no shared vertices, so per-vertex normals would shade it flat;
+    the welded mesh shares them and gives the smooth shading a viewer shows for such a file.
+    """
+    from dwskin.render import vertex_normals
+
+    first = first_copies(pr.weld_inverse)
+    return vertex_normals(np.asarray(positions, dtype=np.float64)[first], pr.welded_faces)[pr.weld_inverse]
 
 
 def all_faces(plan: Plan) -> np.ndarray:
@@ -194,7 +210,8 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
     # one camera for every cell: the focus vertices at rest and in every chosen frame
     pts = [rest[focus]] + [cells.positions[m][j][focus] for m in methods for j in range(len(chosen))]
     everything = np.concatenate([rest] + [cells.positions[m][j] for m in methods for j in range(len(chosen))])
-    camera = frame_camera(np.concatenate(pts), view=view, all_points=everything)
+    camera = frame_camera(np.concatenate(pts), view=view, all_points=everything,
+                          margin=1.15 if whole else FOCUS_MARGIN)
 
     heat_range = None
     if heatmap:

@@ -184,3 +184,16 @@ def _first_occurrence(v, labels):
     is_first = labels == np.arange(len(labels))
     rank = np.cumsum(is_first) - 1
     return v[is_first], rank[labels].astype(np.int64)
+
+
+def first_copies(inverse: np.ndarray) -> np.ndarray:
+    """(u,) int64 index of the first original vertex in each welded group.
+
+    Every copy of a welded vertex is skinned alike, so ``positions[first_copies(inverse)]``
+    is the welded mesh's vertex array for any frame.
+    """
+    inverse = np.asarray(inverse, dtype=np.int64)
+    first = np.zeros(int(inverse.max()) + 1 if inverse.size else 0, dtype=np.int64)
+    # assigning in reverse leaves the smallest index of each group
+    first[inverse[::-1]] = np.arange(inverse.size, dtype=np.int64)[::-1]
+    return first

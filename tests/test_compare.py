@@ -1,0 +1,81 @@
+"""`dwskin compare`: the collapse measured from pixels, determinism, and the written sheet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dwskin.bake import plan_bake
+from dwskin.compare import all_faces, choose_frames, compare, skin_selected
+from dwskin.errors import OptionError
+from dwskin.gltf_io import load_asset
+from dwskin.render import frame_camera, render
+from dwskin.sheet import silhouette_width_along
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = ROOT / "samples" / "arm.glb"
+
+
+def elbow_width(alpha: np.ndarray, camera, size: int, elbow: np.ndarray, axis: np.ndarray) -> float:
+    """Covered length in pixels of the line through the projected elbow, across the projected bone."""
+    a, b = camera.project(np.stack([elbow, elbow + axis * 0.1]), (size, size))
+    along = (b - a) / np.linalg.norm(b - a)
+    across = np.array([-along[1], along[0]])
+    return silhouette_width_along(alpha, a - across * size / 2, a + across * size / 2)
+
+
+def test_silhouette_at_the_elbow_shows_the_collapse():
+    size = 256
+    plan = plan_bake(load_asset(ARM), "twist180", fps=10)
+    last = len(plan.times) - 1
+    cells = skin_selected(plan, ["lbs", "dw-twist"], [0, last])
+    faces = all_faces(plan)
+    rest = cells.positions["lbs"][0]
+    camera = frame_camera(rest, view="front")  # eye on +Z: the arm lies across the image
+    elbow, axis = np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    widths = {}
+    for method in ("lbs", "dw-twist"):
+        for j, k in enumerate((0, last)):
+            _, alpha = render(cells.positions[method][j], faces, camera, size=(size, size),
+                              normals=cells.normals[method][j], return_alpha=True)
+            widths[method, k] = elbow_width(alpha, camera, size, elbow, axis)
+    rest_width = widths["lbs", 0]
+    assert rest_width > 10  # the tube is clearly visible at rest
+    assert widths["dw-twist", 0] == pytest.approx(rest_width, abs=0.5)
+    assert widths["dw-twist", last] >= 0.8 * rest_width
+    assert widths["lbs", last] < 0.3 * rest_width
+
+
+def test_frames_by_angle_index_and_last():
+    plan = plan_bake(load_asset(ARM), "twist180", fps=30)
+    assert choose_frames("90,150,180", plan) == [30, 50, 60]
+    assert choose_frames("f12,last,first", plan) == [12, 60, 0]
+    assert choose_frames(None, plan) == [0, 30, 50, 60]
+    with pytest.raises(OptionError, match="frames 0 to 60"):
+        choose_frames("f61", plan)
+    bend = plan_bake(load_asset(ARM), "bend90", fps=30)
+    assert choose_frames("3,last", bend) == [3, 60]
+
+
+def test_compare_writes_a_deterministic_sheet(tmp_path):
+    import OpenImageIO as oiio
+
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    ra = compare(ARM, "twist180", ["lbs", "dw-twist"], "0,180", a, size=96)
+    compare(ARM, "twist180", ["lbs", "dw-twist"], "0,180", b, size=96)
+    pa = oiio.ImageInput.open(str(a)).read_image()
+    pb = oiio.ImageInput.open(str(b)).read_image()
+    assert pa.shape == (ra["size"][1], ra["size"][0], 3)
+    np.testing.assert_array_equal(pa, pb)
+    assert ra["collapse"]["lbs"][1] < 0.1 and ra["collapse"]["dw-twist"][1] > 0.95
+    # a heatmap and another format
+    exr = compare(ARM, "twist180", ["dw"], "180", tmp_path / "h.exr", size=64, heatmap="weights")
+    assert Path(exr["output"]).is_file()
+
+
+def test_unwritable_extension_is_refused_before_work(tmp_path):
+    with pytest.raises(OptionError, match="xyz"):
+        compare(ARM, "twist180", ["lbs"], None, tmp_path / "out.xyz")
+    assert list(tmp_path.iterdir()) == []
