@@ -23,7 +23,15 @@ validator: $(NODE_STAMP)
 
 ## demo: bake and compare the bundled arm sample under a 180° twist; prints where the results are
 demo: $(STAMP)
-	$(PY) -m dwskin.demo
+	@mkdir -p out
+	$(PY) -m dwskin weights samples/arm.glb -o out/arm.dw.glb --force
+	$(PY) -m dwskin bake out/arm.dw.glb --clip twist180 --method lbs,dw,dw-blend,dw-twist,dqs -o out/arm.bake --force
+	$(PY) -m dwskin compare out/arm.dw.glb --clip twist180 --methods lbs,dw,dw-twist,dqs -o out/arm-twist180.png --force
+	@echo
+	@echo "results:"
+	@echo "  out/arm.dw.glb         the arm with rotation weights and curvature (open it in any glTF viewer)"
+	@echo "  out/arm.bake/          per-method frames, baked.glb, positions.npy and manifest.json (metrics)"
+	@echo "  out/arm-twist180.png   the before/after comparison sheet"
 
 ## test: the whole suite (installs .venv and the Khronos glTF-Validator first)
 test: $(STAMP) $(NODE_STAMP)

@@ -99,11 +99,15 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
     """
     file_params = params_from_file(asset)
     carried = all(p.twist_weights is not None for p in asset.primitives) and not recompute
-    if not joint_names and carried:
-        joint_names = recorded_twist_joint_names(asset)
+    recorded = recorded_twist_joint_names(asset) if carried else None
+    if not joint_names and recorded:
+        joint_names = recorded
     params = (params or file_params or DEFAULTS).validate()
     rest_global = rest_global_matrices(asset)
     twist_joints = find_twist_joints(asset, joint_names, rest_global=rest_global)
+    if recorded and joint_names == recorded:
+        for tj in twist_joints:
+            tj.reason = "recorded by dwskin weights"
 
     prims: list[PrimitiveRig] = []
     info: dict[int, dict] = {}
