@@ -63,6 +63,9 @@ TWIST_JOINTS = "_JOINTS_TWIST_"
 TWIST_WEIGHTS = "_WEIGHTS_TWIST_"
 CURVATURE = "_CURVATURE"
 
+#: most elements of an accessor without a bufferView (all zeros but sparse ones): 16.7 M
+MAX_ZERO_ELEMENTS = 1 << 24
+
 GLB_MAGIC = b"glTF"
 GLB_CHUNK_JSON = 0x4E4F534A
 GLB_CHUNK_BIN = 0x004E4942
@@ -193,6 +196,7 @@ def _load(path: Path, name: str) -> Asset:
                          hint="check the path and the file's permissions") from exc
     raw, json_text, bin_chunk = _parse_container(data, path, name)
     _check_version(raw, name)
+    _check_shapes(raw, GLTF_SHAPES, "", name)
     document = _make_document(json_text, path, bin_chunk)
     buffers = _load_buffers(document, path.parent, bin_chunk, name)
     # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
@@ -206,6 +210,8 @@ def _load(path: Path, name: str) -> Asset:
         reader.fail("has no skinned mesh (no node with both a mesh and a skin)",
                     "export the mesh together with its armature / skin")
     animations = _read_animations(reader, nodes)
+    scene_roots = _scene_roots(reader, nodes)
+    _check_joints_in_scene(reader, nodes, skins, scene_roots)
     return Asset(
         path=name,
         sha256=hashlib.sha256(data).hexdigest(),
@@ -213,7 +219,7 @@ def _load(path: Path, name: str) -> Asset:
         skins=skins,
         primitives=primitives,
         animations=animations,
-        scene_roots=_scene_roots(reader, nodes),
+        scene_roots=scene_roots,
         document=document,
     )
 
@@ -285,6 +291,73 @@ def _check_version(raw: dict, name: str) -> None:
     if not version.startswith("2."):
         raise InputError(f"is glTF {version}; dwskin reads glTF 2.0 only", name,
                          hint="convert it to glTF 2.0, e.g. re-export it from Blender")
+
+
+#: what each JSON field the loader reads must be (glTF 2.0 JSON schema, the parts dwskin uses):
+#: "index" a non-negative integer, "number" a number, "string", [spec] a list of spec,
+#: {"*": spec} an object of spec, {field: spec} an object with those fields
+_INDEX, _NUMBER, _STRING = "index", "number", "string"
+_SPARSE = {"count": _INDEX, "indices": {"bufferView": _INDEX, "byteOffset": _INDEX, "componentType": _INDEX},
+           "values": {"bufferView": _INDEX, "byteOffset": _INDEX}}
+_TEXTURE = {"index": _INDEX, "texCoord": _INDEX, "scale": _NUMBER, "strength": _NUMBER}
+GLTF_SHAPES = {
+    "scene": _INDEX,
+    "scenes": [{"nodes": [_INDEX]}],
+    "nodes": [{"children": [_INDEX], "mesh": _INDEX, "skin": _INDEX, "matrix": [_NUMBER],
+               "translation": [_NUMBER], "rotation": [_NUMBER], "scale": [_NUMBER],
+               "weights": [_NUMBER], "name": _STRING}],
+    "skins": [{"joints": [_INDEX], "inverseBindMatrices": _INDEX, "skeleton": _INDEX}],
+    "meshes": [{"primitives": [{"required": ("attributes",), "attributes": {"*": _INDEX}, "indices": _INDEX, "mode": _INDEX,
+                                "material": _INDEX, "targets": [{"*": _INDEX}]}],
+                "weights": [_NUMBER]}],
+    "accessors": [{"bufferView": _INDEX, "byteOffset": _INDEX, "componentType": _INDEX,
+                   "count": _INDEX, "type": _STRING, "sparse": _SPARSE, "min": [_NUMBER],
+                   "max": [_NUMBER]}],
+    "bufferViews": [{"buffer": _INDEX, "byteOffset": _INDEX, "byteLength": _INDEX,
+                     "byteStride": _INDEX, "target": _INDEX}],
+    "buffers": [{"uri": _STRING, "byteLength": _INDEX}],
+    "animations": [{"channels": [{"sampler": _INDEX, "target": {"node": _INDEX, "path": _STRING}}],
+                    "samplers": [{"input": _INDEX, "output": _INDEX, "interpolation": _STRING}]}],
+    "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [_NUMBER], "metallicFactor": _NUMBER,
+                                            "roughnessFactor": _NUMBER, "baseColorTexture": _TEXTURE,
+                                            "metallicRoughnessTexture": _TEXTURE},
+                   "normalTexture": _TEXTURE, "occlusionTexture": _TEXTURE, "emissiveTexture": _TEXTURE,
+                   "emissiveFactor": [_NUMBER], "alphaMode": _STRING, "alphaCutoff": _NUMBER}],
+    **{key: [{}] for key in ("textures", "images", "samplers", "cameras")},
+}
+
+
+def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
+    """Fail with the JSON path of the first field whose type is not what ``spec`` says."""
+    def bad(expected: str) -> None:
+        shown = json.dumps(value)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise InputError(f"{where or 'the JSON'} is {shown}, not {expected}", name, hint=_VALIDATOR_HINT)
+
+    if spec == _INDEX:
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**53:
+            bad("a non-negative integer")
+    elif spec == _NUMBER:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            bad("a number")
+    elif spec == _STRING:
+        if not isinstance(value, str):
+            bad("a string")
+    elif isinstance(spec, list):
+        if not isinstance(value, list):
+            bad("a list")
+        for i, item in enumerate(value):
+            _check_shapes(item, spec[0], f"{where}[{i}]", name)
+    elif isinstance(value, dict):
+        missing = [key for key in spec.get("required", ()) if key not in value]
+        if missing:
+            raise InputError(f"{where} has no {missing[0]}", name, hint=_VALIDATOR_HINT)
+        for key, item in value.items():
+            inner = spec.get("*", spec.get(key))
+            if inner is not None and key != "required":
+                _check_shapes(item, inner, f"{where}.{key}" if where else key, name)
+    else:
+        bad("an object")
 
 
 def _make_document(json_text: str, path: Path, bin_chunk: bytes | None) -> Any:
@@ -363,7 +436,8 @@ class _Reader:
             self.fail(f"{what} refers to {kind} {index!r}, but the file has {len(items)} {kind}s")
         return items[index]
 
-    def accessor(self, index: Any, what: str, types: tuple[str, ...] | None = None) -> np.ndarray:
+    def accessor(self, index: Any, what: str, types: tuple[str, ...] | None = None,
+                 expected: tuple[int, str] | None = None) -> np.ndarray:
         """Decoded accessor ``index``: (count,) SCALAR, (count, n) VECn, (count, r, c) MATn.
 
         float64 for FLOAT and normalized integers, int64 for plain integers. Sparse values
@@ -380,7 +454,12 @@ class _Reader:
             self.fail(f"{what} is {atype}, expected {' or '.join(types)}")
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             self.fail(f"{what} has no valid count")
+        if expected is not None and count != expected[0]:
+            # why: before decoding, so a tiny file cannot make us allocate its declared count
+            self.fail(f"{what} has {count} elements, {expected[1]} has {expected[0]}")
         cols, rows = TYPE_SHAPES[atype]
+        if acc.bufferView is None and count > MAX_ZERO_ELEMENTS:
+            self.fail(f"{what} has no bufferView but a count of {count} (more than {MAX_ZERO_ELEMENTS})")
         if acc.bufferView is None:
             raw = np.zeros((count, cols, rows), dtype=COMPONENT_DTYPES[ctype])
         else:
@@ -554,11 +633,35 @@ def _read_skins(reader: _Reader, nodes: list[Node]) -> list[Skin]:
             inverse_bind = m[: joints.size]
             if not np.all(np.isfinite(inverse_bind)):
                 reader.fail(f"the inverse bind matrices of {what} contain NaN or infinity")
+            # singular values of the linear part: a zero one means no bind pose exists
+            sv = np.linalg.svd(inverse_bind[:, :3, :3], compute_uv=False)
+            singular = np.flatnonzero(~(sv[:, -1] > 1e-9 * sv[:, 0]))
+            if singular.size:
+                j = int(joints[singular[0]])
+                reader.fail(f"the inverse bind matrix of joint {j} ({nodes[j].name}) in {what} is singular",
+                            "re-export the skin with its bind pose")
         if skin.skeleton is not None:
             reader.item(nodes, skin.skeleton, "node", f"the skeleton of {what}")
         skins.append(Skin(index=k, name=skin.name or f"skin{k}", joints=joints,
                           inverse_bind=inverse_bind, skeleton=skin.skeleton))
     return skins
+
+
+def _check_joints_in_scene(reader: _Reader, nodes: list[Node], skins: list[Skin], roots: list[int]) -> None:
+    """Every skin joint must hang below a root of the default scene, or no pose reaches it."""
+    reached = np.zeros(len(nodes), dtype=bool)
+    stack = list(roots)
+    while stack:  # why: a walk over nodes (hundreds), not vertices
+        i = stack.pop()
+        reached[i] = True
+        stack.extend(nodes[i].children)
+    for skin in skins:
+        outside = skin.joints[~reached[skin.joints]]
+        if outside.size:
+            j = int(outside[0])
+            reader.fail(f"skin {skin.index} joint {j} ({nodes[j].name}) is not in the default scene "
+                        f"(its roots are nodes {roots})",
+                        "export the armature in the same scene as the mesh")
 
 
 def _scene_roots(reader: _Reader, nodes: list[Node]) -> list[int]:
@@ -657,10 +760,8 @@ def _vertex_attribute(reader: _Reader, attrs: dict, key: str, what: str, types: 
     """The attribute ``key`` as float64, None when absent; its count must be ``n``."""
     if key not in attrs:
         return None
-    values = reader.accessor(attrs[key], f"{key} of {what}", types).astype(np.float64)
-    if n is not None and len(values) != n:
-        reader.fail(f"{key} of {what} has {len(values)} elements, POSITION has {n}")
-    return values
+    expected = None if n is None else (n, "POSITION")
+    return reader.accessor(attrs[key], f"{key} of {what}", types, expected).astype(np.float64, copy=False)
 
 
 def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str, n: int,
@@ -678,10 +779,10 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
         if jk not in attrs or wk not in attrs:
             reader.fail(f"{what} has {jk if jk in attrs else wk} without "
                         f"{wk if jk in attrs else jk}")
-        j = reader.accessor(attrs[jk], f"{jk} of {what}", ("VEC4",))
+        j = reader.accessor(attrs[jk], f"{jk} of {what}", ("VEC4",), (n, "POSITION"))
         if j.dtype.kind == "f":
             reader.fail(f"{jk} of {what} is not an integer accessor")
-        w = reader.accessor(attrs[wk], f"{wk} of {what}", ("VEC4",)).astype(np.float64)
+        w = reader.accessor(attrs[wk], f"{wk} of {what}", ("VEC4",), (n, "POSITION")).astype(np.float64)
         for key, values in ((jk, j), (wk, w)):
             if len(values) != n:
                 reader.fail(f"{key} of {what} has {len(values)} elements, POSITION has {n}")

@@ -17,7 +17,7 @@ import pytest
 from dwskin.errors import InputError
 from dwskin.gltf_io import load_asset, primitive_attribute, read_accessor
 
-from gltf_builder import (
+from tests.gltf_builder import (
     BYTE, FLOAT, SHORT, TRIANGLE_FAN, TRIANGLE_STRIP, TRIANGLES, UNSIGNED_BYTE, UNSIGNED_INT,
     UNSIGNED_SHORT, GltfBuilder, encode_elements, two_joint_strip,
 )
@@ -60,7 +60,7 @@ def test_builder_matrix_bytes_follow_the_spec_column_padding():
 
 
 def test_builder_output_passes_the_khronos_validator(tmp_path):
-    from validator import errors, validate_glb
+    from tests.validator import errors, validate_glb
 
     for mode in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
         b, _ = two_joint_strip(mode=mode, weights_type=UNSIGNED_BYTE)
@@ -667,9 +667,9 @@ def test_bad_keyframes(tmp_path, kind):
     expect_error(saved(b, tmp_path, kind), "animation 0 channel 0", word)
 
 
-def test_unexpected_failures_are_wrapped(tmp_path):
+def test_wrong_json_types_name_the_field(tmp_path):
     b, _ = two_joint_strip()
     b.gltf["meshes"] = {"not": "a list"}
     line = expect_error(saved(b, tmp_path, "weird"))
-    assert "glTF 2.0" in line
+    assert "meshes is" in line and "not a list" in line
     expect_error(tmp_path / "missing.glb", "cannot be read")

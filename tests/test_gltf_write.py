@@ -28,7 +28,7 @@ from dwskin.gltf_write import (
     write_frame_glb,
     write_weights_copy,
 )
-from validator import assert_valid, validate_glb
+from tests.validator import assert_valid, validate_glb
 
 ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 if not ASSETS.is_dir():

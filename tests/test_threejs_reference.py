@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reference.threejs import bbox_diagonal, threejs_available, threejs_frames, threejs_positions
+from tests.reference.threejs import bbox_diagonal, threejs_available, threejs_frames, threejs_positions
 
 ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
 SIMPLE_SKIN = ASSETS / "SimpleSkin" / "SimpleSkin.gltf"
