@@ -2,7 +2,7 @@
 
 The output folder is built under a temporary name and renamed when complete, so a failed or
 interrupted run leaves nothing behind. Frames are skinned in chunks and streamed to disk
-(``positions.npy`` through ``numpy.lib.format.open_memmap``, ``baked.glb`` through a streamed
+(``positions.npy`` appended chunk by chunk after its header, ``baked.glb`` through a streamed
 BIN chunk), so memory does not grow with the number of frames.
 """
 
@@ -26,7 +26,7 @@ from dwskin.deform import METHODS, Motion, analyse_motion, parse_methods, skin_c
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
-from dwskin.metrics import (LimbSlabs, bend_fidelity, collapse_ratio, enclosed_volume, limb_slabs, pop)
+from dwskin.metrics import LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop
 from dwskin.poses import Pose, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.transforms import transform_points
@@ -85,6 +85,7 @@ class Plan:
     motion: Motion
     rest: list  # per primitive (n, 3) float32 world-space rest-pose positions
     rest_normals: list
+    fps: float = DEFAULT_FPS
     limbs: list[Limb] = field(default_factory=list)
     twist_target_deg: np.ndarray | None = None
 
@@ -106,7 +107,7 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
     rest_motion = analyse_motion(rig, rest_pose)
     rest = skin_chunk(rig, rest_pose, rest_motion, "lbs", slice(0, 1))
     plan = Plan(asset, rig, animation, clip, times, posed, motion,
-                [p[0] for p, _ in rest], [None if n is None else n[0] for _, n in rest])
+                [p[0] for p, _ in rest], [None if n is None else n[0] for _, n in rest], float(fps))
     plan.limbs = [_limb(plan, rest_pose, i) for i in range(len(tj))]
     plan.twist_target_deg = procedural_twist_angles(animation, times)
     return plan
@@ -173,8 +174,11 @@ class MetricsAccumulator:
     def __init__(self, plan: Plan):
         self.plan = plan
         f = len(plan.times)
-        self.welded = [(pr.weld_inverse, pr.welded_faces) for pr in plan.rig.primitives]
-        self.rest_volume = sum(_welded_volume(r.astype(np.float64)[None], w)[0]
+        self.welded = [(first_copies(pr.weld_inverse), pr.welded_faces) for pr in plan.rig.primitives]
+        # vertex indices (into the concatenation) of each twist joint's region
+        self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
+                        for i in range(len(plan.limbs))]
+        self.rest_volume = sum(_welded_volume(r[None], w)[0]
                                for r, w in zip(plan.rest, self.welded))
         self.collapse = np.ones((len(plan.limbs), f))
         self.where = np.zeros((len(plan.limbs), f))
@@ -184,22 +188,20 @@ class MetricsAccumulator:
         self._last: np.ndarray | None = None
 
     def add(self, frames: slice, chunk: list, lbs_chunk: list | None) -> None:
-        positions = np.concatenate([p for p, _ in chunk], axis=1).astype(np.float64)
+        positions = np.concatenate([p for p, _ in chunk], axis=1)
         for i, limb in enumerate(self.plan.limbs):
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
                                                                             limb.slabs)
-        vol = sum(_welded_volume(p.astype(np.float64), w) for (p, _), w in zip(chunk, self.welded))
+        vol = sum(_welded_volume(p, w) for (p, _), w in zip(chunk, self.welded))
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
-        prev = positions[:1] if self._last is None else self._last[None]
-        seq = np.concatenate([prev, positions])
-        self.steps[frames] = np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
+        self.steps[frames] = frame_steps(positions, self._last)
         self._last = positions[-1]
         if lbs_chunk is not None:
-            ref = np.concatenate([p for p, _ in lbs_chunk], axis=1).astype(np.float64)
-            d = np.linalg.norm(positions - ref, axis=-1)
-            for i in range(len(self.plan.limbs)):
-                region = np.concatenate([pr.regions[:, i] for pr in self.plan.rig.primitives])
-                self.bend_distance[i, frames] = d[:, region].max(axis=1) if region.any() else 0.0
+            ref = np.concatenate([p for p, _ in lbs_chunk], axis=1)
+            for i, region in enumerate(self.regions):
+                if region.size:
+                    d = np.linalg.norm(positions[:, region].astype(np.float64) - ref[:, region], axis=-1)
+                    self.bend_distance[i, frames] = d.max(axis=1)
 
     def summary(self, method: str) -> dict:
         plan = self.plan
@@ -227,8 +229,8 @@ class MetricsAccumulator:
 
 
 def _welded_volume(positions: np.ndarray, welded) -> np.ndarray:
-    inverse, faces = welded
-    return enclosed_volume(positions[:, first_copies(inverse)], faces)
+    first, faces = welded
+    return enclosed_volume_frames(positions, faces, first)
 
 
 def _r(x: float) -> float:
@@ -286,54 +288,82 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
         "frames": frame_records(plan, methods),
         "metrics": {},
     }
-    done = 0
     need_lbs = any(m in ("dw", "dw-blend", "dw-twist") for m in methods)
+    counter = {"done": 0, "total": f * len(methods)}
     with atomic_directory(outdir, force, protect=[input_path]) as tmp:
         for method in methods:
-            folder = tmp / method
-            folder.mkdir()
-            if "frames" in outputs:
-                (folder / "frames").mkdir()
-            positions = (np.lib.format.open_memmap(folder / "positions.npy", mode="w+", dtype=np.float32,
-                                                   shape=(f, total_v, 3)) if "positions" in outputs else None)
-            baked = (BakedGlbWriter(folder / "baked.glb", asset.primitives, plan.rest, f, fps,
-                                    rest_normals=plan.rest_normals if all(n is not None for n in plan.rest_normals)
-                                    else None, materials_source=source, animation_name=f"{clip} ({method})")
-                     if "baked" in outputs else None)
-            acc = MetricsAccumulator(plan)
-            try:
-                for start in range(0, f, CHUNK_FRAMES):
-                    frames = slice(start, min(f, start + CHUNK_FRAMES))
-                    chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames)
-                    lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
-                                 if need_lbs and method != "lbs" else None)
-                    acc.add(frames, chunk, lbs_chunk)
-                    if positions is not None:
-                        positions[frames] = np.concatenate([p for p, _ in chunk], axis=1)
-                    for k in range(frames.stop - frames.start):
-                        pk = [p[k] for p, _ in chunk]
-                        nk = [None if n is None else n[k] for _, n in chunk]
-                        if "frames" in outputs:
-                            write_frame_glb(folder / "frames" / f"frame_{start + k:04d}.glb", asset.primitives,
-                                            pk, nk, materials_source=source)
-                        if baked is not None:
-                            baked.add_frame(pk, nk if baked_has_normals(plan) else None)
-                    done += frames.stop - frames.start
-                    if progress is not None:
-                        progress(done, f * len(methods))
-                if baked is not None:
-                    baked.close()
-            except BaseException:
-                if baked is not None:
-                    baked.abort()
-                raise
-            finally:
-                if positions is not None:
-                    positions.flush()
-                    del positions
+            acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
+                               counter, progress)
             manifest["metrics"][method] = acc.summary(method)
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return manifest
+
+
+class PositionsWriter:
+    """``positions.npy`` written as it is computed: the .npy header, then each chunk appended.
+
+    Appending to a plain file keeps resident memory flat (a memmap's written pages count as
+    the process's own until they are evicted).
+    """
+
+    def __init__(self, path: Path, shape: tuple[int, int, int]):
+        self.file = open(path, "wb")
+        np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
+
+    def write(self, chunk: np.ndarray) -> None:
+        np.ascontiguousarray(chunk, dtype="<f4").tofile(self.file)
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
+                 counter: dict, progress) -> MetricsAccumulator:
+    """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics."""
+    asset = plan.asset
+    f = len(plan.times)
+    folder.mkdir()
+    if "frames" in outputs:
+        (folder / "frames").mkdir()
+    normals_for_baked = "baked" in outputs and baked_has_normals(plan)
+    with_normals = "frames" in outputs or normals_for_baked
+    positions = (PositionsWriter(folder / "positions.npy", (f, asset.vertex_count, 3))
+                 if "positions" in outputs else None)
+    baked = (BakedGlbWriter(folder / "baked.glb", asset.primitives, plan.rest, f, plan.fps,
+                            rest_normals=plan.rest_normals if normals_for_baked else None,
+                            materials_source=source, animation_name=f"{plan.clip_name} ({method})")
+             if "baked" in outputs else None)
+    acc = MetricsAccumulator(plan)
+    try:
+        for start in range(0, f, CHUNK_FRAMES):
+            frames = slice(start, min(f, start + CHUNK_FRAMES))
+            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals)
+            lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
+                         if need_lbs else None)
+            acc.add(frames, chunk, lbs_chunk)
+            if positions is not None:
+                positions.write(chunk[0][0] if len(chunk) == 1 else np.concatenate([p for p, _ in chunk], axis=1))
+            for k in range(frames.stop - frames.start):
+                pk = [p[k] for p, _ in chunk]
+                nk = [None if n is None else n[k] for _, n in chunk]
+                if "frames" in outputs:
+                    write_frame_glb(folder / "frames" / f"frame_{start + k:04d}.glb", asset.primitives, pk, nk,
+                                    materials_source=source)
+                if baked is not None:
+                    baked.add_frame(pk, nk if normals_for_baked else None)
+            counter["done"] += frames.stop - frames.start
+            if progress is not None:
+                progress(counter["done"], counter["total"])
+        if baked is not None:
+            baked.close()
+    except BaseException:
+        if baked is not None:
+            baked.abort()
+        raise
+    finally:
+        if positions is not None:
+            positions.close()
+    return acc
 
 
 def baked_has_normals(plan: Plan) -> bool:

@@ -6,9 +6,21 @@ the asset's units. Every function is a plain function of arrays.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
+
+try:  # fused kernels; the numpy below computes the same numbers
+    from dwskin import _metric_kernels
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _metric_kernels = None
+
+
+def _fast() -> bool:
+    """The numba kernels run unless ``DWSKIN_NO_NUMBA=1`` (the same switch as the skinning kernels)."""
+    return _metric_kernels is not None and os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in (
+        "1", "true", "yes")
 
 #: number of slabs the limb polyline is cut into for the collapse ratio
 COLLAPSE_SLABS = 64
@@ -95,20 +107,24 @@ def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs
     ratio : (f,) float    1.0 = no loss; LBS at a 180° twist of a 0.5/0.5 ring gives about 0
     where : (f,) float    signed arc-length position (from the joint c) of the minimum slab
     """
-    frames = np.asarray(frames, dtype=np.float64)
     chain_frames = np.asarray(chain_frames, dtype=np.float64)
-    x = frames[:, limb.vertices]
-    r0 = point_line_distance(x, chain_frames[:, 0], chain_frames[:, 1])
-    r1 = point_line_distance(x, chain_frames[:, 1], chain_frames[:, 2])
-    r = np.where(limb.segment[None, :] == 0, r0, r1)
     n_slabs = limb.slab_centre.shape[0]
     count = np.bincount(limb.slab, minlength=n_slabs)
     rest_sum = np.bincount(limb.slab, weights=limb.rest_radius, minlength=n_slabs)
     valid = (count >= MIN_SLAB_VERTICES) & (rest_sum > 0)
-    # one bincount over (frame, slab) pairs: no loop over frames
-    f = frames.shape[0]
-    flat = (np.arange(f)[:, None] * n_slabs + limb.slab[None, :]).ravel()
-    sums = np.bincount(flat, weights=r.ravel(), minlength=f * n_slabs).reshape(f, n_slabs)
+    f = len(frames)
+    if _fast():
+        sums = _metric_kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), limb.vertices,
+                                                limb.segment, limb.slab, np.ascontiguousarray(chain_frames),
+                                                n_slabs)
+    else:
+        x = np.asarray(frames, dtype=np.float64)[:, limb.vertices]
+        r0 = point_line_distance(x, chain_frames[:, 0], chain_frames[:, 1])
+        r1 = point_line_distance(x, chain_frames[:, 1], chain_frames[:, 2])
+        r = np.where(limb.segment[None, :] == 0, r0, r1)
+        # one bincount over (frame, slab) pairs: no loop over frames
+        flat = (np.arange(f)[:, None] * n_slabs + limb.slab[None, :]).ravel()
+        sums = np.bincount(flat, weights=r.ravel(), minlength=f * n_slabs).reshape(f, n_slabs)
     ratio = np.where(valid[None, :], sums / np.where(valid, rest_sum, 1.0)[None, :], np.inf)
     if not np.any(valid):
         return np.ones(f), np.zeros(f)
@@ -123,6 +139,20 @@ def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.sum(np.einsum("...i,...i->...", a, np.cross(b, c)), axis=-1) / 6.0
 
 
+def enclosed_volume_frames(frames: np.ndarray, faces: np.ndarray, vertex_of: np.ndarray | None = None) -> np.ndarray:
+    """(f,) :func:`enclosed_volume` of each frame of ``frames[:, vertex_of]`` (f, n, 3).
+
+    ``vertex_of`` (u,) picks the welded mesh's vertices (``weld.first_copies``); ``faces`` index it.
+    """
+    if vertex_of is None:
+        vertex_of = np.arange(np.asarray(frames).shape[1])
+    if _fast():
+        return _metric_kernels.enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
+                                                      np.asarray(vertex_of, dtype=np.int64),
+                                                      np.asarray(faces, dtype=np.int64))
+    return enclosed_volume(np.asarray(frames, dtype=np.float64)[:, vertex_of], faces)
+
+
 def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh)."""
     v0 = enclosed_volume(rest, faces)
@@ -131,13 +161,19 @@ def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.
     return enclosed_volume(frames, faces) / v0
 
 
-def frame_steps(frames: np.ndarray) -> np.ndarray:
-    """(f,) largest per-vertex displacement from the previous frame (0 for frame 0)."""
-    frames = np.asarray(frames, dtype=np.float64)
-    steps = np.zeros(frames.shape[0])
-    if frames.shape[0] > 1:
-        steps[1:] = np.linalg.norm(np.diff(frames, axis=0), axis=-1).max(axis=-1)
-    return steps
+def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """(f,) largest per-vertex displacement from the previous frame.
+
+    ``previous`` (n, 3) is the frame before ``frames[0]`` (a chunked caller's last frame);
+    without it frame 0's step is 0.
+    """
+    if previous is None:
+        previous = np.asarray(frames[0], dtype=np.float64)
+    if _fast():
+        return _metric_kernels.largest_steps(np.ascontiguousarray(frames, dtype=np.float32),
+                                             np.ascontiguousarray(previous, dtype=np.float64))
+    seq = np.concatenate([np.asarray(previous, dtype=np.float64)[None], np.asarray(frames, dtype=np.float64)])
+    return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
 
 
 def pop(steps: np.ndarray) -> tuple[float, np.ndarray]:

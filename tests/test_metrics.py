@@ -31,6 +31,16 @@ def twist_about_x(points, angles):
 CHAIN = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
 
 
+@pytest.fixture(autouse=True, params=["numba", "numpy"])
+def kernels(request, monkeypatch):
+    """Every test runs with the fused numba kernels and with the numpy reference."""
+    if request.param == "numpy":
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    else:
+        monkeypatch.delenv("DWSKIN_NO_NUMBA", raising=False)
+    return request.param
+
+
 @pytest.mark.parametrize("theta_deg", [0, 60, 120, 180])
 def test_collapse_ratio_of_lbs_ring_is_cos_half_angle(theta_deg):
     rest = tube()
@@ -74,6 +84,20 @@ def test_enclosed_volume_of_a_box():
     assert enclosed_volume(box.vertices, box.faces) == pytest.approx(6.0)
     scaled = np.stack([box.vertices, box.vertices * 2.0])
     np.testing.assert_allclose(volume_ratio(scaled, box.vertices, box.faces), [1.0, 8.0])
+
+
+def test_volume_and_steps_of_frames_agree_with_the_closed_forms():
+    import trimesh
+
+    from dwskin.metrics import enclosed_volume_frames
+
+    box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
+    frames = np.stack([box.vertices * s for s in (1.0, 2.0, 0.5)]).astype(np.float32)
+    np.testing.assert_allclose(enclosed_volume_frames(frames, box.faces), [6.0, 48.0, 0.75], rtol=1e-6)
+    previous = frames[0] - np.array([0.0, 0.0, 0.25], dtype=np.float32)
+    steps = frame_steps(frames, previous)
+    corner = np.linalg.norm(box.vertices, axis=1).max()  # the farthest vertex moves most under scaling
+    np.testing.assert_allclose(steps, [0.25, corner, 1.5 * corner], rtol=1e-6)
 
 
 def test_pop_finds_a_jump():

@@ -2,21 +2,55 @@
 
 from __future__ import annotations
 
+from functools import partial
+from pathlib import Path
+
 import click
 
-from dwskin.cli.options import (clip_opts, emit_json, force_opt, input_arg, joint_opt, json_opt, quiet_opt,
-                                report, weight_opts, weight_params, weights_given)
+from dwskin.cli.driver import Command, run_inputs
+from dwskin.cli.options import (batch_opts, clip_opts, force_opt, inputs_arg, joint_opt, json_opt, quiet_opt,
+                                weight_opts, weight_params, weights_given)
+from dwskin.cli.tasks import compare_task
+from dwskin.errors import OptionError
+
+
+def output_name(path: Path, ext: str = "png") -> str:
+    """``STEM.compare.EXT``: the default output, and each image's name in a batch's folder."""
+    return f"{path.stem}.compare.{ext}"
+
+
+def text_report(result: dict) -> str:
+    lines = [f"wrote {result['output']} ({result['size'][0]}×{result['size'][1]})"]
+    for m, values in result["collapse"].items():
+        shown = ", ".join("-" if v is None else f"{v:.2f}" for v in values)
+        lines.append(f"  {m:<9} collapse at frames {result['frames']}: {shown}")
+    return "\n".join(lines)
+
+
+def check_ext(ext: str) -> str:
+    """``ext`` without its dot, lower case; OptionError unless OpenImageIO here writes it."""
+    from dwskin.sheet import writable_extensions
+
+    ext = ext.lower().lstrip(".")
+    if f".{ext}" not in writable_extensions():
+        raise OptionError(f"--ext {ext}: cannot write '.{ext}' images",
+                          hint=f"OpenImageIO writes {' '.join(writable_extensions())}")
+    return ext
 
 
 @click.command("compare")
-@input_arg
+@inputs_arg
 @clip_opts
 @click.option("--methods", default="lbs,dw,dw-twist", show_default=True,
               help="One row per method: lbs, dw, dw-blend, dw-twist, dqs.")
 @click.option("--frames", default=None,
               help="Columns: frame indices (f12), first, last, or angles (90,150,180 for twist clips; 150deg).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Image file: .png (default), .exr, .tif, .jpg (default: INPUT-stem.compare.png).")
+@click.option("-o", "--output", type=click.Path(), default=None,
+              help="One input: the image file, .png, .exr, .tif or .jpg (default: INPUT-stem.compare.EXT in "
+                   "the current folder). Several inputs: the folder that receives each STEM.compare.EXT "
+                   "(default: the current folder).")
+@click.option("--ext", default="png", show_default=True,
+              help="Image type of the default names (several inputs, or one without -o): png, exr, tif, jpg.")
 @click.option("--view", type=click.Choice(["front", "side", "top", "three-quarter"]), default="front",
               show_default=True, help="Camera direction.")
 @click.option("--whole", is_flag=True, help="Frame the whole model instead of the twist joint.")
@@ -26,34 +60,34 @@ from dwskin.cli.options import (clip_opts, emit_json, force_opt, input_arg, join
               help="Thumbnail size in pixels.")
 @joint_opt
 @weight_opts
+@batch_opts
 @force_opt
 @json_opt
 @quiet_opt
 @click.pass_context
-def compare_command(ctx, input, clip, fps, duration, keys, methods, frames, output, view, whole, heatmap, size,
-                    joints, reach, strength, curvature_threshold, curvature_percentile, smooth, force, as_json,
-                    quiet):
+def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, output, ext, view, whole, heatmap,
+                    size, joints, reach, strength, curvature_threshold, curvature_percentile, smooth, jobs,
+                    scheduler, force, as_json, quiet):
     """Render a grid of thumbnails: one row per method, one column per frame.
 
     Every cell uses the same camera, framed on the first twist joint (or --joint), and is
-    labelled with its frame, angle and collapse ratio.
+    labelled with its frame, angle and collapse ratio. Several INPUTs (or a quoted glob) make
+    a batch: -o is then a folder receiving one STEM.compare.EXT per input.
 
     \b
     Example:
       dwskin compare samples/arm.glb --clip twist180 -o arm-twist180.png
       dwskin compare CesiumMan.glb --clip twist150 --joint Skeleton_arm_joint_L__3_ --heatmap weights
+      dwskin compare samples/arm.glb samples/leg.glb --clip twist180 -o sheets/ --ext jpg
     """
-    from dwskin.compare import compare
+    from dwskin.deform import parse_methods
 
-    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth)
+    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth).to_json()
               if weights_given(ctx) else None)
-    result = compare(input, clip, methods, frames, output, view, whole, heatmap, size, fps, list(joints) or None,
-                     params, duration, keys, force)
-    if as_json:
-        emit_json(result)
-        return
-    lines = [f"wrote {result['output']} ({result['size'][0]}×{result['size'][1]})"]
-    for m, values in result["collapse"].items():
-        shown = ", ".join("-" if v is None else f"{v:.2f}" for v in values)
-        lines.append(f"  {m:<9} collapse at frames {result['frames']}: {shown}")
-    report(quiet, "\n".join(lines))
+    if ctx.get_parameter_source("ext") == click.core.ParameterSource.COMMANDLINE:
+        ext = check_ext(ext)
+    options = {"clip": clip, "methods": parse_methods(methods), "frames": frames, "view": view, "whole": whole,
+               "heatmap": heatmap, "size": size, "fps": fps, "joints": list(joints) or None, "params": params,
+               "duration": duration, "keys": keys, "force": force}
+    command = Command("compare", compare_task, partial(output_name, ext=ext), text_report)
+    run_inputs(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)

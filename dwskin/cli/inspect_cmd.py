@@ -11,13 +11,15 @@ from dwskin.cli.options import emit_json, input_arg, joint_opt, json_opt
 @input_arg
 @joint_opt
 @json_opt
-def inspect_command(input, joints, as_json):
+@click.option("--quiet", "-q", is_flag=True, help="Print nothing: the exit status says whether INPUT is usable.")
+def inspect_command(input, joints, as_json, quiet):
     """Skins, joints (twist joints marked), skinned primitives, animations, curvature.
 
     \b
     Example:
       dwskin inspect CesiumMan.glb
       dwskin inspect model.glb --json | jq .twist_joints
+      dwskin inspect model.glb --quiet && echo usable
     """
     from dwskin.describe import describe_asset, tree_lines
     from dwskin.gltf_io import load_asset
@@ -25,6 +27,8 @@ def inspect_command(input, joints, as_json):
     info = describe_asset(load_asset(input), list(joints) or None)
     if as_json:
         emit_json(info)
+        return
+    if quiet:
         return
     out = [f"{input}: {info['nodes']} nodes, {len(info['skins'])} skin(s), "
            f"{len(info['primitives'])} skinned primitive(s), {len(info['animations'])} animation(s)"]

@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import click
 
+from dwskin.clips import CLIP_NAMES
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.weights import DEFAULTS as WEIGHT_DEFAULTS
 
@@ -26,12 +27,26 @@ def _stack(*decorators):
 
 
 input_arg = click.argument("input", type=click.Path(dir_okay=False))
-inputs_arg = click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+inputs_arg = click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="INPUT...")
 force_opt = click.option("--force", is_flag=True, help="Replace existing outputs.")
 json_opt = click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 quiet_opt = click.option("--quiet", "-q", is_flag=True, help="No progress bars and no report on stderr.")
 joint_opt = click.option("--joint", "joints", multiple=True, metavar="NAME",
                          help="A twist joint by node name (repeatable); default: detect them.")
+
+batch_opts = _stack(
+    click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True,
+                 help="With several inputs: how many run at once, each in its own process."),
+    click.option("--scheduler", metavar="ADDRESS", default=None,
+                 help="Run each input as one task on this Dask distributed scheduler (tcp://HOST:8786); "
+                      "needs dwskin[distributed], and the paths must be the same on every worker."),
+)
+
+
+def _complete_clip(ctx, param, incomplete: str) -> list[str]:
+    """Shell completion of --clip: the procedural clips (animation names need the asset)."""
+    return [name for name in CLIP_NAMES if name.startswith(incomplete)]
+
 
 weight_opts = _stack(
     click.option("--reach", type=float, default=WEIGHT_DEFAULTS.reach, show_default=True,
@@ -47,7 +62,7 @@ weight_opts = _stack(
 )
 
 clip_opts = _stack(
-    click.option("--clip", required=True, metavar="CLIP",
+    click.option("--clip", required=True, metavar="CLIP", shell_complete=_complete_clip,
                  help="twist90|twist150|twist180|bend45|bend90|bend135|bend90-twist180, an animation "
                       "name, anim:INDEX, or a clip .json file."),
     click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per second."),
@@ -76,12 +91,8 @@ def show_progress(quiet: bool) -> bool:
 
 
 def emit_json(data) -> None:
+    """The one JSON document of a run, on stdout (docs/cli-json.md)."""
     click.echo(json.dumps(data, indent=1, sort_keys=False))
-
-
-def report(quiet: bool, text: str) -> None:
-    if not quiet:
-        click.echo(text, err=True)
 
 
 class Progress:

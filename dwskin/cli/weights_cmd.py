@@ -1,43 +1,60 @@
-"""``dwskin weights``: write a copy of the asset with rotation weights and curvature."""
+"""``dwskin weights``: write a copy of each asset with rotation weights and curvature."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
-from dwskin.cli.options import (emit_json, force_opt, input_arg, joint_opt, json_opt, quiet_opt, report,
-                                weight_opts, weight_params)
+from dwskin.cli.driver import Command, run_inputs
+from dwskin.cli.options import (batch_opts, force_opt, inputs_arg, joint_opt, json_opt, quiet_opt, weight_opts,
+                                weight_params)
+from dwskin.cli.tasks import weights_task
+
+
+def output_name(path: Path) -> str:
+    """``STEM.dw.glb``: the default output, and each output's name in a batch's folder."""
+    return f"{path.stem}.dw.glb"
+
+
+def text_report(result: dict) -> str:
+    lines = [f"wrote {result['output']}"]
+    for tj in result["twist_joints"]:
+        lines.append(f"  twist joint {tj['name']} [{tj['joint']}] ({tj['reason']}): region {tj['region_vertices']} "
+                     f"vertices, {tj['changed_vertices']} changed")
+    return "\n".join(lines)
+
+
+COMMAND = Command("weights", weights_task, output_name, text_report)
 
 
 @click.command("weights")
-@input_arg
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Output .glb (default: INPUT-stem.dw.glb in the current folder).")
+@inputs_arg
+@click.option("-o", "--output", type=click.Path(), default=None,
+              help="One input: the output .glb (default: INPUT-stem.dw.glb in the current folder). "
+                   "Several inputs: the folder that receives each STEM.dw.glb (default: the current folder).")
 @joint_opt
 @weight_opts
+@batch_opts
 @force_opt
 @json_opt
 @quiet_opt
-def weights_command(input, output, joints, reach, strength, curvature_threshold, curvature_percentile, smooth,
-                    force, as_json, quiet):
-    """Compute Gaussian curvature and rotation weights, and write them into a copy of INPUT.
+@click.pass_context
+def weights_command(ctx, inputs, output, joints, reach, strength, curvature_threshold, curvature_percentile,
+                    smooth, jobs, scheduler, force, as_json, quiet):
+    """Compute Gaussian curvature and rotation weights, and write them into a copy of each INPUT.
 
     The copy keeps everything the input had and adds _JOINTS_TWIST_0, _WEIGHTS_TWIST_0 and
     _CURVATURE to each skinned primitive, plus asset.extras.dwskin with every parameter.
+    Several INPUTs (or a quoted glob) make a batch: -o is then a folder, --jobs runs them in
+    parallel, and a failed input does not stop the others (exit status 1 if any failed).
 
     \b
     Example:
       dwskin weights samples/arm.glb -o arm.dw.glb
       dwskin weights CesiumMan.glb --reach 0.4 --curvature-percentile 60
+      dwskin weights 'assets/**/*.glb' -o annotated/ --jobs 4 --json
     """
-    from dwskin.annotate import write_rotation_weights
-
     params = weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth)
-    result = write_rotation_weights(input, output, list(joints) or None, params, force)
-    if as_json:
-        emit_json(result)
-        return
-    lines = [f"wrote {result['output']}"]
-    for tj in result["twist_joints"]:
-        lines.append(f"  twist joint {tj['name']} [{tj['joint']}] ({tj['reason']}): region {tj['region_vertices']} "
-                     f"vertices, {tj['changed_vertices']} changed")
-    report(quiet, "\n".join(lines))
+    options = {"joints": list(joints) or None, "params": params.to_json(), "force": force}
+    run_inputs(ctx, COMMAND, inputs, output, options, jobs, scheduler, as_json, quiet)

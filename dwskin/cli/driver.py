@@ -1,0 +1,167 @@
+"""One input or a batch: how ``weights``, ``bake`` and ``compare`` run their inputs and report.
+
+One INPUT without glob characters keeps the single-input meaning: ``-o`` names that input's
+output, the command's own report (or ``--json`` summary) is printed, an error is one line and
+exit status 1. Several INPUTs, or any glob, make a batch: ``-o`` names a folder (default: the
+current one) that receives each input's output under a name made from its stem, every input
+runs (``--jobs N`` processes at once, or one task each on ``--scheduler``), and a summary ends
+the run; the exit status is 1 when any input failed. In a batch every path is made absolute.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import click
+
+from dwskin.batch import Outcome, expand_inputs, is_pattern, run_batch
+from dwskin.cli.options import Progress, emit_json, show_progress
+from dwskin.errors import OutputError
+
+
+@dataclass
+class Command:
+    """What the driver needs to know about one command."""
+
+    #: the command's name, for the progress bar
+    name: str
+    #: top-level task of one item (see :mod:`dwskin.cli.tasks`)
+    task: Callable
+    #: the output's name for an input in a folder: ``STEM.dw.glb``, ``STEM.bake``…
+    output_name: Callable[[Path], str]
+    #: the text report of one result (first line: what was written)
+    report: Callable[[dict], str]
+    #: whether ``-o`` names a file (weights, compare) rather than a folder (bake)
+    output_is_file: bool = True
+    #: whether the task reports progress (a bar for a single input)
+    progress: bool = False
+
+
+def is_batch(inputs: tuple[str, ...]) -> bool:
+    """Several inputs, or a glob: the command line alone decides, so a pipeline's ``--json``
+    schema does not depend on how many files a glob happens to match."""
+    return len(inputs) > 1 or any(is_pattern(p) and not os.path.isfile(p) for p in inputs)
+
+
+def run_inputs(ctx: click.Context, command: Command, inputs: tuple[str, ...], output: str | None, options: dict,
+               jobs: int, scheduler: str | None, as_json: bool, quiet: bool) -> None:
+    """Run ``command`` on ``inputs`` (one, or a batch), print the report, set the exit status."""
+    if is_batch(inputs):
+        _batch(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)
+    else:
+        _single(ctx, command, inputs[0], output, options, scheduler, as_json, quiet)
+
+
+def _debug(ctx: click.Context) -> bool:
+    return bool(ctx.find_root().obj and ctx.find_root().obj.get("debug"))
+
+
+def _absolute(item: dict) -> dict:
+    """The item with absolute paths: a Dask worker's current folder is not ours."""
+    return {**item, "input": os.path.abspath(item["input"]), "output": os.path.abspath(item["output"])}
+
+
+def _single(ctx, command: Command, input: str, output: str | None, options: dict, scheduler: str | None,
+            as_json: bool, quiet: bool) -> None:
+    if output is not None and command.output_is_file and Path(output).is_dir():
+        raise click.BadParameter(f"'{output}' is a folder; with one input -o names the output file",
+                                 param_hint="'-o' / '--output'")
+    target = Path(output) if output is not None else Path.cwd() / command.output_name(Path(input))
+    item = {**options, "input": input, "output": str(target)}
+    if scheduler:
+        outcome = run_batch(command.task, [_absolute(item)], scheduler=scheduler)[0]
+        if not outcome.ok:
+            if _debug(ctx) and outcome.traceback:
+                click.echo(outcome.traceback.rstrip(), err=True)
+            click.echo(f"dwskin: error: {outcome.error}", err=True)
+            ctx.exit(1)
+        result = outcome.result
+    else:
+        # in this process: errors reach the group, which prints the one line (or, with --debug, raises)
+        with Progress(command.name, enabled=command.progress and show_progress(quiet)) as progress:
+            result = command.task(item, progress)
+    if as_json:
+        emit_json(result)
+    elif not quiet:
+        click.echo(command.report(result), err=True)
+
+
+def plan_outputs(paths: list[Path], folder: Path, output_name: Callable[[Path], str]) -> list[Path]:
+    """Each input's output in ``folder``; OutputError before any work if two inputs would write
+    the same output or an output would replace one of the batch's inputs."""
+    targets = [folder / output_name(p) for p in paths]
+    seen: dict[str, Path] = {}
+    inputs = {os.path.realpath(p): p for p in paths}
+    for path, target in zip(paths, targets):
+        key = os.path.normcase(os.path.realpath(target))
+        if key in seen:
+            raise OutputError(f"has the same stem as {seen[key]}: both would write {target}", path=str(path),
+                              hint="rename one, or run them in separate batches with different -o")
+        seen[key] = path
+        if key in inputs:
+            raise OutputError(f"its output {target} is another input of this batch", path=str(path),
+                              hint="choose another -o")
+    return targets
+
+
+def _batch(ctx, command: Command, patterns: tuple[str, ...], output: str | None, options: dict, jobs: int,
+           scheduler: str | None, as_json: bool, quiet: bool) -> None:
+    paths, unmatched = expand_inputs(list(patterns))
+    folder = Path(output) if output is not None else Path.cwd()
+    if folder.exists() and not folder.is_dir():
+        raise OutputError("is a file, but with several inputs -o names a folder", path=str(folder),
+                          hint="give a folder (it is created if missing)")
+    targets = plan_outputs(paths, folder, command.output_name)
+    created = bool(paths) and not folder.exists()
+    if created:
+        try:
+            folder.mkdir(parents=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", path=str(folder)) from None
+    # absolute paths: a Dask worker's current folder is not ours, and a local run and a
+    # --scheduler run of the same batch then record the same paths (bake's manifest has outdir)
+    items = [_absolute({**options, "input": str(p), "output": str(t)}) for p, t in zip(paths, targets)]
+    done = 0
+    with Progress(command.name, enabled=show_progress(quiet)) as progress:
+        def advance(outcome: Outcome) -> None:
+            nonlocal done
+            done += 1
+            if progress is not None:
+                progress(done, len(items))
+
+        try:
+            outcomes = run_batch(command.task, items, jobs, scheduler, on_done=advance) + unmatched
+        except BaseException:
+            # an unreachable scheduler or an interrupt: leave no empty folder we made
+            if created and not any(folder.iterdir()):
+                folder.rmdir()
+            raise
+    _report_batch(ctx, command, outcomes, as_json, quiet)
+
+
+def batch_json(outcomes: list[Outcome]) -> dict:
+    """The ``--json`` document of a batch (docs/cli-json.md)."""
+    ok = sum(o.ok for o in outcomes)
+    return {"results": [o.to_json() for o in outcomes], "ok": ok, "failed": len(outcomes) - ok}
+
+
+def _report_batch(ctx, command: Command, outcomes: list[Outcome], as_json: bool, quiet: bool) -> None:
+    summary = batch_json(outcomes)
+    if as_json:
+        emit_json(summary)
+    if not (quiet or as_json):
+        for o in outcomes:
+            if o.ok:
+                click.echo(f"dwskin: {o.input}: {command.report(o.result).splitlines()[0]}", err=True)
+    for o in outcomes:
+        if not o.ok:
+            if _debug(ctx) and o.traceback:
+                click.echo(o.traceback.rstrip(), err=True)
+            click.echo(f"dwskin: error: {o.error}", err=True)
+    if summary["failed"] or not quiet:
+        click.echo(f"dwskin: {summary['ok']} done, {summary['failed']} failed", err=True)
+    if summary["failed"]:
+        ctx.exit(1)

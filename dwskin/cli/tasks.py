@@ -1,0 +1,66 @@
+"""The work of one input for each batch command, as top-level functions of plain arguments.
+
+A worker process (or a Dask worker) imports this module to run them, so it imports neither
+click nor the heavy stages until a task runs. Each task takes one item, a dict with
+``"input"``, ``"output"`` (or None for the library's default) and the library function's other
+keyword arguments, with ``"params"`` the rotation-weight options as a plain dict (or None), and
+returns the JSON-able summary the command prints for one input.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Callable
+
+#: the renderer keeps one GL context per process: two threads of one Dask worker take turns
+_RENDER_LOCK = threading.Lock()
+
+
+def weight_params(values: dict | None):
+    """WeightParams from its plain dict (validated), or None."""
+    from dwskin.weights import WeightParams
+
+    return None if values is None else WeightParams(**values).validate()
+
+
+def weights_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
+    """``dwskin weights`` for one input: the report of :func:`dwskin.annotate.write_rotation_weights`."""
+    from dwskin.annotate import write_rotation_weights
+
+    return write_rotation_weights(item["input"], item["output"], item["joints"], weight_params(item["params"]),
+                                  item["force"])
+
+
+def bake_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
+    """``dwskin bake`` for one input: :func:`bake_summary` of the manifest."""
+    from dwskin.bake import bake
+
+    kw = {k: v for k, v in item.items() if k not in ("input", "output", "params")}
+    manifest = bake(item["input"], outdir=item["output"], params=weight_params(item["params"]), progress=progress,
+                    **kw)
+    return bake_summary(manifest)
+
+
+def compare_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
+    """``dwskin compare`` for one input: what :func:`dwskin.compare.compare` drew."""
+    from dwskin.compare import compare
+
+    kw = {k: v for k, v in item.items() if k not in ("input", "output", "params")}
+    with _RENDER_LOCK:
+        return compare(item["input"], output=item["output"], params=weight_params(item["params"]), **kw)
+
+
+def bake_summary(manifest: dict) -> dict:
+    """The manifest without per-frame data: ``frames`` becomes the count, metrics lose ``per_frame``."""
+    out = {k: v for k, v in manifest.items() if k != "frames"}
+    metrics = {}
+    for method, m in manifest["metrics"].items():
+        metrics[method] = {
+            "collapse": {j: {k: v for k, v in c.items() if k != "per_frame"} for j, c in m["collapse"].items()},
+            "volume_ratio": {k: v for k, v in m["volume_ratio"].items() if k != "per_frame"},
+            "pop": {k: v for k, v in m["pop"].items() if k != "per_frame"},
+            **({"bend_fidelity": m["bend_fidelity"]} if "bend_fidelity" in m else {}),
+        }
+    out["metrics"] = metrics
+    out["frames"] = len(manifest["frames"])
+    return out
