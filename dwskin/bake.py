@@ -35,6 +35,8 @@ from dwskin.weights import WeightParams
 from dwskin.weld import first_copies
 
 OUTPUTS = ("frames", "baked", "positions")
+#: the methods that read rotation weights (the others need no curvature)
+ROTATION_METHODS = ("dw", "dw-blend", "dw-twist")
 #: frames skinned at once: large enough for the kernels' speed, small enough to stream
 CHUNK_FRAMES = 32
 DEFAULT_FPS = 30.0
@@ -92,11 +94,14 @@ class Plan:
 
 def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[str] | None = None,
               params: WeightParams | None = None, duration: float = CLIP_DEFAULTS["duration"],
-              keys: int = CLIP_DEFAULTS["keys"]) -> Plan:
-    """Resolve the clip, sample it at ``start + k / fps``, pose the asset and classify the motion."""
+              keys: int = CLIP_DEFAULTS["keys"], rotation: bool = True) -> Plan:
+    """Resolve the clip, sample it at ``start + k / fps``, pose the asset and classify the motion.
+
+    ``rotation=False`` skips curvature and rotation weights when no method uses them.
+    """
     if not (np.isfinite(fps) and fps > 0):
         raise OptionError(f"--fps {fps}: must be a positive number")
-    rig = build_rig(asset, joints, params)
+    rig = build_rig(asset, joints, params, rotation=rotation)
     tj = rig.twist_joints
     animation = resolve_clip(asset, clip, [t.joint for t in tj], {t.joint: t.axis_local for t in tj},
                              duration=duration, keys=keys)
@@ -264,7 +269,8 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
 
     check_output(outdir, force, protect=[input_path])
     asset = load_asset(input_path)
-    plan = plan_bake(asset, clip, fps, joints, params, duration, keys)
+    plan = plan_bake(asset, clip, fps, joints, params, duration, keys,
+                     rotation=any(m in ROTATION_METHODS for m in methods))
     source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
     total_v = asset.vertex_count
@@ -288,7 +294,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
         "frames": frame_records(plan, methods),
         "metrics": {},
     }
-    need_lbs = any(m in ("dw", "dw-blend", "dw-twist") for m in methods)
+    need_lbs = any(m in ROTATION_METHODS for m in methods)
     counter = {"done": 0, "total": f * len(methods)}
     with atomic_directory(outdir, force, protect=[input_path]) as tmp:
         for method in methods:
@@ -374,7 +380,7 @@ def bake_positions(path: str | Path, clip: str, method: str = "lbs", fps: float 
                    joints: list[str] | None = None) -> np.ndarray:
     """(f, V, 3) float32 skinned positions of every frame, in ``positions.npy`` order, in memory."""
     asset = load_asset(path)
-    plan = plan_bake(asset, clip, fps, joints)
+    plan = plan_bake(asset, clip, fps, joints, rotation=method in ROTATION_METHODS)
     chunk = skin_chunk(plan.rig, plan.pose, plan.motion, parse_methods([method])[0],
                        slice(0, len(plan.times)), with_normals=False)
     return np.concatenate([p for p, _ in chunk], axis=1)

@@ -21,7 +21,7 @@ from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
-from dwskin.weights import WeightParams
+from dwskin.weights import WeightParams, weight_change
 from dwskin.weld import first_copies
 
 DEFAULT_METHODS = ("lbs", "dw", "dw-twist")
@@ -161,16 +161,6 @@ def heat_values(kind: str, plan: Plan, positions: np.ndarray, rest: np.ndarray) 
     if kind == "displacement":
         return np.linalg.norm(positions - rest, axis=1)
     raise OptionError(f"--heatmap {kind}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
-
-
-def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray) -> np.ndarray:
-    """(n,) total variation ``½ Σ_j |w1(j) − w0(j)|`` between two weight sets, over the union of joints."""
-    union = np.concatenate([j0, j1], axis=1)
-    # a joint listed twice in the union counts once
-    first = ~np.any(np.triu(union[:, :, None] == union[:, None, :], k=1), axis=1)
-    a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
-    b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
-    return 0.5 * np.sum(np.abs(a - b) * first, axis=1)
 
 
 def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAULT_METHODS,

@@ -15,7 +15,7 @@ from dwskin.asset import Asset, SkinnedPrimitive
 from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, subtree_skin_indices
-from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region
+from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region, weight_change
 from dwskin.weld import weld_vertices
 
 
@@ -24,7 +24,7 @@ class PrimitiveRig:
     """One skinned primitive with what every method needs.
 
     prim : SkinnedPrimitive
-    curvature : (n,) float64          Gaussian curvature K (1/length²)
+    curvature : (n,) float64 or None  Gaussian curvature K (1/length²); None when not needed
     weld_inverse : (n,) int64         vertex → welded vertex (seams merged by position)
     welded_faces : (m, 3) int64       faces over welded vertices (for volume)
     rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
@@ -84,7 +84,7 @@ def recorded_twist_joint_names(asset: Asset) -> list[str] | None:
 
 
 def build_rig(asset: Asset, joint_names: list[str] | None = None, params: WeightParams | None = None,
-              recompute: bool = False) -> Rig:
+              recompute: bool = False, rotation: bool = True) -> Rig:
     """Twist joints, curvature and rotation weights of every skinned primitive.
 
     Parameters
@@ -96,6 +96,9 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         None: the parameters the file recorded, else :data:`dwskin.weights.DEFAULTS`.
     recompute : bool
         Ignore rotation weights the file carries and compute them anew (``dwskin weights``).
+    rotation : bool
+        False when no method will use rotation weights (``lbs``, ``dqs``): curvature and the
+        weights are skipped (the rotation weights are then the original ones).
     """
     file_params = params_from_file(asset)
     carried = all(p.twist_weights is not None for p in asset.primitives) and not recompute
@@ -117,11 +120,13 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         welded_faces = weld_inv[prim.faces]
         if prim.curvature is not None and not recompute:
             curvature = prim.curvature
-        else:
+        elif rotation:
             curvature = gaussian_curvature(prim.positions, prim.faces)
+        else:
+            curvature = None
         if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
             rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
-        elif twist_joints:
+        elif twist_joints and rotation:
             rot_j, rot_w, entries = rotation_weights(
                 prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
                 rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=weld_inv)
@@ -142,25 +147,18 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
                                         "region_vertices": 0, "changed_vertices": 0})
             total["region_vertices"] += int(entry.get("region_vertices", 0))
             total["changed_vertices"] += int(entry.get("changed_vertices", 0))
-        prims.append(PrimitiveRig(prim, np.asarray(curvature, dtype=np.float64), weld_inv, welded_faces,
+        prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
+                                  weld_inv, welded_faces,
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
                                   regions, tau, tau0))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))
-            changed = int(sum(np.any(np.abs(p.rot_weights - _as_dense(p)) > 1e-9, axis=1)[p.regions[:, i]].sum()
-                              for p in prims))
+            # without rotation weights nothing changed; with them from the file, count what did
+            changed = int(sum((weight_change(p.prim.joints, p.prim.weights, p.rot_joints, p.rot_weights)
+                               > 1e-9)[p.regions[:, i]].sum() for p in prims)) if carried else 0
             info[i] = {"joint": int(tj.joint), "name": tj.name, "region_vertices": region,
                        "changed_vertices": changed}
-    return Rig(asset, twist_joints, params, prims, "file" if carried else "computed", rest_global,
+    source = "file" if carried else ("computed" if rotation and twist_joints else "none")
+    return Rig(asset, twist_joints, params, prims, source, rest_global,
                [info[i] for i in sorted(info)])
-
-
-def _as_dense(p: PrimitiveRig) -> np.ndarray:
-    """The original weights re-expressed on the rotation weights' joint slots (for change counts)."""
-    prim = p.prim
-    out = np.zeros_like(p.rot_weights)
-    for slot in range(p.rot_joints.shape[1]):
-        match = prim.joints == p.rot_joints[:, slot:slot + 1]
-        out[:, slot] = np.sum(np.where(match, prim.weights, 0.0), axis=1)
-    return out

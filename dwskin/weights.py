@@ -307,3 +307,13 @@ def asset_rotation_weights(asset: Asset, curvatures: list[np.ndarray], twist_joi
                                     twist_joints, rest_global, skin.joints, params,
                                     inverse_bind=skin.inverse_bind, weld_inverse=weld_inv))
     return out
+
+
+def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray) -> np.ndarray:
+    """(n,) total variation ``½ Σ_j |w1(j) − w0(j)|`` between two weight sets, over the union of joints."""
+    union = np.concatenate([j0, j1], axis=1)
+    # a joint listed twice in the union counts once
+    first = ~np.any(np.triu(union[:, :, None] == union[:, None, :], k=1), axis=1)
+    a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
+    b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
+    return 0.5 * np.sum(np.abs(a - b) * first, axis=1)

@@ -243,3 +243,14 @@ def test_real_asset_rotation_weights(rel):
     a_, b_ = order[1:][same], order[:-1][same]
     np.testing.assert_array_equal(j2[a_], j2[b_])
     np.testing.assert_allclose(w2[a_], w2[b_], atol=1e-12)
+
+
+def test_weight_change_is_total_variation_over_the_union_of_joints():
+    from dwskin.weights import weight_change
+
+    j0 = np.array([[0, 1], [3, 3]])
+    w0 = np.array([[0.5, 0.5], [0.6, 0.4]])
+    j1 = np.array([[1, 2], [3, 0]])
+    w1 = np.array([[0.7, 0.3], [1.0, 0.0]])
+    # row 0: {0: .5, 1: .5} vs {1: .7, 2: .3} -> (.5 + .2 + .3) / 2; row 1: joint 3 listed twice sums to 1
+    np.testing.assert_allclose(weight_change(j0, w0, j1, w1), [0.5, 0.0])
