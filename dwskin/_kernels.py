@@ -5,21 +5,24 @@ Importing this module needs numba; dwskin.skinning falls back to numpy when it c
 Layout (why it is fast):
 
 - Per-joint per-frame data is pre-arranged by ``arrange_frames`` as ``(blocks, J, R, FB)``
-  float32: frames last, in blocks of the compile-time constant ``FB``. Every inner loop runs
-  over the ``FB`` frames of one block with unit stride and a constant trip count, so LLVM
-  vectorises it (SIMD across frames) with few runtime alias checks, and one block of every
-  joint's matrices stays in L1 while a tile of vertices is skinned.
-- Vertices are processed in tiles of ``TILE`` (in parallel, ``prange``). A tile's result is
-  built in a ``(3 * TILE, FB)`` buffer and written to ``out[f, v, :]`` with 8×8 in-register
-  transposes (``_transpose8``, LLVM shuffles), so the output is written in contiguous runs.
+  float32: frames last, in blocks of ``FB``. Every inner loop runs over the FB frames of one
+  block with unit stride, so LLVM vectorises it (SIMD across frames), and one block of the
+  joints' matrices stays in L1 while a tile of vertices is skinned.
+- Vertices are processed in tiles of ``TILE``. A tile's result is built in a ``(3 * TILE, FB)``
+  buffer and written to ``out[f, v, :]`` with 8×8 in-register transposes (``_transpose8``,
+  LLVM shuffles), so the output is written in contiguous runs.
+- The buffers are allocated with ``np.empty`` inside the kernel: LLVM then knows they alias
+  nothing, needs no runtime alias checks, and vectorises. (Passing them in, or building them
+  with ``np.zeros(...).reshape``, loses that and the loops stay scalar.)
 - Influences are taken four at a time (callers pad k to a multiple of 4 with zero weights)
   and summed in registers.
+- Every kernel is serial over a range of tiles ``[t0, t1)`` and releases the GIL; the caller
+  runs ranges on threads (cheaper to compile than ``parallel=True``).
 
 Fast-math flags leave out ``reassoc``: sums are evaluated in the order written, so the LBS
-expression shared by ``lbs``, ``lbs_switched`` (at s = 0) and ``dw_twist`` (at θ = 0) gives
-the same bits in all three.
+code shared by ``lbs`` (also ``dw_twist`` at θ = 0) and ``lbs_switched`` (at s = 0) gives the
+same bits.
 """
-
 from __future__ import annotations
 
 import math
@@ -42,6 +45,11 @@ _HALF = np.float32(0.5)
 _TINY = np.float32(1e-30)
 _PI = np.float32(math.pi)
 _INV_PI = np.float32(1.0 / math.pi)
+
+
+def default_threads() -> int:
+    """Threads the callers split tiles over: numba's NUMBA_NUM_THREADS (the usable cores unless set)."""
+    return max(1, int(nb.config.NUMBA_NUM_THREADS))
 
 
 def arrange_frames(data: np.ndarray) -> np.ndarray:
@@ -113,145 +121,160 @@ def _store_tile(buf, out, n, v0, nv, f0, nf):
     _transpose(buf, 0, FB, out, f0 * 3 * n + 3 * v0, 3 * n, 3 * nv, nf)
 
 
+
 @nb.njit(inline="always", **_JIT)
-def _lbs_group(buf, r, m, jr, wr, i0, x, y, z, first):
-    """buf[r:r+3, :] (=, or += unless first) sum over i0..i0+3 of w_i J_i (x, y, z, 1); m (J, 12, FB) one frame block."""
-    j0 = jr[i0]
-    j1 = jr[i0 + 1]
-    j2 = jr[i0 + 2]
-    j3 = jr[i0 + 3]
-    w0 = wr[i0]
-    w1 = wr[i0 + 1]
-    w2 = wr[i0 + 2]
-    w3 = wr[i0 + 3]
-    x0 = w0 * x
-    y0 = w0 * y
-    z0 = w0 * z
-    x1 = w1 * x
-    y1 = w1 * y
-    z1 = w1 * z
-    x2 = w2 * x
-    y2 = w2 * y
-    z2 = w2 * z
-    x3 = w3 * x
-    y3 = w3 * y
-    z3 = w3 * z
-    for f in range(FB):
-        px = ((m[j0, 0, f] * x0 + m[j0, 1, f] * y0 + m[j0, 2, f] * z0 + m[j0, 3, f] * w0)
-              + (m[j1, 0, f] * x1 + m[j1, 1, f] * y1 + m[j1, 2, f] * z1 + m[j1, 3, f] * w1)
-              + (m[j2, 0, f] * x2 + m[j2, 1, f] * y2 + m[j2, 2, f] * z2 + m[j2, 3, f] * w2)
-              + (m[j3, 0, f] * x3 + m[j3, 1, f] * y3 + m[j3, 2, f] * z3 + m[j3, 3, f] * w3))
-        py = ((m[j0, 4, f] * x0 + m[j0, 5, f] * y0 + m[j0, 6, f] * z0 + m[j0, 7, f] * w0)
-              + (m[j1, 4, f] * x1 + m[j1, 5, f] * y1 + m[j1, 6, f] * z1 + m[j1, 7, f] * w1)
-              + (m[j2, 4, f] * x2 + m[j2, 5, f] * y2 + m[j2, 6, f] * z2 + m[j2, 7, f] * w2)
-              + (m[j3, 4, f] * x3 + m[j3, 5, f] * y3 + m[j3, 6, f] * z3 + m[j3, 7, f] * w3))
-        pz = ((m[j0, 8, f] * x0 + m[j0, 9, f] * y0 + m[j0, 10, f] * z0 + m[j0, 11, f] * w0)
-              + (m[j1, 8, f] * x1 + m[j1, 9, f] * y1 + m[j1, 10, f] * z1 + m[j1, 11, f] * w1)
-              + (m[j2, 8, f] * x2 + m[j2, 9, f] * y2 + m[j2, 10, f] * z2 + m[j2, 11, f] * w2)
-              + (m[j3, 8, f] * x3 + m[j3, 9, f] * y3 + m[j3, 10, f] * z3 + m[j3, 11, f] * w3))
-        if first:
-            buf[r, f] = px
-            buf[r + 1, f] = py
-            buf[r + 2, f] = pz
-        else:
-            buf[r, f] += px
-            buf[r + 1, f] += py
-            buf[r + 2, f] += pz
+def _row(m, j, row, wx, wy, wz, w, f):
+    return m[j, row, f] * wx + m[j, row + 1, f] * wy + m[j, row + 2, f] * wz + m[j, row + 3, f] * w
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_group_varying(buf, r, m, jr, wf, i0, x, y, z, first):
-    """As _lbs_group with per-frame weights wf[i, f] (same expression, so equal weights give equal bits)."""
-    j0 = jr[i0]
-    j1 = jr[i0 + 1]
-    j2 = jr[i0 + 2]
-    j3 = jr[i0 + 3]
-    for f in range(FB):
-        w0 = wf[i0, f]
-        w1 = wf[i0 + 1, f]
-        w2 = wf[i0 + 2, f]
-        w3 = wf[i0 + 3, f]
-        x0 = w0 * x
-        y0 = w0 * y
-        z0 = w0 * z
-        x1 = w1 * x
-        y1 = w1 * y
-        z1 = w1 * z
-        x2 = w2 * x
-        y2 = w2 * y
-        z2 = w2 * z
-        x3 = w3 * x
-        y3 = w3 * y
-        z3 = w3 * z
-        px = ((m[j0, 0, f] * x0 + m[j0, 1, f] * y0 + m[j0, 2, f] * z0 + m[j0, 3, f] * w0)
-              + (m[j1, 0, f] * x1 + m[j1, 1, f] * y1 + m[j1, 2, f] * z1 + m[j1, 3, f] * w1)
-              + (m[j2, 0, f] * x2 + m[j2, 1, f] * y2 + m[j2, 2, f] * z2 + m[j2, 3, f] * w2)
-              + (m[j3, 0, f] * x3 + m[j3, 1, f] * y3 + m[j3, 2, f] * z3 + m[j3, 3, f] * w3))
-        py = ((m[j0, 4, f] * x0 + m[j0, 5, f] * y0 + m[j0, 6, f] * z0 + m[j0, 7, f] * w0)
-              + (m[j1, 4, f] * x1 + m[j1, 5, f] * y1 + m[j1, 6, f] * z1 + m[j1, 7, f] * w1)
-              + (m[j2, 4, f] * x2 + m[j2, 5, f] * y2 + m[j2, 6, f] * z2 + m[j2, 7, f] * w2)
-              + (m[j3, 4, f] * x3 + m[j3, 5, f] * y3 + m[j3, 6, f] * z3 + m[j3, 7, f] * w3))
-        pz = ((m[j0, 8, f] * x0 + m[j0, 9, f] * y0 + m[j0, 10, f] * z0 + m[j0, 11, f] * w0)
-              + (m[j1, 8, f] * x1 + m[j1, 9, f] * y1 + m[j1, 10, f] * z1 + m[j1, 11, f] * w1)
-              + (m[j2, 8, f] * x2 + m[j2, 9, f] * y2 + m[j2, 10, f] * z2 + m[j2, 11, f] * w2)
-              + (m[j3, 8, f] * x3 + m[j3, 9, f] * y3 + m[j3, 10, f] * z3 + m[j3, 11, f] * w3))
-        if first:
-            buf[r, f] = px
-            buf[r + 1, f] = py
-            buf[r + 2, f] = pz
-        else:
-            buf[r, f] += px
-            buf[r + 1, f] += py
-            buf[r + 2, f] += pz
+def _lbs_rows(buf, r, m, jr, wr, x, y, z):
+    """buf[r:r+3, f] = sum_i w_i J_i (x, y, z, 1); m (J, 12, FB) one block of [A|t] rows, k = len(jr) a multiple of 4.
 
-
-@nb.njit(inline="always", **_JIT)
-def _blend3(a, m, jr, wr, k):
-    """a[0:9, f] = sum_i w_i (upper 3×3 of J_i, row-major), m (J, 12, FB) rows [A|t] row-major."""
-    for r in range(9):
+    Four influences at a time, their joints and weights hoisted out of the frame loop by hand
+    (LLVM then sees affine addresses and vectorises).
+    """
+    for i0 in range(0, jr.shape[0], 4):
+        if i0 > 0 and wr[i0] == _F0 and wr[i0 + 1] == _F0 and wr[i0 + 2] == _F0 and wr[i0 + 3] == _F0:
+            continue  # padding: adds nothing
+        j0 = jr[i0]
+        j1 = jr[i0 + 1]
+        j2 = jr[i0 + 2]
+        j3 = jr[i0 + 3]
+        w0 = wr[i0]
+        w1 = wr[i0 + 1]
+        w2 = wr[i0 + 2]
+        w3 = wr[i0 + 3]
+        x0, y0, z0 = w0 * x, w0 * y, w0 * z
+        x1, y1, z1 = w1 * x, w1 * y, w1 * z
+        x2, y2, z2 = w2 * x, w2 * y, w2 * z
+        x3, y3, z3 = w3 * x, w3 * y, w3 * z
+        add = i0 > 0
         for f in range(FB):
-            a[r, f] = _F0
-    for i in range(k):
+            for c in range(3):
+                p = (((_row(m, j0, 4 * c, x0, y0, z0, w0, f) + _row(m, j1, 4 * c, x1, y1, z1, w1, f))
+                      + _row(m, j2, 4 * c, x2, y2, z2, w2, f)) + _row(m, j3, 4 * c, x3, y3, z3, w3, f))
+                buf[r + c, f] = buf[r + c, f] + p if add else p
+
+
+@nb.njit(inline="always", **_JIT)
+def _lbs_rows_varying(buf, r, m, jr, wf, wa, wb, x, y, z):
+    """_lbs_rows with per-frame weights wf[i, f] (between wa[i] and wb[i]): the same arithmetic, so equal weights give equal bits."""
+    for i0 in range(0, jr.shape[0], 4):
+        if i0 > 0 and (wa[i0] == _F0 and wa[i0 + 1] == _F0 and wa[i0 + 2] == _F0 and wa[i0 + 3] == _F0
+                       and wb[i0] == _F0 and wb[i0 + 1] == _F0 and wb[i0 + 2] == _F0 and wb[i0 + 3] == _F0):
+            continue
+        j0 = jr[i0]
+        j1 = jr[i0 + 1]
+        j2 = jr[i0 + 2]
+        j3 = jr[i0 + 3]
+        add = i0 > 0
+        for f in range(FB):
+            w0 = wf[i0, f]
+            w1 = wf[i0 + 1, f]
+            w2 = wf[i0 + 2, f]
+            w3 = wf[i0 + 3, f]
+            x0, y0, z0 = w0 * x, w0 * y, w0 * z
+            x1, y1, z1 = w1 * x, w1 * y, w1 * z
+            x2, y2, z2 = w2 * x, w2 * y, w2 * z
+            x3, y3, z3 = w3 * x, w3 * y, w3 * z
+            for c in range(3):
+                p = (((_row(m, j0, 4 * c, x0, y0, z0, w0, f) + _row(m, j1, 4 * c, x1, y1, z1, w1, f))
+                      + _row(m, j2, 4 * c, x2, y2, z2, w2, f)) + _row(m, j3, 4 * c, x3, y3, z3, w3, f))
+                buf[r + c, f] = buf[r + c, f] + p if add else p
+
+
+@nb.njit(inline="always", **_JIT)
+def _blend3(a, m, jr, wr, row_step):
+    """a[3c+d, f] = sum_i w_i m[j_i, row_step*c + d, f]: the blended 3×3 (row_step 4 for [A|t] rows, 3 for 3×3 rows)."""
+    for rr in range(9):
+        for f in range(FB):
+            a[rr, f] = _F0
+    for i in range(jr.shape[0]):
         w = wr[i]
         if w == _F0:
             continue
         j = jr[i]
-        for f in range(FB):
-            a[0, f] += w * m[j, 0, f]
-            a[1, f] += w * m[j, 1, f]
-            a[2, f] += w * m[j, 2, f]
-            a[3, f] += w * m[j, 4, f]
-            a[4, f] += w * m[j, 5, f]
-            a[5, f] += w * m[j, 6, f]
-            a[6, f] += w * m[j, 8, f]
-            a[7, f] += w * m[j, 9, f]
-            a[8, f] += w * m[j, 10, f]
+        for c in range(3):
+            for d in range(3):
+                src = row_step * c + d
+                for f in range(FB):
+                    a[3 * c + d, f] += w * m[j, src, f]
 
 
 @nb.njit(inline="always", **_JIT)
-def _blend3_varying(a, m, jr, wf, k):
-    """As _blend3 with per-frame weights wf[i, f]."""
-    for r in range(9):
+def _blend3_varying(a, m, jr, wf):
+    """_blend3 of [A|t] rows with per-frame weights wf[i, f]."""
+    for rr in range(9):
         for f in range(FB):
-            a[r, f] = _F0
-    for i in range(k):
+            a[rr, f] = _F0
+    for i in range(jr.shape[0]):
         j = jr[i]
+        for c in range(3):
+            for d in range(3):
+                src = 4 * c + d
+                for f in range(FB):
+                    a[3 * c + d, f] += wf[i, f] * m[j, src, f]
+
+
+@nb.njit(inline="always", **_JIT)
+def _dq_blend(b, q, jr, wr, jref):
+    """b[0:8, f] = sum_i ±w_i q̂_i[f], the sign making q_i's real part point into the hemisphere of q_ref's.
+
+    q (J, 8, FB) one block of unit dual quaternions; four influences at a time, in registers.
+    """
+    for i0 in range(0, jr.shape[0], 4):
+        if i0 > 0 and wr[i0] == _F0 and wr[i0 + 1] == _F0 and wr[i0 + 2] == _F0 and wr[i0 + 3] == _F0:
+            continue
+        j0 = jr[i0]
+        j1 = jr[i0 + 1]
+        j2 = jr[i0 + 2]
+        j3 = jr[i0 + 3]
+        w0 = wr[i0]
+        w1 = wr[i0 + 1]
+        w2 = wr[i0 + 2]
+        w3 = wr[i0 + 3]
         for f in range(FB):
-            w = wf[i, f]
-            a[0, f] += w * m[j, 0, f]
-            a[1, f] += w * m[j, 1, f]
-            a[2, f] += w * m[j, 2, f]
-            a[3, f] += w * m[j, 4, f]
-            a[4, f] += w * m[j, 5, f]
-            a[5, f] += w * m[j, 6, f]
-            a[6, f] += w * m[j, 8, f]
-            a[7, f] += w * m[j, 9, f]
-            a[8, f] += w * m[j, 10, f]
+            rx = q[jref, 0, f]
+            ry = q[jref, 1, f]
+            rz = q[jref, 2, f]
+            rw = q[jref, 3, f]
+            s0 = -w0 if q[j0, 0, f] * rx + q[j0, 1, f] * ry + q[j0, 2, f] * rz + q[j0, 3, f] * rw < _F0 else w0
+            s1 = -w1 if q[j1, 0, f] * rx + q[j1, 1, f] * ry + q[j1, 2, f] * rz + q[j1, 3, f] * rw < _F0 else w1
+            s2 = -w2 if q[j2, 0, f] * rx + q[j2, 1, f] * ry + q[j2, 2, f] * rz + q[j2, 3, f] * rw < _F0 else w2
+            s3 = -w3 if q[j3, 0, f] * rx + q[j3, 1, f] * ry + q[j3, 2, f] * rz + q[j3, 3, f] * rw < _F0 else w3
+            # written out: a loop over the 8 components here keeps LLVM from vectorising over f well
+            a0 = ((s0 * q[j0, 0, f] + s1 * q[j1, 0, f]) + s2 * q[j2, 0, f]) + s3 * q[j3, 0, f]
+            a1 = ((s0 * q[j0, 1, f] + s1 * q[j1, 1, f]) + s2 * q[j2, 1, f]) + s3 * q[j3, 1, f]
+            a2 = ((s0 * q[j0, 2, f] + s1 * q[j1, 2, f]) + s2 * q[j2, 2, f]) + s3 * q[j3, 2, f]
+            a3 = ((s0 * q[j0, 3, f] + s1 * q[j1, 3, f]) + s2 * q[j2, 3, f]) + s3 * q[j3, 3, f]
+            a4 = ((s0 * q[j0, 4, f] + s1 * q[j1, 4, f]) + s2 * q[j2, 4, f]) + s3 * q[j3, 4, f]
+            a5 = ((s0 * q[j0, 5, f] + s1 * q[j1, 5, f]) + s2 * q[j2, 5, f]) + s3 * q[j3, 5, f]
+            a6 = ((s0 * q[j0, 6, f] + s1 * q[j1, 6, f]) + s2 * q[j2, 6, f]) + s3 * q[j3, 6, f]
+            a7 = ((s0 * q[j0, 7, f] + s1 * q[j1, 7, f]) + s2 * q[j2, 7, f]) + s3 * q[j3, 7, f]
+            if i0 > 0:
+                b[0, f] += a0
+                b[1, f] += a1
+                b[2, f] += a2
+                b[3, f] += a3
+                b[4, f] += a4
+                b[5, f] += a5
+                b[6, f] += a6
+                b[7, f] += a7
+            else:
+                b[0, f] = a0
+                b[1, f] = a1
+                b[2, f] = a2
+                b[3, f] = a3
+                b[4, f] = a4
+                b[5, f] = a5
+                b[6, f] = a6
+                b[7, f] = a7
 
 
 @nb.njit(inline="always", **_JIT)
 def _cofactor_normals(a, nx, ny, nz, nbuf, r):
-    """nbuf[r:r+3, f] = normalize(sign(det A) cof(A) n) = normalize(A^-T n) for the 3×3 A = a[0:9, f]."""
+    """nbuf[r:r+3, f] = normalize(sign(det A) cof(A) n) = normalize(A⁻ᵀ n) for the 3×3 A = a[0:9, f] (row-major)."""
     for f in range(FB):
         a0 = a[0, f]
         a1 = a[1, f]
@@ -265,235 +288,28 @@ def _cofactor_normals(a, nx, ny, nz, nbuf, r):
         c0 = a4 * a8 - a5 * a7
         c1 = a5 * a6 - a3 * a8
         c2 = a3 * a7 - a4 * a6
-        c3 = a2 * a7 - a1 * a8
-        c4 = a0 * a8 - a2 * a6
-        c5 = a1 * a6 - a0 * a7
-        c6 = a1 * a5 - a2 * a4
-        c7 = a2 * a3 - a0 * a5
-        c8 = a0 * a4 - a1 * a3
-        det = a0 * c0 + a1 * c1 + a2 * c2
         rx = c0 * nx + c1 * ny + c2 * nz
-        ry = c3 * nx + c4 * ny + c5 * nz
-        rz = c6 * nx + c7 * ny + c8 * nz
+        ry = (a2 * a7 - a1 * a8) * nx + (a0 * a8 - a2 * a6) * ny + (a1 * a6 - a0 * a7) * nz
+        rz = (a1 * a5 - a2 * a4) * nx + (a2 * a3 - a0 * a5) * ny + (a0 * a4 - a1 * a3) * nz
         s = _F1 / math.sqrt(max(rx * rx + ry * ry + rz * rz, _TINY))
-        s = -s if det < _F0 else s
+        s = -s if a0 * c0 + a1 * c1 + a2 * c2 < _F0 else s
         nbuf[r, f] = rx * s
         nbuf[r + 1, f] = ry * s
         nbuf[r + 2, f] = rz * s
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_vertex(buf, nbuf, a, m, pos, nrm, jr, wr, v, r, with_normals):
-    x = pos[v, 0]
-    y = pos[v, 1]
-    z = pos[v, 2]
-    k = jr.shape[0]
-    for i0 in range(0, k, 4):
-        _lbs_group(buf, r, m, jr, wr, i0, x, y, z, i0 == 0)
-    if with_normals:
-        _blend3(a, m, jr, wr, k)
-        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], nbuf, r)
-
-
-@nb.njit(parallel=True, **_JIT)
-def lbs(pos, nrm, joints, weights, mats, nframes, with_normals, out, out_n):
-    """v' = sum_i w_i J_i v.
-
-    pos (n, 3), nrm (n, 3) or dummy, joints (n, k) int32 and weights (n, k) with k a multiple
-    of 4, mats = arrange_frames((F, J, 12) rows of [A|t]), out / out_n flat (F*n*3,) float32.
-    """
-    n = pos.shape[0]
-    ntiles = (n + TILE - 1) // TILE
-    for t in nb.prange(ntiles):
-        v0 = t * TILE
-        nv = min(n, v0 + TILE) - v0
-        buf = np.zeros(3 * TILE * FB, np.float32)
-        nbuf = np.zeros(3 * TILE * FB, np.float32)
-        b2 = buf.reshape((3 * TILE, FB))
-        n2 = nbuf.reshape((3 * TILE, FB))
-        a = np.empty((9, FB), np.float32)
-        for blk in range(mats.shape[0]):
-            m = mats[blk]
-            for vi in range(nv):
-                _lbs_vertex(b2, n2, a, m, pos, nrm, joints[v0 + vi], weights[v0 + vi], v0 + vi, 3 * vi, with_normals)
-            f0 = blk * FB
-            nf = min(FB, nframes - f0)
-            _store_tile(buf, out, n, v0, nv, f0, nf)
-            if with_normals:
-                _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
-
-
-@nb.njit(parallel=True, **_JIT)
-def lbs_switched(pos, nrm, joints, wa, wb, varies, select, mats, nframes, with_normals, out, out_n):
-    """LBS with per-frame weights (1 − s) wa + s wb over the union influences ``joints`` (n, m).
-
-    select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
-    (TILE, FB) buffer so that the inner loops still run over frames. varies (n,) bool: the
-    vertex has wa != wb somewhere; the others take the plain LBS path on wa.
-    """
-    n = pos.shape[0]
-    m_inf = joints.shape[1]
-    ntiles = (n + TILE - 1) // TILE
-    for t in nb.prange(ntiles):
-        v0 = t * TILE
-        nv = min(n, v0 + TILE) - v0
-        buf = np.zeros(3 * TILE * FB, np.float32)
-        nbuf = np.zeros(3 * TILE * FB, np.float32)
-        sbuf = np.zeros(TILE * FB, np.float32)
-        b2 = buf.reshape((3 * TILE, FB))
-        n2 = nbuf.reshape((3 * TILE, FB))
-        s2 = sbuf.reshape((TILE, FB))
-        wf = np.empty((m_inf, FB), np.float32)
-        a = np.empty((9, FB), np.float32)
-        for blk in range(mats.shape[0]):
-            m = mats[blk]
-            f0 = blk * FB
-            nf = min(FB, nframes - f0)
-            _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
-            for vi in range(nv):
-                v = v0 + vi
-                jr = joints[v]
-                if not varies[v]:
-                    _lbs_vertex(b2, n2, a, m, pos, nrm, jr, wa[v], v, 3 * vi, with_normals)
-                    continue
-                for i in range(m_inf):
-                    w_a = wa[v, i]
-                    w_b = wb[v, i]
-                    for f in range(FB):
-                        s = s2[vi, f]
-                        wf[i, f] = (_F1 - s) * w_a + s * w_b
-                for i0 in range(0, m_inf, 4):
-                    _lbs_group_varying(b2, 3 * vi, m, jr, wf, i0, pos[v, 0], pos[v, 1], pos[v, 2], i0 == 0)
-                if with_normals:
-                    _blend3_varying(a, m, jr, wf, m_inf)
-                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, 3 * vi)
-            _store_tile(buf, out, n, v0, nv, f0, nf)
-            if with_normals:
-                _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
-
-
-@nb.njit(parallel=True, **_JIT)
-def dqs(pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, with_normals, out, out_n):
-    """Dual quaternion skinning with the two-phase scale split.
-
-    dq = arrange_frames((F, J, 8)): unit dual quaternion of each joint's rigid part, real
-    (x, y, z, w) then dual (x, y, z, w). scale = arrange_frames((F, J, 9)): the row-major
-    S_i of phase 1 (read only when with_scale). ref (n,) int32: the joint whose quaternion
-    sets the vertex's hemisphere.
-    """
-    n = pos.shape[0]
-    k = joints.shape[1]
-    ntiles = (n + TILE - 1) // TILE
-    for t in nb.prange(ntiles):
-        v0 = t * TILE
-        nv = min(n, v0 + TILE) - v0
-        buf = np.zeros(3 * TILE * FB, np.float32)
-        nbuf = np.zeros(3 * TILE * FB, np.float32)
-        b2 = buf.reshape((3 * TILE, FB))
-        n2 = nbuf.reshape((3 * TILE, FB))
-        b = np.empty((8, FB), np.float32)
-        a = np.empty((9, FB), np.float32)
-        p1 = np.empty((3, FB), np.float32)
-        n1 = np.zeros((3, FB), np.float32)
-        for blk in range(dq.shape[0]):
-            q = dq[blk]
-            sc = scale[blk]
-            for vi in range(nv):
-                v = v0 + vi
-                r = 3 * vi
-                x = pos[v, 0]
-                y = pos[v, 1]
-                z = pos[v, 2]
-                if with_scale:
-                    # phase 1: p1 = (sum_i w_i S_i) p, normals by its inverse transpose
-                    for rr in range(9):
-                        for f in range(FB):
-                            a[rr, f] = _F0
-                    for i in range(k):
-                        w = weights[v, i]
-                        if w == _F0:
-                            continue
-                        j = joints[v, i]
-                        for rr in range(9):
-                            for f in range(FB):
-                                a[rr, f] += w * sc[j, rr, f]
-                    for f in range(FB):
-                        p1[0, f] = a[0, f] * x + a[1, f] * y + a[2, f] * z
-                        p1[1, f] = a[3, f] * x + a[4, f] * y + a[5, f] * z
-                        p1[2, f] = a[6, f] * x + a[7, f] * y + a[8, f] * z
-                    if with_normals:
-                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n1, 0)
-                else:
-                    for f in range(FB):
-                        p1[0, f] = x
-                        p1[1, f] = y
-                        p1[2, f] = z
-                    if with_normals:
-                        for f in range(FB):
-                            n1[0, f] = nrm[v, 0]
-                            n1[1, f] = nrm[v, 1]
-                            n1[2, f] = nrm[v, 2]
-                for rr in range(8):
-                    for f in range(FB):
-                        b[rr, f] = _F0
-                jref = ref[v]
-                for i in range(k):
-                    w = weights[v, i]
-                    if w == _F0:
-                        continue
-                    j = joints[v, i]
-                    for f in range(FB):
-                        d = q[j, 0, f] * q[jref, 0, f] + q[j, 1, f] * q[jref, 1, f] + q[j, 2, f] * q[jref, 2, f] + q[j, 3, f] * q[jref, 3, f]
-                        ws = -w if d < _F0 else w
-                        b[0, f] += ws * q[j, 0, f]
-                        b[1, f] += ws * q[j, 1, f]
-                        b[2, f] += ws * q[j, 2, f]
-                        b[3, f] += ws * q[j, 3, f]
-                        b[4, f] += ws * q[j, 4, f]
-                        b[5, f] += ws * q[j, 5, f]
-                        b[6, f] += ws * q[j, 6, f]
-                        b[7, f] += ws * q[j, 7, f]
-                for f in range(FB):
-                    qx = b[0, f]
-                    qy = b[1, f]
-                    qz = b[2, f]
-                    qw = b[3, f]
-                    s = _F1 / math.sqrt(max(qx * qx + qy * qy + qz * qz + qw * qw, _TINY))
-                    qx *= s
-                    qy *= s
-                    qz *= s
-                    qw *= s
-                    ex = b[4, f] * s
-                    ey = b[5, f] * s
-                    ez = b[6, f] * s
-                    ew = b[7, f] * s
-                    px = p1[0, f]
-                    py = p1[1, f]
-                    pz = p1[2, f]
-                    # p' = p + 2 q×(q×p + w p) + 2 (w e − e_w q + q×e)
-                    cx = qy * pz - qz * py + qw * px
-                    cy = qz * px - qx * pz + qw * py
-                    cz = qx * py - qy * px + qw * pz
-                    tx = qw * ex - ew * qx + (qy * ez - qz * ey)
-                    ty = qw * ey - ew * qy + (qz * ex - qx * ez)
-                    tz = qw * ez - ew * qz + (qx * ey - qy * ex)
-                    b2[r, f] = px + _F2 * ((qy * cz - qz * cy) + tx)
-                    b2[r + 1, f] = py + _F2 * ((qz * cx - qx * cz) + ty)
-                    b2[r + 2, f] = pz + _F2 * ((qx * cy - qy * cx) + tz)
-                    nx = n1[0, f]
-                    ny = n1[1, f]
-                    nz = n1[2, f]
-                    cx = qy * nz - qz * ny + qw * nx
-                    cy = qz * nx - qx * nz + qw * ny
-                    cz = qx * ny - qy * nx + qw * nz
-                    n2[r, f] = nx + _F2 * (qy * cz - qz * cy)
-                    n2[r + 1, f] = ny + _F2 * (qz * cx - qx * cz)
-                    n2[r + 2, f] = nz + _F2 * (qx * cy - qy * cx)
-            f0 = blk * FB
-            nf = min(FB, nframes - f0)
-            _store_tile(buf, out, n, v0, nv, f0, nf)
-            if with_normals:
-                _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
+def _rotate_rows(buf, r, sa, va, dx, dy, dz, ox, oy, oz, f):
+    """buf[r:r+3, f] += sin a (d × q) + (1 − cos a) d × (d × q), q = buf − o: Rodrigues in displacement form."""
+    rx = buf[r, f] - ox
+    ry = buf[r + 1, f] - oy
+    rz = buf[r + 2, f] - oz
+    cx = dy * rz - dz * ry
+    cy = dz * rx - dx * rz
+    cz = dx * ry - dy * rx
+    buf[r, f] += sa * cx + va * (dy * cz - dz * cy)
+    buf[r + 1, f] += sa * cy + va * (dz * cx - dx * cz)
+    buf[r + 2, f] += sa * cz + va * (dx * cy - dy * cx)
 
 
 @nb.njit(inline="always", **_JIT)
@@ -505,7 +321,7 @@ def _sin_versin(a):
     a = 0, so a zero angle moves nothing.
     """
     h = _HALF * a
-    h = h - _PI * np.float32(math.floor(h * _INV_PI + _HALF))
+    h = h - _PI * np.floor(h * _INV_PI + _HALF)  # np.floor stays float32 (math.floor would go through int64)
     h2 = h * h
     s = h * (_F1 + h2 * (np.float32(-1.0 / 6) + h2 * (np.float32(1.0 / 120) + h2 * (
         np.float32(-1.0 / 5040) + h2 * (np.float32(1.0 / 362880) + h2 * np.float32(-1.0 / 39916800))))))
@@ -514,73 +330,184 @@ def _sin_versin(a):
     return _F2 * s * c, _F2 * s * s
 
 
-@nb.njit(parallel=True, **_JIT)
-def dw_twist(pos, nrm, joints, weights, mats, tau, twist, nframes, with_normals, out, out_n):
-    """LBS of the swing (same code as ``lbs``, so θ = 0 gives the same bits), then per twist joint t in order
-    a rotation about the line (o, d) by τ[v, t]·θ[f, t].
 
-    tau (n, T) float32; twist = arrange_frames((F, T, 7)) rows (ox, oy, oz, dx, dy, dz, θ)
-    with unit d. Rodrigues in displacement form ``p' = p + sin a (d × r) + (1 − cos a) d × (d × r)``,
-    ``r = p − o``; normals the same without o.
+@nb.njit(**_JIT)
+def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_normals, out, out_n):
+    """LBS ``v' = sum_i w_i J_i v`` for vertex tiles [t0, t1), then (dw-twist) the twists.
+
+    pos (n, 3), nrm (n, 3) or dummy, joints (n, k) int32 and weights (n, k) with k a multiple
+    of 4, mats = arrange_frames((F, J, 12) rows of [A|t]), tau (n, T) float32 (T = 0 for plain
+    LBS), twist = arrange_frames((F, T, 7)) rows (ox, oy, oz, dx, dy, dz, θ) with unit d,
+    out / out_n flat (F*n*3,) float32. Twist t = 0..T−1 in order rotates the vertex about the
+    line (o, d) by τ[v, t]·θ[f, t]; a zero angle moves nothing, bit for bit.
     """
     n = pos.shape[0]
-    ntw = tau.shape[1]
-    ntiles = (n + TILE - 1) // TILE
-    for t in nb.prange(ntiles):
+    b2 = np.empty((3 * TILE, FB), np.float32)
+    n2 = np.empty((3 * TILE, FB), np.float32)
+    a = np.empty((9, FB), np.float32)
+    buf = b2.reshape(-1)
+    nbuf = n2.reshape(-1)
+    for t in range(t0, t1):
         v0 = t * TILE
         nv = min(n, v0 + TILE) - v0
-        buf = np.zeros(3 * TILE * FB, np.float32)
-        nbuf = np.zeros(3 * TILE * FB, np.float32)
-        b2 = buf.reshape((3 * TILE, FB))
-        n2 = nbuf.reshape((3 * TILE, FB))
-        a = np.empty((9, FB), np.float32)
         for blk in range(mats.shape[0]):
             m = mats[blk]
             tw = twist[blk]
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi
-                _lbs_vertex(b2, n2, a, m, pos, nrm, joints[v], weights[v], v, r, with_normals)
-                for ti in range(ntw):
+                _lbs_rows(b2, r, m, joints[v], weights[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                if with_normals:
+                    _blend3(a, m, joints[v], weights[v], 4)
+                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
+                for ti in range(tau.shape[1]):
                     tv = tau[v, ti]
                     if tv == _F0:
                         continue
                     for f in range(FB):
                         sa, va = _sin_versin(tv * tw[ti, 6, f])
-                        ox = tw[ti, 0, f]
-                        oy = tw[ti, 1, f]
-                        oz = tw[ti, 2, f]
-                        dx = tw[ti, 3, f]
-                        dy = tw[ti, 4, f]
-                        dz = tw[ti, 5, f]
-                        px = b2[r, f]
-                        py = b2[r + 1, f]
-                        pz = b2[r + 2, f]
-                        rx = px - ox
-                        ry = py - oy
-                        rz = pz - oz
-                        cx = dy * rz - dz * ry
-                        cy = dz * rx - dx * rz
-                        cz = dx * ry - dy * rx
-                        ccx = dy * cz - dz * cy
-                        ccy = dz * cx - dx * cz
-                        ccz = dx * cy - dy * cx
-                        b2[r, f] = px + (sa * cx + va * ccx)
-                        b2[r + 1, f] = py + (sa * cy + va * ccy)
-                        b2[r + 2, f] = pz + (sa * cz + va * ccz)
+                        _rotate_rows(b2, r, sa, va, tw[ti, 3, f], tw[ti, 4, f], tw[ti, 5, f],
+                                     tw[ti, 0, f], tw[ti, 1, f], tw[ti, 2, f], f)
                         if with_normals:
-                            rx = n2[r, f]
-                            ry = n2[r + 1, f]
-                            rz = n2[r + 2, f]
-                            cx = dy * rz - dz * ry
-                            cy = dz * rx - dx * rz
-                            cz = dx * ry - dy * rx
-                            ccx = dy * cz - dz * cy
-                            ccy = dz * cx - dx * cz
-                            ccz = dx * cy - dy * cx
-                            n2[r, f] = rx + (sa * cx + va * ccx)
-                            n2[r + 1, f] = ry + (sa * cy + va * ccy)
-                            n2[r + 2, f] = rz + (sa * cz + va * ccz)
+                            _rotate_rows(n2, r, sa, va, tw[ti, 3, f], tw[ti, 4, f], tw[ti, 5, f], _F0, _F0, _F0, f)
+            f0 = blk * FB
+            nf = min(FB, nframes - f0)
+            _store_tile(buf, out, n, v0, nv, f0, nf)
+            if with_normals:
+                _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
+
+
+@nb.njit(**_JIT)
+def lbs_switched(t0, t1, pos, nrm, joints, wa, wb, varies, select, mats, nframes, with_normals, out, out_n):
+    """LBS with per-frame weights (1 − s) wa + s wb over the union influences ``joints`` (n, m), tiles [t0, t1).
+
+    select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
+    (TILE, FB) buffer so that the inner loops still run over frames. varies (n,) bool: the
+    vertex has wa != wb somewhere; the others take the plain LBS path on wa.
+    """
+    n = pos.shape[0]
+    m_inf = joints.shape[1]
+    b2 = np.empty((3 * TILE, FB), np.float32)
+    n2 = np.empty((3 * TILE, FB), np.float32)
+    s2 = np.empty((TILE, FB), np.float32)
+    wf = np.empty((m_inf, FB), np.float32)
+    a = np.empty((9, FB), np.float32)
+    buf = b2.reshape(-1)
+    nbuf = n2.reshape(-1)
+    sbuf = s2.reshape(-1)
+    for vi in range(TILE):
+        for f in range(FB):
+            s2[vi, f] = _F0  # frames / vertices past the ends stay 0
+    for t in range(t0, t1):
+        v0 = t * TILE
+        nv = min(n, v0 + TILE) - v0
+        tile_varies = False
+        for v in range(v0, v0 + nv):
+            tile_varies = tile_varies or varies[v]
+        for blk in range(mats.shape[0]):
+            m = mats[blk]
+            f0 = blk * FB
+            nf = min(FB, nframes - f0)
+            if tile_varies:  # a tile without region vertices never reads s
+                _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
+            for vi in range(nv):
+                v = v0 + vi
+                r = 3 * vi
+                if not varies[v]:
+                    _lbs_rows(b2, r, m, joints[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                    if with_normals:
+                        _blend3(a, m, joints[v], wa[v], 4)
+                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
+                    continue
+                for i in range(m_inf):
+                    w_a = wa[v, i]
+                    w_b = wb[v, i]
+                    for f in range(FB):
+                        s = s2[vi, f]
+                        wf[i, f] = (_F1 - s) * w_a + s * w_b
+                _lbs_rows_varying(b2, r, m, joints[v], wf, wa[v], wb[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                if with_normals:
+                    _blend3_varying(a, m, joints[v], wf)
+                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
+            _store_tile(buf, out, n, v0, nv, f0, nf)
+            if with_normals:
+                _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
+
+
+@nb.njit(**_JIT)
+def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, with_normals, out, out_n):
+    """Dual quaternion skinning with the two-phase scale split, tiles [t0, t1).
+
+    dq = arrange_frames((F, J, 8)): unit dual quaternion of each joint's rigid part, real
+    (x, y, z, w) then dual (x, y, z, w). scale = arrange_frames((F, J, 9)): the row-major
+    S_i of phase 1 (read only when with_scale). ref (n,) int32: the joint whose quaternion
+    sets the vertex's hemisphere.
+    """
+    n = pos.shape[0]
+    k = joints.shape[1]
+    b2 = np.empty((3 * TILE, FB), np.float32)
+    n2 = np.empty((3 * TILE, FB), np.float32)
+    b = np.empty((8, FB), np.float32)
+    a = np.empty((9, FB), np.float32)
+    p1 = np.empty((3, FB), np.float32)
+    n1 = np.empty((3, FB), np.float32)
+    buf = b2.reshape(-1)
+    nbuf = n2.reshape(-1)
+    for t in range(t0, t1):
+        v0 = t * TILE
+        nv = min(n, v0 + TILE) - v0
+        for blk in range(dq.shape[0]):
+            q = dq[blk]
+            for vi in range(nv):
+                v = v0 + vi
+                r = 3 * vi
+                jr = joints[v]
+                wr = weights[v]
+                if with_scale:
+                    # phase 1: p1 = (sum_i w_i S_i) p, normals by its inverse transpose
+                    _blend3(a, scale[blk], jr, wr, 3)
+                    for c in range(3):
+                        for f in range(FB):
+                            p1[c, f] = a[3 * c, f] * pos[v, 0] + a[3 * c + 1, f] * pos[v, 1] + a[3 * c + 2, f] * pos[v, 2]
+                    if with_normals:
+                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n1, 0)
+                else:
+                    for c in range(3):
+                        for f in range(FB):
+                            p1[c, f] = pos[v, c]
+                            n1[c, f] = nrm[v, c] if with_normals else _F0
+                _dq_blend(b, q, jr, wr, ref[v])
+                for f in range(FB):
+                    s = _F1 / math.sqrt(max(b[0, f] * b[0, f] + b[1, f] * b[1, f] + b[2, f] * b[2, f] + b[3, f] * b[3, f], _TINY))
+                    qx = b[0, f] * s
+                    qy = b[1, f] * s
+                    qz = b[2, f] * s
+                    qw = b[3, f] * s
+                    ex = b[4, f] * s
+                    ey = b[5, f] * s
+                    ez = b[6, f] * s
+                    ew = b[7, f] * s
+                    px = p1[0, f]
+                    py = p1[1, f]
+                    pz = p1[2, f]
+                    # p' = p + 2 q×(q×p + w p) + 2 (w e − e_w q + q×e)
+                    cx = qy * pz - qz * py + qw * px
+                    cy = qz * px - qx * pz + qw * py
+                    cz = qx * py - qy * px + qw * pz
+                    b2[r, f] = px + _F2 * ((qy * cz - qz * cy) + (qw * ex - ew * qx + (qy * ez - qz * ey)))
+                    b2[r + 1, f] = py + _F2 * ((qz * cx - qx * cz) + (qw * ey - ew * qy + (qz * ex - qx * ez)))
+                    b2[r + 2, f] = pz + _F2 * ((qx * cy - qy * cx) + (qw * ez - ew * qz + (qx * ey - qy * ex)))
+                    if not with_normals:
+                        continue
+                    nx = n1[0, f]
+                    ny = n1[1, f]
+                    nz = n1[2, f]
+                    cx = qy * nz - qz * ny + qw * nx
+                    cy = qz * nx - qx * nz + qw * ny
+                    cz = qx * ny - qy * nx + qw * nz
+                    n2[r, f] = nx + _F2 * (qy * cz - qz * cy)
+                    n2[r + 1, f] = ny + _F2 * (qz * cx - qx * cz)
+                    n2[r + 2, f] = nz + _F2 * (qx * cy - qy * cx)
             f0 = blk * FB
             nf = min(FB, nframes - f0)
             _store_tile(buf, out, n, v0, nv, f0, nf)

@@ -23,7 +23,7 @@ skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``sele
 from __future__ import annotations
 
 import os
-import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -39,9 +39,6 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
 RIGID_TOLERANCE = 1e-6
 #: Default budget of ``frame_chunks``: bytes of float32 output per chunk.
 CHUNK_BYTES = 256 * 1024 * 1024
-
-_LOCK = threading.Lock()  # one kernel at a time: its prange already uses every core
-
 
 def numba_enabled() -> bool:
     """True when the numba kernels are used: numba imports and ``DWSKIN_NO_NUMBA`` is not set to 1."""
@@ -312,13 +309,35 @@ def _f32(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32)
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=_kernels.default_threads(), thread_name_prefix="dwskin-skin")
+    return _POOL
+
+
 def _run(kernel, pos, nrm, out, nout, *args):
-    """Call a kernel with flat contiguous outputs (via a temporary where the caller's array is strided)."""
+    """Run a kernel over all vertex tiles, split over threads, into flat contiguous outputs.
+
+    The kernels release the GIL; a few ranges per thread keep the threads busy when the
+    machine is shared. A strided ``out`` is filled through a temporary.
+    """
     o = out if out.flags.c_contiguous else np.empty(out.shape, np.float32)
     no = None if nout is None else (nout if nout.flags.c_contiguous else np.empty(nout.shape, np.float32))
-    nrm32 = _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)
-    with _LOCK:
-        kernel(_f32(pos), nrm32, *args, o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
+    call = (_f32(pos), _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)) + args + (
+        o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
+    ntiles = -(-pos.shape[0] // _kernels.TILE)
+    nthreads = min(_kernels.default_threads(), ntiles)
+    if nthreads <= 1:
+        kernel(0, ntiles, *call)
+    else:
+        edges = np.linspace(0, ntiles, min(ntiles, 4 * nthreads) + 1).astype(int)
+        futures = [_pool().submit(kernel, int(a), int(b), *call) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+        for fut in futures:
+            fut.result()
     if o is not out:
         np.copyto(out, o)
     if nout is not None and no is not nout:
@@ -362,7 +381,8 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
         return _finish(out, nout)
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
-        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), shape[0], nrm is not None)
+        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), np.zeros((n, 0), np.float32),
+             _kernels.arrange_frames(np.zeros((shape[0], 0, 7))), shape[0], nrm is not None)
         return _finish(out, nout)
     step = _chunk(n)
     for s in range(0, shape[0], step):
@@ -533,8 +553,7 @@ def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axi
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
         twist = _kernels.arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
-        _run(_kernels.dw_twist, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f,
-             nrm is not None)
+        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f, nrm is not None)
         return _finish(out, nout)
     step = _chunk(n)
     for s in range(0, f, step):

@@ -1,0 +1,544 @@
+"""``make bench``: speed and memory as ratios to references measured side by side in one run.
+
+Every speed is compared with something the same machine does in the same run, so the numbers
+mean the same on a laptop and on a loaded 2-core CI box:
+
+* skinning kernels (100k vertices × 240 frames, 4 influences): rate relative to ``np.copyto``
+  of the same float32 (frames, vertices, 3) output — ``ratio = copy_s / kernel_s``, targets
+  ≥ 0.4 (``lbs``, ``lbs_switched`` = ``dw`` / ``dw-blend``) and ≥ 0.1 (``dqs``, ``dw_twist``);
+* ``bake`` of a generated 100k-vertex tube writing only ``positions.npy``: time relative to
+  ``np.save`` of the same (240, 100000, 3) float32 array to the same disk, target ≤ 2;
+* curvature of a 1M-triangle torus: time relative to libigl's ``gaussian_curvature`` +
+  ``massmatrix`` (``dwskin.bench_curvature``), target ≤ 1;
+* peak memory (VmHWM) of ``bake`` in a fresh process, 600 frames over 60 frames, target < 1.2;
+* one 512×512 thumbnail of 50k triangles (``dwskin.bench_render``): milliseconds against a
+  100 ms budget.
+
+Run ``python -m dwskin.bench [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
+the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
+``measurement | value | reference | ratio | target | PASS/FAIL``, and writes the same as JSON.
+Timings are medians of several repeats; the runs being compared alternate so that a change
+of machine load hits both alike. ``--quick`` uses small sizes (the smoke test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import os
+import platform
+import pstats
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: problem sizes of the full run and of ``--quick``
+SIZES = {
+    "full": dict(skin_n=100_000, skin_frames=240, skin_k=4, skin_repeats=7,
+                 bake_n=100_000, bake_frames=240, bake_repeats=3,
+                 curv_faces=1_000_000, curv_repeats=3,
+                 mem_n=20_000, mem_frames=(60, 600),
+                 render_triangles=50_000, render_size=512, render_repeats=15),
+    "quick": dict(skin_n=2_000, skin_frames=24, skin_k=4, skin_repeats=2,
+                  bake_n=2_000, bake_frames=24, bake_repeats=2,
+                  curv_faces=20_000, curv_repeats=2,
+                  mem_n=1_000, mem_frames=(6, 60),
+                  render_triangles=2_000, render_size=64, render_repeats=2),
+}
+
+#: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
+TARGETS = {
+    "lbs": ("min", 0.4), "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1), "dw_twist": ("min", 0.1),
+    "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
+}
+#: which SPEC methods each kernel serves
+KERNEL_METHODS = {"lbs": "lbs", "lbs_switched": "dw, dw-blend", "dqs": "dqs", "dw_twist": "dw-twist"}
+RENDER_BUDGET_MS = 100.0
+#: a bake's clip: a procedural twist on the tube's ForeArm over this many seconds
+CLIP, CLIP_DURATION = "twist180", 2.0
+
+
+# ---------------------------------------------------------------------------------------------
+# the machine
+
+def machine_info() -> dict:
+    """CPU model, cores, RAM, load, python / numpy / numba versions and the thread variables."""
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        model = platform.processor() or "unknown"
+    ram_gib = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                ram_gib = round(int(line.split()[1]) / 2**20, 1)
+    except OSError:
+        pass
+    try:
+        import numba
+        numba_version = numba.__version__
+    except ImportError:
+        numba_version = None
+    from dwskin import skinning
+
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "ram_gib": ram_gib,
+        "load_avg_start": _load(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba_version,
+        "numba_enabled": skinning.numba_enabled(),
+        "platform": platform.platform(),
+        "git_head": _git_head(),
+        "env": {k: os.environ[k] for k in sorted(os.environ)
+                if k.endswith("_NUM_THREADS") or k.startswith("DWSKIN_")},
+    }
+
+
+def _git_head() -> str | None:
+    """The commit the working tree sits on (uncommitted edits are not reflected)."""
+    try:
+        proc = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return proc.stdout.strip() or None
+
+
+def _load() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+# ---------------------------------------------------------------------------------------------
+# a generated asset
+
+def _capped_tube():
+    """``capped_tube`` of samples/make_samples.py, loaded by path (samples/ is no package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "samples" / "make_samples.py"
+    spec = importlib.util.spec_from_file_location("_dwskin_make_samples", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.capped_tube, module.smoothstep, module.arm_radius
+
+
+def tube_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
+    """Write the sample arm (UpperArm → ForeArm → Hand, tube along +X) with about ``n_vertices``.
+
+    The arm of samples/make_samples.py with ``rings = (n_vertices - 2·(segments+1)) / segments``
+    rings instead of 81, written with UNSIGNED_INT indices (the sample's UNSIGNED_SHORT stops
+    at 65,536 vertices). ForeArm is a twist joint by name, so ``twist180`` moves it.
+    """
+    import pygltflib as g
+
+    capped_tube, smoothstep, arm_radius = _capped_tube()
+    rings = max(3, round((n_vertices - 2 * (segments + 1)) / segments))
+    pos, nrm, faces, x = capped_tube(2.0, arm_radius, rings=rings, segments=segments)
+    w_fore = smoothstep(x, 0.8, 1.2)
+    joints = np.tile(np.array([0, 1, 0, 0], np.uint8), (len(x), 1))
+    weights = np.stack([1.0 - w_fore, w_fore, np.zeros_like(x), np.zeros_like(x)], -1)
+    joints[weights[:, 0] == 0, 0] = 1  # no joint carried with zero weight only
+    ibm = np.tile(np.eye(4, dtype=np.float32), (3, 1, 1))
+    ibm[:, :3, 3] = -np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32)
+    arrays = [  # (data, accessor type, componentType, target)
+        (pos.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (nrm.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (joints, "VEC4", g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
+        (weights.astype(np.float32), "VEC4", g.FLOAT, g.ARRAY_BUFFER),
+        (faces.astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
+        (ibm.transpose(0, 2, 1).reshape(3, 16), "MAT4", g.FLOAT, None),  # column-major
+    ]
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
+    blob = bytearray()
+    for data, kind, component, target in arrays:
+        raw = np.ascontiguousarray(data).tobytes()
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw), target=target))
+        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=component, count=len(data), type=kind)
+        if kind == "VEC3" and len(gltf.accessors) == 0:
+            acc.min, acc.max = data.min(axis=0).tolist(), data.max(axis=0).tolist()
+        gltf.accessors.append(acc)
+        blob.extend(raw)
+        blob.extend(b"\0" * (-len(blob) % 4))
+    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
+    gltf.nodes = [g.Node(name="UpperArm", children=[1]), g.Node(name="ForeArm", translation=[1.0, 0, 0], children=[2]),
+                  g.Node(name="Hand", translation=[1.0, 0, 0]), g.Node(name="skin_mesh", mesh=0, skin=0)]
+    gltf.skins = [g.Skin(joints=[0, 1, 2], inverseBindMatrices=5, skeleton=0)]
+    gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
+                                                                          WEIGHTS_0=3), indices=4)])]
+    gltf.scenes, gltf.scene = [g.Scene(nodes=[0, 3])], 0
+    gltf.set_binary_blob(bytes(blob))
+    path = Path(path)
+    path.write_bytes(b"".join(gltf.save_to_bytes()))
+    return path
+
+
+def fps_for(frames: int, duration: float = CLIP_DURATION) -> float:
+    """fps giving exactly ``frames`` frames over ``duration`` s: ``⌊duration·fps⌋ + 1 = frames``."""
+    return (frames - 1) / duration
+
+
+# ---------------------------------------------------------------------------------------------
+# measurements
+
+def bench_skinning(n: int, frames: int, k: int, repeats: int) -> dict:
+    """``dwskin.bench_skinning.bench_kernels`` (ratios copy_s / kernel_s); its own small timing if that fails."""
+    try:
+        from dwskin.bench_skinning import bench_kernels
+
+        result = bench_kernels(n=n, frames=frames, k=k, repeats=repeats)
+        result["source"] = "dwskin.bench_skinning.bench_kernels"
+        return result
+    except Exception as exc:  # another module's bug must not hide the other rows
+        result = _own_kernel_timing(n, frames, k, repeats)
+        result["source"] = f"dwskin.bench (bench_kernels failed: {type(exc).__name__}: {exc})"
+        return result
+
+
+def _own_kernel_timing(n: int, frames: int, k: int, repeats: int) -> dict:
+    """Copy vs each kernel on random rigid poses of 16 joints, in alternating rounds."""
+    from dwskin import skinning
+    from dwskin import transforms as tf
+
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(n, 3))
+    jnt = rng.integers(0, 16, (n, k))
+    w = rng.random((n, k))
+    w /= w.sum(axis=1, keepdims=True)
+    mats = tf.trs_to_matrix(rng.normal(size=(frames, 16, 3)), tf.quat_normalize(rng.normal(size=(frames, 16, 4))),
+                            np.ones((frames, 16, 3)))
+    select = rng.random((frames, n)).astype(np.float32)
+    tau = rng.random((n, 2))
+    origin, direction = rng.normal(size=(frames, 2, 3)), rng.normal(size=(frames, 2, 3))
+    theta = rng.uniform(-np.pi, np.pi, (frames, 2))
+    out, src = np.ones((frames, n, 3), np.float32), np.ones((frames, n, 3), np.float32)
+    runs = {
+        "copy": lambda: np.copyto(out, src),
+        "lbs": lambda: skinning.lbs(pos, jnt, w, mats, out=out),
+        "lbs_switched": lambda: skinning.lbs_switched(pos, jnt, w, jnt, w[:, ::-1], select, mats, out=out),
+        "dqs": lambda: skinning.dqs(pos, jnt, w, mats, out=out),
+        "dw_twist": lambda: skinning.dw_twist(pos, jnt, w, mats, tau, origin, direction, theta, out=out),
+    }
+    med = _alternating_medians(runs, repeats)
+    return {"n": n, "frames": frames, "k": k, "numba": skinning.numba_enabled(), "seconds": med,
+            "ratio": {name: med["copy"] / t for name, t in med.items() if name != "copy"}}
+
+
+def _alternating_medians(runs: dict, repeats: int) -> dict:
+    """Median seconds per callable; one warm-up call each, then ``repeats`` rounds of all."""
+    for fn in runs.values():
+        fn()
+    times = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: float(np.median(ts)) for name, ts in times.items()}
+
+
+def bench_bake(n: int, frames: int, repeats: int, workdir: Path, profile: bool | None = None) -> dict:
+    """Median seconds of ``bake(tube, "twist180", ["lbs"], outputs=["positions"])`` and of ``np.save``.
+
+    Both write (frames, n, 3) float32 into ``workdir``; they alternate. ``ratio`` = bake / save.
+    ``profile`` (None: only when the ratio misses its target) adds the functions a cProfile'd
+    bake spends most time in: ``[(function, own_s, cumulative_s)]``.
+    """
+    from dwskin.bake import bake
+
+    asset = tube_glb(workdir / "tube.glb", n)
+    fps = fps_for(frames)
+    array = np.ones((frames, n, 3), np.float32)
+    out = workdir / "tube.bake"
+    info = {}
+
+    def run_bake():
+        info["manifest"] = bake(asset, CLIP, ["lbs"], fps=fps, outdir=out, outputs=["positions"],
+                                duration=CLIP_DURATION, force=True)
+
+    def run_save():
+        np.save(workdir / "save.npy", array)
+
+    med = _alternating_medians({"bake": run_bake, "save": run_save}, repeats)
+    manifest = info["manifest"]
+    written = np.load(out / "lbs" / "positions.npy", mmap_mode="r").shape
+    result = {"vertices": int(manifest["primitives"][0]["vertex_count"]), "frames": int(manifest["clip"]["frames"]),
+              "fps": fps, "positions_shape": list(written), "bake_s": med["bake"], "save_s": med["save"],
+              "ratio": med["bake"] / med["save"], "profile": None}
+    if profile or (profile is None and not _passes("bake", result["ratio"])):
+        result["profile"] = _profile(run_bake)
+    return result
+
+
+def _profile(fn, top: int = 12) -> dict:
+    """One cProfile'd call: total seconds, the ``top`` dwskin functions by cumulative time, all by own time."""
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    fn()
+    prof.disable()
+    total = time.perf_counter() - t0
+    stats = pstats.Stats(prof, stream=io.StringIO())
+    rows = []
+    for (file, line, name), (_, calls, own, cum, _) in stats.stats.items():
+        module = Path(file).parent.name + "/" + Path(file).name if file.startswith("/") else file
+        rows.append({"function": f"{module}:{line}({name})", "calls": calls,
+                     "own_s": round(own, 3), "cumulative_s": round(cum, 3)})
+    ours = [r for r in rows if r["function"].startswith("dwskin/") and not r["function"].startswith("dwskin/bench")]
+    return {"total_s": round(total, 3),
+            "dwskin_by_cumulative": sorted(ours, key=lambda r: -r["cumulative_s"])[:top],
+            "by_own": sorted(rows, key=lambda r: -r["own_s"])[:top]}
+
+
+_MEMORY_CHILD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import numpy as np
+from dwskin.bake import bake
+def hwm():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
+base = hwm()
+path, fps, duration, out, outputs = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4], sys.argv[5]
+t1 = time.perf_counter()
+m = bake(path, "twist180", ["lbs", "dw"], fps=fps, outdir=out, outputs=outputs.split(","), duration=duration,
+         force=True)
+print(json.dumps({"frames": m["clip"]["frames"], "import_kib": base, "peak_kib": hwm(),
+                  "bake_s": time.perf_counter() - t1}))
+"""
+
+
+def bench_memory(n: int, frame_counts: tuple[int, int], workdir: Path) -> dict:
+    """Peak RSS (VmHWM) of a fresh ``python`` running ``bake`` for each frame count and outputs set.
+
+    Methods ``lbs,dw``; outputs ``baked,positions`` and ``frames,baked,positions``. ``growth`` is
+    peak(many) / peak(few) − 1 of the whole process; ``bake_growth`` the same of the peak above
+    what the process held after its imports (the bake's own memory).
+    """
+    asset = tube_glb(workdir / "mem.glb", n)
+    result = {"vertices": None, "methods": ["lbs", "dw"], "cases": {}}
+    for outputs in ("baked,positions", "frames,baked,positions"):
+        runs = {}
+        for frames in frame_counts:
+            out = workdir / f"mem-{frames}.bake"
+            proc = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(asset), repr(fps_for(frames)),
+                                   repr(CLIP_DURATION), str(out), outputs],
+                                  capture_output=True, text=True, env=os.environ.copy(), check=False)
+            if proc.returncode != 0:
+                raise RuntimeError(f"memory child failed: {proc.stderr.strip().splitlines()[-1:]}")
+            runs[frames] = json.loads(proc.stdout.strip().splitlines()[-1])
+            _rmtree(out)
+        few, many = (runs[f] for f in frame_counts)
+        result["cases"][outputs] = {
+            "runs": {str(f): r for f, r in runs.items()},
+            "ratio": many["peak_kib"] / few["peak_kib"],
+            "growth": many["peak_kib"] / few["peak_kib"] - 1.0,
+            "bake_growth": ((many["peak_kib"] - many["import_kib"]) / max(1, few["peak_kib"] - few["import_kib"])
+                            - 1.0),
+        }
+    from dwskin.gltf_io import load_asset
+
+    result["vertices"] = int(load_asset(asset).vertex_count)
+    return result
+
+
+def _rmtree(path: Path) -> None:
+    import shutil
+
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def bench_curvature_case(faces: int, repeats: int) -> dict:
+    from dwskin.bench_curvature import bench_curvature
+
+    return bench_curvature(n_faces=faces, repeats=repeats)
+
+
+def bench_render_case(triangles: int, size: int, repeats: int) -> dict:
+    from dwskin.bench_render import bench_render
+
+    return bench_render(triangles=triangles, size=size, repeats=repeats)
+
+
+# ---------------------------------------------------------------------------------------------
+# the report
+
+def _passes(key: str, ratio: float | None) -> bool:
+    if ratio is None or not np.isfinite(ratio):
+        return False
+    kind, bound = TARGETS[key]
+    if key == "memory":
+        return ratio < bound
+    return ratio >= bound if kind == "min" else ratio <= bound
+
+
+def _target_text(key: str) -> str:
+    kind, bound = TARGETS[key]
+    if key == "memory":
+        return f"< {bound:g}"
+    return f">= {bound:g}" if kind == "min" else f"<= {bound:g}"
+
+
+def _row(name: str, key: str, value: str, reference: str, ratio: float | None) -> dict:
+    return {"measurement": name, "value": value, "reference": reference,
+            "ratio": None if ratio is None else float(ratio), "target": _target_text(key),
+            "result": "PASS" if _passes(key, ratio) else "FAIL"}
+
+
+def _ms(s: float) -> str:
+    return f"{1000 * s:.0f} ms" if s < 10 else f"{s:.1f} s"
+
+
+def _mib(kib: int) -> str:
+    return f"{kib / 1024:.0f} MiB"
+
+
+def table_rows(results: dict) -> list[dict]:
+    """One row per measurement: measurement, value, reference, ratio, target, PASS/FAIL."""
+    rows = []
+    skin = results.get("skinning")
+    if skin:
+        case = f"{skin['n'] // 1000}k v x {skin['frames']} f"
+        for kernel, methods in KERNEL_METHODS.items():
+            rows.append(_row(f"skin {methods} ({kernel}), {case}: rate / copy", kernel,
+                             _ms(skin["seconds"][kernel]), f"copy {_ms(skin['seconds']['copy'])}",
+                             skin["ratio"][kernel]))
+    bake = results.get("bake")
+    if bake:
+        rows.append(_row(f"bake lbs positions, {bake['vertices'] // 1000}k v x {bake['frames']} f: time / np.save",
+                         "bake", _ms(bake["bake_s"]), f"np.save {_ms(bake['save_s'])}", bake["ratio"]))
+    curv = results.get("curvature")
+    if curv:
+        ref = "libigl not installed" if curv["igl_s"] is None else f"libigl {_ms(curv['igl_s'])}"
+        rows.append(_row(f"curvature, {curv['faces'] / 1e6:.2g}M tris: time / libigl K+M", "curvature",
+                         _ms(curv["ours_s"]), ref, curv["ratio"]))
+    mem = results.get("memory")
+    if mem:
+        a, b = (int(f) for f in next(iter(mem["cases"].values()))["runs"])
+        for outputs, case in mem["cases"].items():
+            rows.append(_row(f"bake peak RSS {b} f / {a} f ({outputs}), {mem['vertices'] // 1000}k v", "memory",
+                             _mib(case["runs"][str(b)]["peak_kib"]), _mib(case["runs"][str(a)]["peak_kib"]),
+                             case["ratio"]))
+    render = results.get("render")
+    if render:
+        rows.append(_row(f"render {render['size']}px, {render['triangles'] // 1000}k tris (normals inside)", "render",
+                         f"{render['render_auto_normals_ms']:.1f} ms", f"budget {RENDER_BUDGET_MS:g} ms",
+                         render["render_auto_normals_ms"] / RENDER_BUDGET_MS))
+    return rows
+
+
+def format_report(report: dict) -> str:
+    """The machine lines and the table, as printed."""
+    m = report["machine"]
+    lines = [
+        f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), {m['ram_gib']} GiB RAM",
+        f"python {m['python']}, numpy {m['numpy']}, numba {m['numba']} "
+        f"({'on' if m['numba_enabled'] else 'off'}), load avg {m['load_avg_start']} -> {report['load_avg_end']}",
+        f"env: {' '.join(f'{k}={v}' for k, v in m['env'].items()) or '(no thread variables set)'}",
+        f"sizes: {report['mode']}, total {report['wall_s']:.0f} s",
+        "",
+    ]
+    head = ["measurement", "value", "reference", "ratio", "target", "result"]
+    body = [[r["measurement"], r["value"], r["reference"], "n/a" if r["ratio"] is None else f"{r['ratio']:.3g}",
+             r["target"], r["result"]] for r in report["rows"]]
+    widths = [max(len(str(x[i])) for x in [head] + body) for i in range(len(head))]
+    for row in [head, ["-" * w for w in widths]] + body:
+        lines.append("  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip())
+    for error in report["errors"]:
+        lines.append(f"ERROR {error}")
+    bake = report["results"].get("bake")
+    if bake and bake.get("profile"):
+        prof = bake["profile"]
+        lines += ["", f"bake profile: one cProfile'd run, {prof['total_s']:.1f} s "
+                      "(dwskin functions by cumulative time, then everything by own time)"]
+        for p in prof["dwskin_by_cumulative"] + [None] + prof["by_own"][:8]:
+            lines.append("  --" if p is None else
+                         f"  {p['cumulative_s']:8.2f} s cum {p['own_s']:8.2f} s own {p['calls']:>6}x  {p['function']}")
+    return "\n".join(lines)
+
+
+SECTIONS = ("skinning", "bake", "curvature", "memory", "render")
+
+
+def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats: int | None = None,
+              workdir: str | Path | None = None) -> dict:
+    """Run the measurements; returns ``{"machine", "mode", "results", "rows", "errors", "wall_s", ...}``.
+
+    A section that raises is reported under ``errors`` (and has no row) so the others still run.
+    ``repeats`` overrides every section's repeat count.
+    """
+    size = dict(SIZES["quick" if quick else "full"])
+    if repeats is not None:
+        for key in size:
+            if key.endswith("_repeats"):
+                size[key] = repeats
+    started = time.perf_counter()
+    report = {"machine": machine_info(), "mode": "quick" if quick else "full", "sizes": size,
+              "results": {}, "errors": [], "section_s": {}}
+    base = Path(workdir) if workdir is not None else Path.cwd() / "bench-out"
+    base.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="bench-", dir=base) as tmp:
+        tmp = Path(tmp)
+        jobs = {
+            "skinning": lambda: bench_skinning(size["skin_n"], size["skin_frames"], size["skin_k"],
+                                               size["skin_repeats"]),
+            "bake": lambda: bench_bake(size["bake_n"], size["bake_frames"], size["bake_repeats"], tmp),
+            "curvature": lambda: bench_curvature_case(size["curv_faces"], size["curv_repeats"]),
+            "memory": lambda: bench_memory(size["mem_n"], size["mem_frames"], tmp),
+            "render": lambda: bench_render_case(size["render_triangles"], size["render_size"],
+                                                size["render_repeats"]),
+        }
+        for name in sections:
+            t0 = time.perf_counter()
+            try:
+                report["results"][name] = jobs[name]()
+            except Exception as exc:
+                report["errors"].append(f"{name}: {type(exc).__name__}: {exc}")
+            report["section_s"][name] = round(time.perf_counter() - t0, 2)
+    report["rows"] = table_rows(report["results"])
+    report["load_avg_end"] = _load()
+    report["wall_s"] = time.perf_counter() - started
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dwskin.bench``: print the table, write the JSON; exit 1 if a row fails or a section errs."""
+    parser = argparse.ArgumentParser(prog="python -m dwskin.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (seconds, for the smoke test)")
+    parser.add_argument("--out", default="bench-out/bench.json", help="JSON report path (default %(default)s)")
+    parser.add_argument("--repeats", type=int, default=None, help="repeats of every timing (default per section)")
+    parser.add_argument("--only", default=",".join(SECTIONS), help="comma-separated sections (default all)")
+    a = parser.parse_args(argv)
+    sections = tuple(s.strip() for s in a.only.split(",") if s.strip())
+    bad = [s for s in sections if s not in SECTIONS]
+    if bad:
+        parser.error(f"unknown section {', '.join(bad)}; sections: {', '.join(SECTIONS)}")
+    out = Path(a.out)
+    report = run_bench(quick=a.quick, sections=sections, repeats=a.repeats, workdir=out.parent)
+    print(format_report(report))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1, default=float) + "\n")
+    print(f"\nwritten {out}")
+    failed = report["errors"] or any(r["result"] != "PASS" for r in report["rows"])
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""Smoke test of ``python -m dwskin.bench --quick``: the report's structure, no timing assertions."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from dwskin import bench
+from dwskin.animation import frame_times
+from dwskin.gltf_io import load_asset
+
+
+def test_fps_for_gives_the_asked_frame_count():
+    # SPEC §3: frames at start + k / fps for k = 0 … ⌊duration·fps⌋
+    for frames in (6, 24, 60, 240, 600):
+        fps = bench.fps_for(frames, 2.0)
+        assert math.floor(2.0 * fps + 1e-9) + 1 == frames
+        assert len(frame_times(0.0, 2.0, fps)) == frames
+
+
+def test_tube_glb_is_the_sample_arm_with_uint32_indices(tmp_path):
+    segments = 48
+    path = bench.tube_glb(tmp_path / "tube.glb", 70_000, segments=segments)
+    asset = load_asset(path)
+    rings = round((70_000 - 2 * (segments + 1)) / segments)
+    assert asset.vertex_count == rings * segments + 2 * (segments + 1)  # side rings + two cap fans
+    prim = asset.primitives[0]
+    assert prim.faces.max() == asset.vertex_count - 1 > 65_535  # indices past UNSIGNED_SHORT survive
+    np.testing.assert_allclose(prim.weights.sum(axis=1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(prim.positions[:, 0].min(), 0.0, atol=1e-6)
+    np.testing.assert_allclose(prim.positions[:, 0].max(), 2.0, atol=1e-6)
+
+
+def test_quick_bench_report(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    code = bench.main(["--quick", "--out", str(out)])
+    assert code in (0, 1)  # 1 = some row missed its target at toy sizes; not asserted here
+    printed = capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert report["errors"] == []
+    assert report["mode"] == "quick"
+    machine = report["machine"]
+    for key in ("cpu", "cores", "ram_gib", "python", "numpy", "numba", "numba_enabled"):
+        assert key in machine
+    assert set(report["results"]) == set(bench.SECTIONS)
+    rows = report["rows"]
+    # four kernels, bake, curvature, two memory cases, render
+    assert len(rows) == 9
+    for row in rows:
+        assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
+        assert row["result"] in ("PASS", "FAIL")
+        assert row["ratio"] is not None and math.isfinite(row["ratio"]) and row["ratio"] > 0, row
+        assert row["measurement"] in printed
+    assert (code == 0) == all(r["result"] == "PASS" for r in rows)
+    bake = report["results"]["bake"]
+    assert bake["frames"] == report["sizes"]["bake_frames"]
+    assert bake["positions_shape"] == [bake["frames"], bake["vertices"], 3]
+    for case in report["results"]["memory"]["cases"].values():
+        few, many = (case["runs"][str(f)] for f in report["sizes"]["mem_frames"])
+        assert (few["frames"], many["frames"]) == tuple(report["sizes"]["mem_frames"])
+        assert many["peak_kib"] >= many["import_kib"] > 0

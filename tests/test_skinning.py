@@ -1,0 +1,455 @@
+"""Skinning kernels against hand computations, closed forms and an independent per-vertex DQS.
+
+Every test that skins runs on both paths (numba kernels and pure numpy, chosen with the
+DWSKIN_NO_NUMBA environment variable); test_paths_agree compares them directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dwskin import skinning as sk
+from dwskin.errors import InputError, OutputError
+
+
+@pytest.fixture(params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    if request.param == "numba":
+        if sk._kernels is None:
+            pytest.skip("numba is not installed")
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
+    else:
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    assert sk.numba_enabled() == (request.param == "numba")
+    return request.param
+
+
+# --- independent helpers (hand-written here, not taken from dwskin) --------------------------
+
+def rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def affine(r=np.eye(3), t=(0, 0, 0)):
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = t
+    return m
+
+
+def about_point(r, c):
+    """Rotation r about the point c: T(c) R T(−c)."""
+    c = np.asarray(c, float)
+    return affine(r, c - r @ c)
+
+
+def qmul(a, b):
+    """Hamilton product of (x, y, z, w) quaternions."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+def qconj(q):
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def axis_angle(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.concatenate([axis * np.sin(angle / 2), [np.cos(angle / 2)]])
+
+
+def reference_dqs(p, bones, weights):
+    """Straightforward per-vertex DQS. bones: list of (quaternion, translation) rigid transforms x -> R x + t."""
+    duals = []
+    for q, t in bones:
+        duals.append((q, 0.5 * qmul(np.concatenate([t, [0.0]]), q)))
+    ref = duals[int(np.argmax(weights))][0]
+    b0 = np.zeros(4)
+    be = np.zeros(4)
+    for (q0, qe), w in zip(duals, weights):
+        sign = -1.0 if np.dot(q0, ref) < 0 else 1.0
+        b0 += sign * w * q0
+        be += sign * w * qe
+    norm = np.linalg.norm(b0)
+    q0, qe = b0 / norm, be / norm
+    rotated = qmul(qmul(q0, np.concatenate([p, [0.0]])), qconj(q0))[:3]
+    translation = 2.0 * qmul(qe, qconj(q0))[:3]
+    return rotated + translation
+
+
+def quat_matrix(q):
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def ring(radius, x, count=16):
+    a = np.linspace(0, 2 * np.pi, count, endpoint=False)
+    return np.stack([np.full(count, x), radius * np.cos(a), radius * np.sin(a)], axis=1)
+
+
+def random_rigid(rng, frames, joints):
+    m = np.zeros((frames, joints, 4, 4))
+    for f in range(frames):
+        for j in range(joints):
+            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            q *= np.sign(np.linalg.det(q))
+            m[f, j] = affine(q, rng.normal(size=3))
+    return m
+
+
+def random_skin(rng, n, joints, k=4):
+    jnt = np.stack([rng.choice(joints, k, replace=False) for _ in range(n)])
+    w = rng.random((n, k)) + 0.05
+    return jnt, w / w.sum(axis=1, keepdims=True)
+
+
+# --- LBS ----------------------------------------------------------------------------------
+
+def test_two_bone_arm_by_hand(backend):
+    # bone 1 identity, bone 2 rotated 90° about z at the elbow (1, 0, 0)
+    mats = np.stack([np.eye(4), about_point(rot_z(np.pi / 2), (1, 0, 0))])[None]
+    pos = np.array([[1.5, 0.1, 0.0], [0.5, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    joints = np.array([[0, 1], [0, 1], [0, 1]])
+    weights = np.array([[0.5, 0.5], [1.0, 0.0], [0.0, 1.0]])
+    out = sk.lbs(pos, joints, weights, mats)
+    # (1.5, 0.1) under bone 2: elbow + Rz90 (0.5, 0.1) = (1 − 0.1, 0.5) = (0.9, 0.5); the mean with (1.5, 0.1)
+    np.testing.assert_allclose(out[0], [[1.2, 0.3, 0.0], [0.5, 0.0, 0.0], [1.0, 1.0, 0.0]], atol=1e-6)
+    # DQS blends the two coaxial rotations into the rotation by 45° about the elbow
+    out = sk.dqs(pos[:1], joints[:1], weights[:1], mats)
+    h = np.sqrt(0.5)
+    np.testing.assert_allclose(out[0, 0], [1 + 0.5 * h - 0.1 * h, 0.5 * h + 0.1 * h, 0.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("theta_deg", [0, 45, 90, 135, 180, 270])
+def test_lbs_candy_wrapper_radius(backend, theta_deg):
+    r = 0.3
+    pts = ring(r, 1.0)
+    mats = np.stack([np.eye(4), affine(rot_x(np.radians(theta_deg)))])[None]
+    out = sk.lbs(pts, np.tile([0, 1], (len(pts), 1)), np.full((len(pts), 2), 0.5), mats)[0]
+    radius = np.hypot(out[:, 1], out[:, 2])
+    np.testing.assert_allclose(radius, r * abs(np.cos(np.radians(theta_deg) / 2)), atol=1e-6)
+    np.testing.assert_allclose(out[:, 0], 1.0, atol=1e-6)
+
+
+def test_identity_joints_give_rest(backend):
+    rng = np.random.default_rng(1)
+    n, nj, f = 300, 6, 3
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj)
+    mats = np.tile(np.eye(4), (f, nj, 1, 1))
+    for fn in (sk.lbs, sk.dqs):
+        p, nn = fn(pos, jnt, w, mats, normals=nrm)
+        np.testing.assert_allclose(p, np.broadcast_to(pos, p.shape), atol=1e-6)
+        np.testing.assert_allclose(nn, np.broadcast_to(nrm, nn.shape), atol=1e-6)
+    p = sk.dw_twist(pos, jnt, w, mats, rng.random((n, 2)), rng.normal(size=(f, 2, 3)),
+                    rng.normal(size=(f, 2, 3)), np.zeros((f, 2)))
+    np.testing.assert_allclose(p, np.broadcast_to(pos, p.shape), atol=1e-6)
+
+
+def test_one_rigid_transform_everywhere(backend):
+    rng = np.random.default_rng(2)
+    n, nj = 200, 5
+    pos = rng.normal(size=(n, 3))
+    tangent = rng.normal(size=(n, 3))
+    nrm = np.cross(tangent, rng.normal(size=(n, 3)))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj)
+    r = rot_z(0.7) @ rot_x(-1.2)
+    t = np.array([0.3, -2.0, 1.5])
+    mats = np.tile(affine(r, t), (2, nj, 1, 1))
+    for fn in (sk.lbs, sk.dqs):
+        p, nn = fn(pos, jnt, w, mats, normals=nrm)
+        np.testing.assert_allclose(p[1], pos @ r.T + t, atol=2e-6)
+        np.testing.assert_allclose(nn[1], nrm @ r.T, atol=1e-6)
+        # still unit and still perpendicular to the rigidly moved tangents
+        np.testing.assert_allclose(np.linalg.norm(nn[1], axis=1), 1.0, atol=1e-6)
+        np.testing.assert_allclose(np.sum(nn[1] * (tangent @ r.T), axis=1), np.sum(nrm * tangent, axis=1), atol=2e-6)
+
+
+def test_lbs_normals_inverse_transpose_of_blend(backend):
+    # one joint with non-uniform scale: normals go by the inverse transpose, not the matrix
+    a = np.diag([2.0, 1.0, 0.5])
+    mats = affine(a)[None, None]
+    nrm = np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2)
+    _, nn = sk.lbs(np.zeros((1, 3)), [[0]], [[1.0]], mats, normals=nrm)
+    expect = np.array([0.5, 1.0, 0.0]) / np.linalg.norm([0.5, 1.0, 0.0])
+    np.testing.assert_allclose(nn[0, 0], expect, atol=1e-6)
+    # a mirror keeps the normal on the mirrored side (sign of det)
+    _, nn = sk.lbs(np.zeros((1, 3)), [[0]], [[1.0]], affine(np.diag([-1.0, 1, 1]))[None, None], normals=[[1.0, 0, 0]])
+    np.testing.assert_allclose(nn[0, 0], [-1.0, 0, 0], atol=1e-6)
+
+
+# --- DQS ----------------------------------------------------------------------------------
+
+def test_dqs_matches_independent_reference(backend):
+    qa = axis_angle([0, 0, 1], np.radians(40))
+    qb = axis_angle([1, 1, 0], np.radians(110))
+    ta = np.array([0.2, -0.1, 0.0])
+    tb = np.array([1.0, 0.5, -0.3])
+    mats = np.stack([affine(quat_matrix(qa), ta), affine(quat_matrix(qb), tb)])[None]
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-1, 1, size=(7, 3))  # unit-sized, so float32 output can hold 1e-6
+    w0 = np.array([0.0, 0.2, 0.35, 0.5, 0.7, 0.9, 1.0])
+    weights = np.stack([w0, 1 - w0], axis=1)
+    out = sk.dqs(pos, np.tile([0, 1], (7, 1)), weights, mats)[0]
+    expect = [reference_dqs(p, [(qa, ta), (qb, tb)], w) for p, w in zip(pos, weights)]
+    np.testing.assert_allclose(out, expect, atol=1e-6)
+
+
+@pytest.mark.parametrize("theta_deg", [30, 90, 150, 179])
+def test_dqs_pure_twist_keeps_ring_radius(backend, theta_deg):
+    r = 0.3
+    pts = ring(r, 1.0)
+    mats = np.stack([np.eye(4), affine(rot_x(np.radians(theta_deg)))])[None]
+    out = sk.dqs(pts, np.tile([0, 1], (len(pts), 1)), np.full((len(pts), 2), 0.5), mats)[0]
+    assert np.min(np.hypot(out[:, 1], out[:, 2])) >= 0.999 * r
+    # the ring turns by half the twist
+    np.testing.assert_allclose(out, pts @ rot_x(np.radians(theta_deg) / 2).T, atol=1e-6)
+
+
+def test_dqs_flips_between_179_and_181_degrees(backend):
+    # known DQS behaviour: past 180° the joint's quaternion is closer to the other way round,
+    # so the blend turns by −89.5° instead of +90.5°: the ring jumps by about 180°
+    r = 0.3
+    pts = ring(r, 1.0)
+    jnt = np.tile([0, 1], (len(pts), 1))
+    w = np.full((len(pts), 2), 0.5)
+    out = {}
+    for deg in (179, 181):
+        mats = np.stack([np.eye(4), affine(rot_x(np.radians(deg)))])[None]
+        out[deg] = sk.dqs(pts, jnt, w, mats)[0]
+    np.testing.assert_allclose(out[179], pts @ rot_x(np.radians(89.5)).T, atol=1e-6)
+    np.testing.assert_allclose(out[181], pts @ rot_x(np.radians(-89.5)).T, atol=1e-6)
+    assert np.min(np.linalg.norm(out[179] - out[181], axis=1)) > 1.9 * r
+
+
+def test_dqs_uniform_scale_is_scale_then_rigid(backend):
+    s = 1.7
+    qa = axis_angle([0, 1, 0], np.radians(30))
+    qb = axis_angle([0, 0, 1], np.radians(-75))
+    ta, tb = np.array([0.0, 1.0, 0.0]), np.array([0.5, 0.0, 2.0])
+    mats = np.stack([affine(s * quat_matrix(qa), ta), affine(s * quat_matrix(qb), tb)])[None]
+    rng = np.random.default_rng(4)
+    pos = rng.normal(size=(5, 3))
+    w0 = np.array([1.0, 0.8, 0.5, 0.3, 0.0])
+    weights = np.stack([w0, 1 - w0], axis=1)
+    nrm = rng.normal(size=(5, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    out, nn = sk.dqs(pos, np.tile([0, 1], (5, 1)), weights, mats, normals=nrm)
+    expect = [reference_dqs(s * p, [(qa, ta), (qb, tb)], w) for p, w in zip(pos, weights)]
+    np.testing.assert_allclose(out[0], expect, atol=2e-6)
+    # a vertex on one joint only moves exactly as that joint's matrix
+    np.testing.assert_allclose(out[0, 0], mats[0, 0, :3, :3] @ pos[0] + ta, atol=2e-6)
+    # uniform scale leaves normal directions to the rotation
+    np.testing.assert_allclose(nn[0, 0], quat_matrix(qa) @ nrm[0], atol=1e-6)
+
+
+def test_rigid_scale_split_recomposes():
+    rng = np.random.default_rng(5)
+    m = random_rigid(rng, 2, 3)
+    m[..., :3, :3] = m[..., :3, :3] @ np.diag([1.5, 0.7, 1.0]) @ rot_x(0.3)  # scale and shear
+    rigid, scale = sk.rigid_scale_split(m)
+    back = rigid.copy()
+    back[..., :3, :3] = rigid[..., :3, :3] @ scale
+    np.testing.assert_allclose(back, m, atol=1e-12)
+    np.testing.assert_allclose(scale, np.swapaxes(scale, -1, -2), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(rigid[..., :3, :3]), 1.0, atol=1e-12)
+
+
+# --- dw-twist -----------------------------------------------------------------------------
+
+def test_dw_twist_zero_angle_is_lbs_exactly(backend):
+    rng = np.random.default_rng(6)
+    n, nj, f = 700, 8, 5
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj)
+    mats = random_rigid(rng, f, nj)
+    theta = np.zeros((f, 2))
+    p, nn = sk.dw_twist(pos, jnt, w, mats, rng.random((n, 2)), rng.normal(size=(f, 2, 3)),
+                        rng.normal(size=(f, 2, 3)), theta, normals=nrm)
+    p_lbs, n_lbs = sk.lbs(pos, jnt, w, mats, normals=nrm)
+    assert np.array_equal(p, p_lbs)
+    assert np.array_equal(nn, n_lbs)
+
+
+def test_dw_twist_full_weight_moves_as_the_twist(backend):
+    rng = np.random.default_rng(7)
+    n, nj, f = 50, 3, 4
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj, k=2)
+    mats = random_rigid(rng, f, nj)
+    origin = rng.normal(size=(f, 1, 3))
+    direction = rng.normal(size=(f, 1, 3))
+    theta = np.radians([0.0, 60.0, 179.0, -135.0])[:, None]
+    tau = np.ones((n, 1))
+    tau[::2] = 0.0
+    p, nn = sk.dw_twist(pos, jnt, w, mats, tau, origin, direction, theta, normals=nrm)
+    p_lbs, n_lbs = sk.lbs(pos, jnt, w, mats, normals=nrm)
+    for fi in range(f):
+        d = direction[fi, 0] / np.linalg.norm(direction[fi, 0])
+        k = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+        r = np.eye(3) + np.sin(theta[fi, 0]) * k + (1 - np.cos(theta[fi, 0])) * k @ k  # Rodrigues
+        o = origin[fi, 0]
+        np.testing.assert_allclose(p[fi, 1::2], (p_lbs[fi, 1::2] - o) @ r.T + o, atol=2e-6)
+        np.testing.assert_allclose(nn[fi, 1::2], n_lbs[fi, 1::2] @ r.T, atol=1e-6)
+        np.testing.assert_allclose(p[fi, ::2], p_lbs[fi, ::2], atol=0)
+
+
+def test_dw_twist_half_weight_ring_keeps_radius(backend):
+    # the SPEC's reason for dw-twist: the 0.5/0.5 ring at a 180° twist does not collapse
+    r = 0.3
+    pts = ring(r, 1.0)
+    m = len(pts)
+    out = sk.dw_twist(pts, np.zeros((m, 1), int), np.ones((m, 1)), np.eye(4)[None, None], np.full((m, 1), 0.5),
+                      np.zeros((1, 1, 3)), np.array([[[1.0, 0, 0]]]), np.array([[np.pi]]))[0]
+    np.testing.assert_allclose(np.hypot(out[:, 1], out[:, 2]), r, atol=1e-6)
+    np.testing.assert_allclose(out, pts @ rot_x(np.pi / 2).T, atol=1e-6)
+
+
+# --- switched weight sets (dw, dw-blend) --------------------------------------------------
+
+def test_lbs_switched_endpoints_and_blend(backend):
+    rng = np.random.default_rng(8)
+    n, nj, f = 600, 10, 3
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    ja, wa = random_skin(rng, n, nj)
+    jb, wb = random_skin(rng, n, nj)
+    jb[::3] = ja[::3]  # some vertices: same joints, other weights; some: identical sets
+    wb[::6] = wa[::6]
+    mats = random_rigid(rng, f, nj)
+    sel = np.zeros((f, n))
+    sel[1] = 1.0
+    sel[2] = rng.random(n)
+    p, nn = sk.lbs_switched(pos, ja, wa, jb, wb, sel, mats, normals=nrm)
+    pa, na = sk.lbs(pos, ja, wa, mats, normals=nrm)
+    pb, nb_ = sk.lbs(pos, jb, wb, mats, normals=nrm)
+    assert np.array_equal(p[0], pa[0]) and np.array_equal(nn[0], na[0])  # dw's bend frames: bit for bit lbs
+    np.testing.assert_allclose(p[1], pb[1], atol=2e-6)
+    np.testing.assert_allclose(nn[1], nb_[1], atol=2e-6)
+    # continuous s: the same as LBS of the union influences with blended weights
+    s = sel[2][:, None]
+    p_mix = sk.lbs(pos, np.concatenate([ja, jb], 1), np.concatenate([(1 - s) * wa, s * wb], 1), mats[2:])
+    np.testing.assert_allclose(p[2], p_mix[0], atol=2e-6)
+
+
+def test_union_and_blend_helpers():
+    ja = np.array([[0, 1], [2, 3]])
+    wa = np.array([[0.6, 0.4], [1.0, 0.0]])
+    jb = np.array([[1, 4], [5, 2]])
+    wb = np.array([[0.5, 0.5], [0.3, 0.7]])
+    joints, u_a, u_b = sk.union_influences(ja, wa, jb, wb)
+    np.testing.assert_array_equal(joints, [[0, 1, 1, 4], [2, 3, 5, 2]])
+    np.testing.assert_allclose(u_a, [[0.6, 0.4, 0, 0], [1.0, 0, 0, 0]])
+    np.testing.assert_allclose(u_b, [[0, 0.5, 0, 0.5], [0.7, 0, 0.3, 0]])
+    np.testing.assert_allclose(sk.blend_weight_sets(wa, wa[::-1], np.array([0.0, 0.25])),
+                               [[0.6, 0.4], [0.75 * 1.0 + 0.25 * 0.6, 0.25 * 0.4]])
+    regions = np.array([[True, True, False, False], [False, True, True, False]])
+    sel = sk.select_from_regions(regions, np.array([[1.0, 0.0], [0.2, 0.7]]))
+    np.testing.assert_allclose(sel, [[1, 1, 0, 0], [0.2, 0.7, 0.7, 0]])
+
+
+# --- both paths, outputs, errors ----------------------------------------------------------
+
+def test_paths_agree(monkeypatch):
+    if sk._kernels is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(9)
+    n, nj, f = 700, 12, 133  # several tiles and frame blocks, ragged ends
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj, k=5)
+    jb, wb = random_skin(rng, n, nj, k=3)
+    mats = random_rigid(rng, f, nj)
+    scaled = mats.copy()
+    scaled[..., :3, :3] *= rng.uniform(0.8, 1.25, size=(f, nj, 1, 3))
+    tau = rng.random((n, 2))
+    tau[::4] = 0
+    twist = (rng.normal(size=(f, 2, 3)), rng.normal(size=(f, 2, 3)), rng.uniform(-4, 4, (f, 2)))
+    sel = rng.random((f, n))
+    calls = {
+        "lbs": lambda: sk.lbs(pos, jnt, w, scaled, normals=nrm),
+        "dqs": lambda: sk.dqs(pos, jnt, w, mats, normals=nrm),
+        "dqs_scaled": lambda: sk.dqs(pos, jnt, w, scaled, normals=nrm),
+        "dw_twist": lambda: sk.dw_twist(pos, jnt, w, mats, tau, *twist, normals=nrm),
+        "lbs_switched": lambda: sk.lbs_switched(pos, jnt, w, jb, wb, sel, scaled, normals=nrm),
+    }
+    for name, call in calls.items():
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+        p_np, n_np = call()
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
+        p_nb, n_nb = call()
+        np.testing.assert_allclose(p_nb, p_np, atol=1e-5, err_msg=name)
+        np.testing.assert_allclose(n_nb, n_np, atol=1e-5, err_msg=name)
+
+
+def test_out_chunks_memmap_and_strided(backend, tmp_path):
+    rng = np.random.default_rng(10)
+    n, nj, f = 300, 4, 20
+    pos = rng.normal(size=(n, 3))
+    jnt, w = random_skin(rng, n, nj)
+    mats = random_rigid(rng, f, nj)
+    full = sk.lbs(pos, jnt, w, mats)
+    mm = np.lib.format.open_memmap(tmp_path / "positions.npy", mode="w+", dtype=np.float32, shape=(f, n, 3))
+    chunks = sk.frame_chunks(f, n, max_bytes=12 * n * 6)
+    assert [c.start for c in chunks] == [0, 6, 12, 18] and chunks[-1].stop == f
+    for c in chunks:
+        r = sk.lbs(pos, jnt, w, mats[c], out=mm[c])
+        assert r is mm[c] or np.shares_memory(r, mm)
+    mm.flush()
+    np.testing.assert_array_equal(np.load(tmp_path / "positions.npy"), full)
+    strided = np.zeros((f, n, 6), np.float32)[:, :, ::2]
+    sk.dqs(pos, jnt, w, mats, out=strided)
+    np.testing.assert_allclose(strided, sk.dqs(pos, jnt, w, mats), atol=0)
+
+
+def test_errors_are_one_line_input_errors():
+    pos = np.zeros((3, 3))
+    mats = np.tile(np.eye(4), (1, 2, 1, 1))
+    with pytest.raises(InputError, match="joint 5"):
+        sk.lbs(pos, [[0], [5], [1]], [[1.0], [1.0], [1.0]], mats)
+    # an out-of-range joint with zero weight is padding, not an error
+    sk.lbs(pos, [[0, 9], [1, 9], [1, 9]], [[1.0, 0], [1.0, 0], [1.0, 0]], mats)
+    with pytest.raises(InputError, match="positions"):
+        sk.lbs(np.zeros((3, 2)), [[0]] * 3, [[1.0]] * 3, mats)
+    with pytest.raises(InputError, match="joint_mats"):
+        sk.dqs(pos, [[0]] * 3, [[1.0]] * 3, np.eye(4))
+    with pytest.raises(InputError, match="NaN"):
+        sk.lbs(np.full((3, 3), np.nan), [[0]] * 3, [[1.0]] * 3, mats)
+    with pytest.raises(InputError, match="zero-length"):
+        sk.dw_twist(pos, [[0]] * 3, [[1.0]] * 3, mats, np.ones((3, 1)), np.zeros((1, 1, 3)), np.zeros((1, 1, 3)),
+                    np.ones((1, 1)))
+    with pytest.raises(OutputError, match="float32"):
+        sk.lbs(pos, [[0]] * 3, [[1.0]] * 3, mats, out=np.zeros((1, 3, 3)))
+    with pytest.raises(InputError, match="select"):
+        sk.lbs_switched(pos, [[0]] * 3, [[1.0]] * 3, [[0]] * 3, [[1.0]] * 3, np.zeros((2, 3)), mats)
+
+
+def test_bench_reports_ratios():
+    from dwskin.bench_skinning import bench_kernels
+
+    r = bench_kernels(n=3000, frames=16, repeats=1)
+    assert set(r["ratio"]) == {"lbs", "lbs_switched", "dqs", "dw_twist"}
+    assert all(v > 0 for v in r["ratio"].values())
+    assert r["seconds"]["copy"] > 0
