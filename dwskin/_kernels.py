@@ -34,7 +34,7 @@ from numba.core import types
 from numba.extending import intrinsic
 
 TILE = 256
-FB = 128
+FB = 64
 _FLAGS = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 _JIT = dict(nogil=True, fastmath=_FLAGS, cache=True, error_model="numpy", boundscheck=False)
 

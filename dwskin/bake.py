@@ -29,6 +29,7 @@ from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.metrics import LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop
 from dwskin.poses import Pose, pose
 from dwskin.rig import Rig, build_rig
+from dwskin.skinning import frame_chunks
 from dwskin.transforms import transform_points
 from dwskin.twist import subtree_skin_indices
 from dwskin.weights import WeightParams
@@ -37,8 +38,16 @@ from dwskin.weld import first_copies
 OUTPUTS = ("frames", "baked", "positions")
 #: the methods that read rotation weights (the others need no curvature)
 ROTATION_METHODS = ("dw", "dw-blend", "dw-twist")
-#: frames skinned at once: large enough for the kernels' speed, small enough to stream
-CHUNK_FRAMES = 32
+#: bytes of float32 positions skinned at once, and at most CHUNK_FRAMES frames (the kernels'
+#: frame block): large enough to amortise the kernels' per-call work on the vertices, small
+#: enough that memory stays flat whatever the frame count
+CHUNK_BYTES = 96 * 1024 * 1024
+CHUNK_FRAMES = 64
+
+
+def chunk_frames(frames: int, vertices: int) -> list[slice]:
+    """Consecutive frame slices of at most CHUNK_FRAMES frames and about CHUNK_BYTES of positions."""
+    return frame_chunks(frames, vertices, min(CHUNK_BYTES, CHUNK_FRAMES * 12 * max(1, vertices)))
 DEFAULT_FPS = 30.0
 
 
@@ -341,8 +350,8 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
              if "baked" in outputs else None)
     acc = MetricsAccumulator(plan)
     try:
-        for start in range(0, f, CHUNK_FRAMES):
-            frames = slice(start, min(f, start + CHUNK_FRAMES))
+        for frames in chunk_frames(f, asset.vertex_count):
+            start = frames.start
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
                          if need_lbs else None)

@@ -54,11 +54,13 @@ SIZES = {
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
 TARGETS = {
-    "lbs": ("min", 0.4), "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1), "dw_twist": ("min", 0.1),
+    "lbs": ("min", 0.4), "lbs_chosen": ("min", 0.4), "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1),
+    "dw_twist": ("min", 0.1),
     "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
 }
 #: which SPEC methods each kernel serves
-KERNEL_METHODS = {"lbs": "lbs", "lbs_switched": "dw, dw-blend", "dqs": "dqs", "dw_twist": "dw-twist"}
+KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_switched": "dw-blend", "dqs": "dqs",
+                  "dw_twist": "dw-twist"}
 RENDER_BUDGET_MS = 100.0
 #: a bake's clip: a procedural twist on the tube's ForeArm over this many seconds
 CLIP, CLIP_DURATION = "twist180", 2.0
@@ -198,46 +200,10 @@ def fps_for(frames: int, duration: float = CLIP_DURATION) -> float:
 # measurements
 
 def bench_skinning(n: int, frames: int, k: int, repeats: int) -> dict:
-    """``dwskin.bench_skinning.bench_kernels`` (ratios copy_s / kernel_s); its own small timing if that fails."""
-    try:
-        from dwskin.bench_skinning import bench_kernels
+    """:func:`dwskin.bench_skinning.bench_kernels`: medians and ratios copy_s / kernel_s."""
+    from dwskin.bench_skinning import bench_kernels
 
-        result = bench_kernels(n=n, frames=frames, k=k, repeats=repeats)
-        result["source"] = "dwskin.bench_skinning.bench_kernels"
-        return result
-    except Exception as exc:  # another module's bug must not hide the other rows
-        result = _own_kernel_timing(n, frames, k, repeats)
-        result["source"] = f"dwskin.bench (bench_kernels failed: {type(exc).__name__}: {exc})"
-        return result
-
-
-def _own_kernel_timing(n: int, frames: int, k: int, repeats: int) -> dict:
-    """Copy vs each kernel on random rigid poses of 16 joints, in alternating rounds."""
-    from dwskin import skinning
-    from dwskin import transforms as tf
-
-    rng = np.random.default_rng(0)
-    pos = rng.normal(size=(n, 3))
-    jnt = rng.integers(0, 16, (n, k))
-    w = rng.random((n, k))
-    w /= w.sum(axis=1, keepdims=True)
-    mats = tf.trs_to_matrix(rng.normal(size=(frames, 16, 3)), tf.quat_normalize(rng.normal(size=(frames, 16, 4))),
-                            np.ones((frames, 16, 3)))
-    select = rng.random((frames, n)).astype(np.float32)
-    tau = rng.random((n, 2))
-    origin, direction = rng.normal(size=(frames, 2, 3)), rng.normal(size=(frames, 2, 3))
-    theta = rng.uniform(-np.pi, np.pi, (frames, 2))
-    out, src = np.ones((frames, n, 3), np.float32), np.ones((frames, n, 3), np.float32)
-    runs = {
-        "copy": lambda: np.copyto(out, src),
-        "lbs": lambda: skinning.lbs(pos, jnt, w, mats, out=out),
-        "lbs_switched": lambda: skinning.lbs_switched(pos, jnt, w, jnt, w[:, ::-1], select, mats, out=out),
-        "dqs": lambda: skinning.dqs(pos, jnt, w, mats, out=out),
-        "dw_twist": lambda: skinning.dw_twist(pos, jnt, w, mats, tau, origin, direction, theta, out=out),
-    }
-    med = _alternating_medians(runs, repeats)
-    return {"n": n, "frames": frames, "k": k, "numba": skinning.numba_enabled(), "seconds": med,
-            "ratio": {name: med["copy"] / t for name, t in med.items() if name != "copy"}}
+    return bench_kernels(n=n, frames=frames, k=k, repeats=repeats)
 
 
 def _alternating_medians(runs: dict, repeats: int) -> dict:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dwskin.atomic import check_output
-from dwskin.bake import CHUNK_FRAMES, DEFAULT_FPS, Plan, plan_bake
+from dwskin.bake import DEFAULT_FPS, Plan, chunk_frames, plan_bake
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
@@ -109,12 +109,12 @@ def skin_selected(plan: Plan, methods: list[str], frames: list[int]) -> Cells:
     nrm: dict = {m: [None] * len(frames) for m in methods}
     where = {k: j for j, k in enumerate(frames)}
     for method in methods:
-        for start in range(0, f, CHUNK_FRAMES):
-            stop = min(f, start + CHUNK_FRAMES)
+        for span in chunk_frames(f, plan.asset.vertex_count):
+            start, stop = span.start, span.stop
             hits = [k for k in range(start, stop) if k in where]
             if not hits:
                 continue
-            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(start, stop))
+            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, span)
             for k in hits:
                 pos[method][where[k]] = np.concatenate([p[k - start] for p, _ in chunk]).astype(np.float64)
                 nrm[method][where[k]] = np.concatenate([

@@ -151,9 +151,15 @@ def _skin(rig, pr, motion: Motion, method, mats, world, frames, single, position
         return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
     if method == "dqs":
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
-    if method in ("dw", "dw-blend"):
-        factor = (motion.use_rotation[fr].astype(np.float64) if method == "dw" else motion.blend[fr])
-        # s[f, v]: the largest factor over the twist regions the vertex lies in
+    if method == "dw":
+        # frames grouped by which twist regions use rotation weights: one lbs pass per group
+        states, group = np.unique(motion.use_rotation[fr], axis=0, return_inverse=True)
+        choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
+        return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
+                                         choose_b, np.asarray(group).reshape(-1), mats, normals=normals))
+    if method == "dw-blend":
+        # s[f, v]: the largest blend factor over the twist regions the vertex lies in
+        factor = motion.blend[fr]
         select = np.max(factor[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
         return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                            select, mats, normals=normals))

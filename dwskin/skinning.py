@@ -380,9 +380,7 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
     if numba_enabled():
-        j32, w32 = _pad4(jnt, w)
-        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), np.zeros((n, 0), np.float32),
-             _kernels.arrange_frames(np.zeros((shape[0], 0, 7))), shape[0], nrm is not None)
+        _lbs_kernel(pos, nrm, out, nout, *_pad4(jnt, w), mats)
         return _finish(out, nout)
     step = _chunk(n)
     for s in range(0, shape[0], step):
@@ -449,6 +447,60 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
         out[s:s + step] = p
         if nout is not None:
             nout[s:s + step] = nn
+    return _finish(out, nout)
+
+
+def _lbs_kernel(pos, nrm, out, nout, j4, w4, mats) -> None:
+    """The lbs kernel on prepared (padded) influences, into ``out`` / ``nout``."""
+    f, n = mats.shape[0], pos.shape[0]
+    _run(_kernels.lbs, pos, nrm, out, nout, j4, w4, _mats12(mats), np.zeros((n, 0), np.float32),
+         _kernels.arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
+
+
+def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, frame_group, joint_mats,
+               normals=None, out=None, normals_out=None):
+    """LBS where each frame takes, per vertex, set A or set B: the skinning of ``dw``.
+
+    Frame f uses pattern ``g = frame_group[f]``: vertex v is skinned with set B where
+    ``choose_b[g, v]``, else with set A. Each pattern is one plain ``lbs`` pass over its frames
+    (a dw clip has a handful: bend, twist, rest per twist joint), so ``dw`` costs what ``lbs``
+    costs, and a vertex on set A gets exactly ``lbs``'s arithmetic (bend fidelity 0). The same
+    numbers as ``lbs_switched`` with ``select[f] = choose_b[frame_group[f]]``.
+
+    Parameters
+    ----------
+    positions, joints_a, weights_a, joints_b, weights_b : as ``lbs_switched``
+    choose_b : (g, n) bool          per pattern, the vertices on set B
+    frame_group : (f,) int          the pattern of each frame
+    joint_mats, normals, out, normals_out : as ``lbs``
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, "joint_mats")
+    ja, wa = _as_influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = _as_influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    choose_b = np.asarray(choose_b, dtype=bool)
+    frame_group = np.asarray(frame_group, dtype=np.int64)
+    if choose_b.ndim != 2 or choose_b.shape[1] != n:
+        raise InputError(f"skinning: choose_b must have shape (g, {n}), got {choose_b.shape}")
+    if frame_group.shape != (mats.shape[0],) or (frame_group.size and (
+            frame_group.min() < 0 or frame_group.max() >= choose_b.shape[0])):
+        raise InputError(f"skinning: frame_group must be ({mats.shape[0]},) indices into choose_b")
+    width = max(ja.shape[1], jb.shape[1])
+    ja, wa, jb, wb = (np.pad(a, ((0, 0), (0, width - a.shape[1]))) for a in (ja, wa, jb, wb))
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    for g in np.unique(frame_group):
+        frames = np.flatnonzero(frame_group == g)
+        pick = choose_b[g][:, None]
+        j, w = np.where(pick, jb, ja), np.where(pick, wb, wa)
+        # consecutive runs of the pattern's frames are skinned in place
+        for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1):
+            a, b = int(run[0]), int(run[-1]) + 1
+            lbs(pos, j, w, mats[a:b], normals=nrm, out=out[a:b],
+                normals_out=None if nout is None else nout[a:b])
     return _finish(out, nout)
 
 

@@ -353,6 +353,27 @@ def test_lbs_switched_endpoints_and_blend(backend):
     np.testing.assert_allclose(p[2], p_mix[0], atol=2e-6)
 
 
+def test_lbs_chosen_matches_each_set_and_lbs_switched(backend):
+    # dw's frames pick set A or B per vertex by pattern; every vertex must match lbs of its set
+    rng = np.random.default_rng(9)
+    n, nj, f = 500, 6, 7
+    pos = rng.normal(size=(n, 3))
+    ja, wa = random_skin(rng, n, nj)
+    jb, wb = random_skin(rng, n, nj)
+    jb[::4], wb[::4] = ja[::4], wa[::4]
+    mats = random_rigid(rng, f, nj)
+    choose_b = rng.random((3, n)) < 0.5
+    group = np.array([0, 2, 2, 1, 0, 2, 1])
+    p = sk.lbs_chosen(pos, ja, wa, jb, wb, choose_b, group, mats)
+    pa = sk.lbs(pos, ja, wa, mats)
+    pb = sk.lbs(pos, jb, wb, mats)
+    on_b = choose_b[group]
+    assert np.array_equal(p[~on_b], pa[~on_b])  # bit for bit where set A is chosen
+    np.testing.assert_allclose(p[on_b], pb[on_b], atol=2e-6)
+    switched = sk.lbs_switched(pos, ja, wa, jb, wb, on_b.astype(float), mats)
+    np.testing.assert_allclose(p, switched, atol=2e-6)
+
+
 def test_union_and_blend_helpers():
     ja = np.array([[0, 1], [2, 3]])
     wa = np.array([[0.6, 0.4], [1.0, 0.0]])
