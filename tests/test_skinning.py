@@ -471,6 +471,6 @@ def test_bench_reports_ratios():
     from dwskin.bench_skinning import bench_kernels
 
     r = bench_kernels(n=3000, frames=16, repeats=1)
-    assert set(r["ratio"]) == {"lbs", "lbs_switched", "dqs", "dw_twist"}
+    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_switched", "dqs", "dw_twist"}
     assert all(v > 0 for v in r["ratio"].values())
     assert r["seconds"]["copy"] > 0
