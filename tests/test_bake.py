@@ -183,3 +183,32 @@ def test_leg_sample_bakes_with_its_own_animation(tmp_path):
     # the kick bends the knee and returns: the last frame is the first
     np.testing.assert_allclose(positions[-1], positions[0], atol=1e-6)
     assert np.abs(positions[10] - positions[0]).max() > 0.1
+
+
+def test_morph_targets_are_applied_before_skinning(tmp_path):
+    """glTF §3.7.2.2 then §3.7.3: morph the rest shape by the animated weights, then skin it."""
+    from tests.gltf_builder import FLOAT, two_joint_strip
+
+    b, truth = two_joint_strip(segments=4)
+    rest = truth["positions"]
+    delta = np.stack([np.zeros(len(rest)), np.zeros(len(rest)), 0.1 + rest[:, 1]], axis=1)
+    prim = b.gltf["meshes"][0]["primitives"][0]
+    prim["targets"] = [{"POSITION": b.add_accessor(delta, FLOAT, min_max=True)}]
+    b.gltf["meshes"][0]["weights"] = [0.25]
+    angle = np.pi / 2
+    b.add_animation([
+        {"node": 2, "path": "weights", "times": [0.0, 1.0], "values": [[0.0], [1.0]]},
+        {"node": 1, "path": "rotation", "times": [0.0, 1.0],
+         "values": [[0, 0, 0, 1], [0, 0, np.sin(angle / 2), np.cos(angle / 2)]]},
+    ])
+    path = b.save(tmp_path, "morph")
+    frames = bake_positions(path, "anim:0", "lbs", fps=4)
+    assert frames.shape == (5, len(rest), 3)
+    half = 1.0  # the child joint sits at y = length / 2
+    for k, t in enumerate(np.arange(5) / 4):
+        morphed = rest + t * delta  # the animated weight wins over mesh.weights
+        a = angle * t  # slerp about a fixed axis turns at a constant rate
+        rot = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        child = (morphed - [0, half, 0]) @ rot.T + [0, half, 0]
+        w1 = truth["weights"][:, 1:2]
+        np.testing.assert_allclose(frames[k], (1 - w1) * morphed + w1 * child, atol=1e-6)
