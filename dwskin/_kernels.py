@@ -444,7 +444,6 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
     sets the vertex's hemisphere.
     """
     n = pos.shape[0]
-    k = joints.shape[1]
     b2 = np.empty((3 * TILE, FB), np.float32)
     n2 = np.empty((3 * TILE, FB), np.float32)
     b = np.empty((8, FB), np.float32)

@@ -22,7 +22,7 @@ from dwskin.asset import Animation, Asset
 from dwskin.atomic import atomic_directory
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import procedural_twist_angles, resolve_clip
-from dwskin.deform import METHODS, Motion, analyse_motion, parse_methods, skin_chunk
+from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
@@ -52,12 +52,8 @@ DEFAULT_FPS = 30.0
 
 
 def parse_outputs(text: str | list[str]) -> list[str]:
-    """``"frames,positions"`` → list; unknown names raise OptionError."""
-    names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
-    bad = [m for m in names if m not in OUTPUTS]
-    if bad or not names:
-        raise OptionError(f"unknown output {', '.join(bad) or '(none)'}", hint=f"outputs: {', '.join(OUTPUTS)}")
-    return [o for o in OUTPUTS if o in names]
+    """``"frames,positions"`` → the names in :data:`OUTPUTS` order."""
+    return parse_choices(text, OUTPUTS, "output")
 
 
 def default_outdir(input_path: str | Path) -> Path:
@@ -282,7 +278,6 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
                      rotation=any(m in ROTATION_METHODS for m in methods))
     source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
-    total_v = asset.vertex_count
     manifest = {
         "dwskin": __version__,
         "outdir": str(outdir),

@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dwskin.bench_skinning import alternating_medians
+
 #: problem sizes of the full run and of ``--quick``
 SIZES = {
     "full": dict(skin_n=100_000, skin_frames=240, skin_k=4, skin_repeats=7,
@@ -206,19 +208,6 @@ def bench_skinning(n: int, frames: int, k: int, repeats: int) -> dict:
     return bench_kernels(n=n, frames=frames, k=k, repeats=repeats)
 
 
-def _alternating_medians(runs: dict, repeats: int) -> dict:
-    """Median seconds per callable; one warm-up call each, then ``repeats`` rounds of all."""
-    for fn in runs.values():
-        fn()
-    times = {name: [] for name in runs}
-    for _ in range(repeats):
-        for name, fn in runs.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {name: float(np.median(ts)) for name, ts in times.items()}
-
-
 def bench_bake(n: int, frames: int, repeats: int, workdir: Path, profile: bool | None = None) -> dict:
     """Median seconds of ``bake(tube, "twist180", ["lbs"], outputs=["positions"])`` and of ``np.save``.
 
@@ -241,7 +230,7 @@ def bench_bake(n: int, frames: int, repeats: int, workdir: Path, profile: bool |
     def run_save():
         np.save(workdir / "save.npy", array)
 
-    med = _alternating_medians({"bake": run_bake, "save": run_save}, repeats)
+    med = alternating_medians({"bake": run_bake, "save": run_save}, repeats)
     manifest = info["manifest"]
     written = np.load(out / "lbs" / "positions.npy", mmap_mode="r").shape
     result = {"vertices": int(manifest["primitives"][0]["vertex_count"]), "frames": int(manifest["clip"]["frames"]),

@@ -55,6 +55,22 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
                 axis_dir=rng.normal(size=(frames, 2, 3)), theta=rng.uniform(-np.pi, np.pi, (frames, 2)))
 
 
+def alternating_medians(runs: dict, repeats: int) -> dict:
+    """Median seconds per callable; one warm-up call each, then ``repeats`` rounds of all.
+
+    Rounds (one of each per round) make a change of machine load hit every entry alike.
+    """
+    for fn in runs.values():
+        fn()
+    times = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: float(np.median(ts)) for name, ts in times.items()}
+
+
 def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int = 7,
                   worst: bool = False, seed: int = 0) -> dict:
     """Median seconds of copy, lbs, lbs_switched, lbs_chosen, dqs, dw_twist and ratios copy / kernel.
@@ -80,15 +96,7 @@ def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int 
         "dw_twist": lambda: skinning.dw_twist(c["positions"], c["joints"], c["weights"], c["joint_mats"], c["tau"],
                                               c["axis_origin"], c["axis_dir"], c["theta"], out=out),
     }
-    for fn in runs.values():
-        fn()
-    times = {name: [] for name in runs}
-    for _ in range(repeats):
-        for name, fn in runs.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    med = {name: float(np.median(ts)) for name, ts in times.items()}
+    med = alternating_medians(runs, repeats)
     return {
         "n": n, "frames": frames, "k": k, "worst": worst, "numba": skinning.numba_enabled(),
         "seconds": med,

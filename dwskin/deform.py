@@ -28,13 +28,18 @@ BEND_TOLERANCE_DEG = 0.5
 TWIST_TOLERANCE_DEG = 0.5
 
 
-def parse_methods(text: str | list[str]) -> list[str]:
-    """``"lbs,dw"`` → ``["lbs", "dw"]``; an unknown name raises OptionError listing the methods."""
+def parse_choices(text: str | list[str], choices: tuple[str, ...], what: str) -> list[str]:
+    """``"a,b"`` (or a list) → the names in ``choices`` order; an unknown one raises OptionError listing them."""
     names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
-    bad = [m for m in names if m not in METHODS]
+    bad = [m for m in names if m not in choices]
     if bad or not names:
-        raise OptionError(f"unknown method {', '.join(bad) or '(none)'}", hint=f"methods: {', '.join(METHODS)}")
-    return list(dict.fromkeys(names))
+        raise OptionError(f"unknown {what} {', '.join(bad) or '(none)'}", hint=f"{what}s: {', '.join(choices)}")
+    return [c for c in choices if c in names]
+
+
+def parse_methods(text: str | list[str]) -> list[str]:
+    """``"lbs,dw"`` → ``["lbs", "dw"]`` in :data:`METHODS` order."""
+    return parse_choices(text, METHODS, "method")
 
 
 @dataclass

@@ -344,6 +344,19 @@ def _run(kernel, pos, nrm, out, nout, *args):
         np.copyto(nout, no)
 
 
+def _checked(positions, joints, weights, joint_mats, normals, out, normals_out, mats_name: str = "joint_mats"):
+    """The inputs every kernel takes, checked, and its outputs allocated (or checked when given)."""
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, mats_name)
+    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    return pos, jnt, w, mats, nrm, out, nout
+
+
 def _finish(out, nout):
     return out if nout is None else (out, nout)
 
@@ -369,14 +382,9 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     -------
     (f, n, 3) float32 positions, or (positions, normals) when normals are given.
     """
-    pos = _as_points(positions, "positions")
-    n = pos.shape[0]
-    mats = _as_mats(joint_mats, "joint_mats")
-    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
-    nrm = None if normals is None else _as_points(normals, "normals", n)
-    shape = (mats.shape[0], n, 3)
-    out = _output(out, shape, "out")
-    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    pos, jnt, w, mats, nrm, out, nout = _checked(positions, joints, weights, joint_mats, normals, out,
+                                                 normals_out)
+    n, shape = pos.shape[0], out.shape
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
     if numba_enabled():
@@ -524,14 +532,9 @@ def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     Parameters and returns as ``lbs``. Known behaviour kept on purpose: two joints more than
     180° apart blend along the shorter arc, so the result flips between 179° and 181°.
     """
-    pos = _as_points(positions, "positions")
-    n = pos.shape[0]
-    mats = _as_mats(joint_mats, "joint_mats")
-    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
-    nrm = None if normals is None else _as_points(normals, "normals", n)
-    shape = (mats.shape[0], n, 3)
-    out = _output(out, shape, "out")
-    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    pos, jnt, w, mats, nrm, out, nout = _checked(positions, joints, weights, joint_mats, normals, out,
+                                                 normals_out)
+    n, shape = pos.shape[0], out.shape
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
     dq, scale, with_scale = _dqs_prep(mats)

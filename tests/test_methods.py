@@ -7,7 +7,6 @@ paper's rule says a bend keeps the original weights, so ``dw`` must equal ``lbs`
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np

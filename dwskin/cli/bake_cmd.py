@@ -7,8 +7,7 @@ from pathlib import Path
 import click
 
 from dwskin.cli.driver import Command, run_inputs
-from dwskin.cli.options import (batch_opts, clip_opts, force_opt, inputs_arg, joint_opt, json_opt, quiet_opt,
-                                weight_opts, weight_params, weights_given)
+from dwskin.cli.options import clip_opts, inputs_arg, pipeline_opts, weight_params, weights_given
 from dwskin.cli.tasks import bake_task
 
 
@@ -50,12 +49,7 @@ COMMAND = Command("baking", bake_task, output_name, text_report, output_is_file=
                    "Several inputs: the folder that receives each STEM.bake (default: the current folder).")
 @click.option("--outputs", default="frames,baked,positions", show_default=True,
               help="Which outputs to write: frames, baked, positions.")
-@joint_opt
-@weight_opts
-@batch_opts
-@force_opt
-@json_opt
-@quiet_opt
+@pipeline_opts
 @click.pass_context
 def bake_command(ctx, inputs, clip, fps, duration, keys, methods, outdir, outputs, joints, reach, strength,
                  curvature_threshold, curvature_percentile, smooth, jobs, scheduler, force, as_json, quiet):

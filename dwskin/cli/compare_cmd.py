@@ -8,8 +8,7 @@ from pathlib import Path
 import click
 
 from dwskin.cli.driver import Command, run_inputs
-from dwskin.cli.options import (batch_opts, clip_opts, force_opt, inputs_arg, joint_opt, json_opt, quiet_opt,
-                                weight_opts, weight_params, weights_given)
+from dwskin.cli.options import clip_opts, inputs_arg, pipeline_opts, weight_params, weights_given
 from dwskin.cli.tasks import compare_task
 from dwskin.errors import OptionError
 
@@ -58,12 +57,7 @@ def check_ext(ext: str) -> str:
               help="Colour the mesh by curvature, the weight change, or the distance to rest.")
 @click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True,
               help="Thumbnail size in pixels.")
-@joint_opt
-@weight_opts
-@batch_opts
-@force_opt
-@json_opt
-@quiet_opt
+@pipeline_opts
 @click.pass_context
 def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, output, ext, view, whole, heatmap,
                     size, joints, reach, strength, curvature_threshold, curvature_percentile, smooth, jobs,

@@ -116,3 +116,7 @@ class Progress:
         if self.bar is not None:
             self.bar.__exit__(*exc)
         return False
+
+
+#: what every command that runs the pipeline over inputs takes after its own options
+pipeline_opts = _stack(joint_opt, weight_opts, batch_opts, force_opt, json_opt, quiet_opt)

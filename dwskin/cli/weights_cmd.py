@@ -7,8 +7,7 @@ from pathlib import Path
 import click
 
 from dwskin.cli.driver import Command, run_inputs
-from dwskin.cli.options import (batch_opts, force_opt, inputs_arg, joint_opt, json_opt, quiet_opt, weight_opts,
-                                weight_params)
+from dwskin.cli.options import inputs_arg, pipeline_opts, weight_params
 from dwskin.cli.tasks import weights_task
 
 
@@ -33,12 +32,7 @@ COMMAND = Command("weights", weights_task, output_name, text_report)
 @click.option("-o", "--output", type=click.Path(), default=None,
               help="One input: the output .glb (default: INPUT-stem.dw.glb in the current folder). "
                    "Several inputs: the folder that receives each STEM.dw.glb (default: the current folder).")
-@joint_opt
-@weight_opts
-@batch_opts
-@force_opt
-@json_opt
-@quiet_opt
+@pipeline_opts
 @click.pass_context
 def weights_command(ctx, inputs, output, joints, reach, strength, curvature_threshold, curvature_percentile,
                     smooth, jobs, scheduler, force, as_json, quiet):
