@@ -52,7 +52,7 @@ COMMAND = Command("baking", bake_task, output_name, text_report, output_is_file=
 @pipeline_opts
 @click.pass_context
 def bake_command(ctx, inputs, clip, fps, duration, keys, methods, outdir, outputs, joints, reach, strength,
-                 curvature_threshold, curvature_percentile, smooth, jobs, scheduler, force, as_json, quiet):
+                 curvature_threshold, curvature_percentile, smooth, falloff, jobs, scheduler, force, as_json, quiet):
     """Sample CLIP, run the motion test, skin every frame with each method, write to disk.
 
     Writes METHOD/frames/frame_NNNN.glb, METHOD/baked.glb (plays in any viewer),
@@ -70,7 +70,7 @@ def bake_command(ctx, inputs, clip, fps, duration, keys, methods, outdir, output
     from dwskin.deform import parse_methods
 
     # options are checked once, before any input is read
-    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth).to_json()
+    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff).to_json()
               if weights_given(ctx) else None)
     options = {"clip": clip, "methods": parse_methods(methods), "fps": fps, "outputs": parse_outputs(outputs),
                "joints": list(joints) or None, "params": params, "duration": duration, "keys": keys,

@@ -60,7 +60,7 @@ def check_ext(ext: str) -> str:
 @pipeline_opts
 @click.pass_context
 def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, output, ext, view, whole, heatmap,
-                    size, joints, reach, strength, curvature_threshold, curvature_percentile, smooth, jobs,
+                    size, joints, reach, strength, curvature_threshold, curvature_percentile, smooth, falloff, jobs,
                     scheduler, force, as_json, quiet):
     """Render a grid of thumbnails: one row per method, one column per frame.
 
@@ -76,7 +76,7 @@ def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, out
     """
     from dwskin.deform import parse_methods
 
-    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth).to_json()
+    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff).to_json()
               if weights_given(ctx) else None)
     if ctx.get_parameter_source("ext") == click.core.ParameterSource.COMMANDLINE:
         ext = check_ext(ext)

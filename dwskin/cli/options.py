@@ -59,6 +59,8 @@ weight_opts = _stack(
                  show_default=True, help="Threshold = this percentile of |K| in the region."),
     click.option("--smooth", type=int, default=WEIGHT_DEFAULTS.smooth, show_default=True,
                  help="Smoothing steps over mesh neighbours inside the region."),
+    click.option("--falloff", type=click.Choice(["smoothstep", "linear"]), default=WEIGHT_DEFAULTS.falloff,
+                 show_default=True, help="Profile of the weight transfer from the joint to the region's end."),
 )
 
 clip_opts = _stack(
@@ -73,15 +75,15 @@ clip_opts = _stack(
 )
 
 
-def weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth):
+def weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff):
     """The WeightParams the options describe (validated; a bad value is an OptionError)."""
     return replace(WEIGHT_DEFAULTS, reach=reach, strength=strength, curvature_threshold=curvature_threshold,
-                   curvature_percentile=curvature_percentile, smooth=smooth).validate()
+                   curvature_percentile=curvature_percentile, smooth=smooth, falloff=falloff).validate()
 
 
 def weights_given(ctx: click.Context) -> bool:
     """Whether any rotation-weight option was given on the command line (not just defaulted)."""
-    names = ("reach", "strength", "curvature_threshold", "curvature_percentile", "smooth")
+    names = ("reach", "strength", "curvature_threshold", "curvature_percentile", "smooth", "falloff")
     return any(ctx.get_parameter_source(n) == click.core.ParameterSource.COMMANDLINE for n in names)
 
 

@@ -35,7 +35,7 @@ COMMAND = Command("weights", weights_task, output_name, text_report)
 @pipeline_opts
 @click.pass_context
 def weights_command(ctx, inputs, output, joints, reach, strength, curvature_threshold, curvature_percentile,
-                    smooth, jobs, scheduler, force, as_json, quiet):
+                    smooth, falloff, jobs, scheduler, force, as_json, quiet):
     """Compute Gaussian curvature and rotation weights, and write them into a copy of each INPUT.
 
     The copy keeps everything the input had and adds _JOINTS_TWIST_0, _WEIGHTS_TWIST_0 and
@@ -49,6 +49,6 @@ def weights_command(ctx, inputs, output, joints, reach, strength, curvature_thre
       dwskin weights CesiumMan.glb --reach 0.4 --curvature-percentile 60
       dwskin weights 'assets/**/*.glb' -o annotated/ --jobs 4 --json
     """
-    params = weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth)
+    params = weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff)
     options = {"joints": list(joints) or None, "params": params.to_json(), "force": force}
     run_inputs(ctx, COMMAND, inputs, output, options, jobs, scheduler, as_json, quiet)
