@@ -12,19 +12,18 @@ import numpy as np
 
 
 @numba.njit(parallel=True, cache=True)
-def enclosed_volume_frames(positions, vertex_of, faces):  # pragma: no cover - compiled
-    """(f,) ``Σ a · (b × c) / 6`` over ``faces`` of ``positions[:, vertex_of]`` (welded vertices)."""
+def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
+    """(f,) ``Σ a · (b × c) / 6`` over ``faces`` (m, 3) int32 of each frame of ``positions``."""
     f = positions.shape[0]
     out = np.zeros(f)
     for k in numba.prange(f):
+        p = positions[k]
         s = 0.0
         for t in range(faces.shape[0]):
-            ia = vertex_of[faces[t, 0]]
-            ib = vertex_of[faces[t, 1]]
-            ic = vertex_of[faces[t, 2]]
-            ax, ay, az = np.float64(positions[k, ia, 0]), np.float64(positions[k, ia, 1]), np.float64(positions[k, ia, 2])
-            bx, by, bz = np.float64(positions[k, ib, 0]), np.float64(positions[k, ib, 1]), np.float64(positions[k, ib, 2])
-            cx, cy, cz = np.float64(positions[k, ic, 0]), np.float64(positions[k, ic, 1]), np.float64(positions[k, ic, 2])
+            ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+            ax, ay, az = np.float64(p[ia, 0]), np.float64(p[ia, 1]), np.float64(p[ia, 2])
+            bx, by, bz = np.float64(p[ib, 0]), np.float64(p[ib, 1]), np.float64(p[ib, 2])
+            cx, cy, cz = np.float64(p[ic, 0]), np.float64(p[ic, 1]), np.float64(p[ic, 2])
             s += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
         out[k] = s / 6.0
     return out

@@ -184,12 +184,16 @@ class MetricsAccumulator:
     def __init__(self, plan: Plan):
         self.plan = plan
         f = len(plan.times)
-        self.welded = [(first_copies(pr.weld_inverse), pr.welded_faces) for pr in plan.rig.primitives]
+        # the welded mesh's faces on each welded vertex's first copy: closed over seams, and indexing
+        # the skinned positions directly
+        self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
+                             for pr in plan.rig.primitives]
+        self.offsets = plan.asset.vertex_offsets()
         # vertex indices (into the concatenation) of each twist joint's region
         self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
                         for i in range(len(plan.limbs))]
-        self.rest_volume = sum(_welded_volume(r[None], w)[0]
-                               for r, w in zip(plan.rest, self.welded))
+        self.rest_volume = float(sum(enclosed_volume_frames(r[None], faces)[0]
+                                     for r, faces in zip(plan.rest, self.volume_faces)))
         self.collapse = np.ones((len(plan.limbs), f))
         self.where = np.zeros((len(plan.limbs), f))
         self.volume = np.ones(f)
@@ -197,20 +201,20 @@ class MetricsAccumulator:
         self.bend_distance = np.zeros((len(plan.limbs), f))
         self._last: np.ndarray | None = None
 
-    def add(self, frames: slice, chunk: list, lbs_chunk: list | None) -> None:
-        positions = np.concatenate([p for p, _ in chunk], axis=1)
+    def add(self, frames: slice, positions: np.ndarray, lbs_positions: np.ndarray | None) -> None:
+        """Metrics of the frames ``frames``: positions (fc, V, 3) of all primitives concatenated."""
         for i, limb in enumerate(self.plan.limbs):
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
                                                                             limb.slabs)
-        vol = sum(_welded_volume(p, w) for (p, _), w in zip(chunk, self.welded))
+        vol = sum(enclosed_volume_frames(positions[:, a:b], faces)
+                  for a, b, faces in zip(self.offsets[:-1], self.offsets[1:], self.volume_faces))
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
         self.steps[frames] = frame_steps(positions, self._last)
         self._last = positions[-1]
-        if lbs_chunk is not None:
-            ref = np.concatenate([p for p, _ in lbs_chunk], axis=1)
+        if lbs_positions is not None:
             for i, region in enumerate(self.regions):
                 if region.size:
-                    d = np.linalg.norm(positions[:, region].astype(np.float64) - ref[:, region], axis=-1)
+                    d = np.linalg.norm(positions[:, region].astype(np.float64) - lbs_positions[:, region], axis=-1)
                     self.bend_distance[i, frames] = d.max(axis=1)
 
     def summary(self, method: str) -> dict:
@@ -236,11 +240,6 @@ class MetricsAccumulator:
             out["bend_fidelity"] = {"max": max(per_joint.values(), default=0.0), "per_joint": per_joint,
                                     "bend_frames": int(bends.any(axis=1).sum())}
         return out
-
-
-def _welded_volume(positions: np.ndarray, welded) -> np.ndarray:
-    first, faces = welded
-    return enclosed_volume_frames(positions, faces, first)
 
 
 def _r(x: float) -> float:
@@ -350,9 +349,10 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
                          if need_lbs else None)
-            acc.add(frames, chunk, lbs_chunk)
+            everything = concatenated(chunk)
+            acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             if positions is not None:
-                positions.write(chunk[0][0] if len(chunk) == 1 else np.concatenate([p for p, _ in chunk], axis=1))
+                positions.write(everything)
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]
                 nk = [None if n is None else n[k] for _, n in chunk]
@@ -374,6 +374,11 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
         if positions is not None:
             positions.close()
     return acc
+
+
+def concatenated(chunk: list) -> np.ndarray:
+    """(fc, V, 3) positions of all primitives side by side (no copy for a single primitive)."""
+    return chunk[0][0] if len(chunk) == 1 else np.concatenate([p for p, _ in chunk], axis=1)
 
 
 def baked_has_normals(plan: Plan) -> bool:

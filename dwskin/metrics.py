@@ -142,15 +142,16 @@ def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def enclosed_volume_frames(frames: np.ndarray, faces: np.ndarray, vertex_of: np.ndarray | None = None) -> np.ndarray:
     """(f,) :func:`enclosed_volume` of each frame of ``frames[:, vertex_of]`` (f, n, 3).
 
-    ``vertex_of`` (u,) picks the welded mesh's vertices (``weld.first_copies``); ``faces`` index it.
+    ``vertex_of`` (u,) picks the welded mesh's vertices (``weld.first_copies``) when ``faces`` index
+    the welded mesh; callers that run it per chunk pass faces already mapped, as int32.
     """
-    if vertex_of is None:
-        vertex_of = np.arange(np.asarray(frames).shape[1])
+    faces = np.asarray(faces)
+    if vertex_of is not None:
+        faces = np.asarray(vertex_of)[faces]
     if _fast():
         return _metric_kernels.enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
-                                                      np.asarray(vertex_of, dtype=np.int64),
-                                                      np.asarray(faces, dtype=np.int64))
-    return enclosed_volume(np.asarray(frames, dtype=np.float64)[:, vertex_of], faces)
+                                                      np.ascontiguousarray(faces, dtype=np.int32))
+    return enclosed_volume(np.asarray(frames, dtype=np.float64), faces)
 
 
 def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
