@@ -244,7 +244,7 @@ def _cmap(heatmap: str) -> str:
 def _heat_range(kind: str, values: np.ndarray) -> tuple[float, float]:
     if kind == "curvature":
         # symmetric about 0 so the sign reads; robust to a few extreme vertices
-        a = float(np.percentile(np.abs(values), 98)) or 1.0
+        a = float(np.percentile(np.abs(values), 90)) or 1.0
         return -a, a
     hi = float(values.max()) if values.size else 1.0
     return 0.0, hi if hi > 0 else 1.0

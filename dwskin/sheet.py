@@ -190,7 +190,11 @@ def compose_sheet(
 
     buf = oiio.ImageBuf(oiio.ImageSpec(width, height, 3, oiio.FLOAT))
     oiio.ImageBufAlgo.fill(buf, tuple(float(c) for c in lay.background))
-    _text(buf, width // 2, lay.margin, title, lay.title_size, lay.text, alignx="center")
+    # a title wider than a narrow sheet is set smaller rather than cut at the edges
+    title_size = lay.title_size
+    if title and _text_width(title, title_size) > width - 2 * lay.margin:
+        title_size = max(8, int(title_size * (width - 2 * lay.margin) / _text_width(title, title_size)))
+    _text(buf, width // 2, lay.margin, title, title_size, lay.text, alignx="center")
 
     captions = [[_caption_lines(c) for c in r] for r in (cell_labels or [])]
     widest = max((_text_width(s, lay.caption_size) for r in captions for c in r for s in c), default=0)
