@@ -21,7 +21,7 @@ from dwskin.animation import frame_times
 from dwskin.asset import Animation, Asset
 from dwskin.atomic import atomic_directory
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
-from dwskin.clips import procedural_twist_angles, resolve_clip
+from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
 from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
@@ -108,6 +108,10 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
         raise OptionError(f"--fps {fps}: must be a positive number")
     rig = build_rig(asset, joints, params, rotation=rotation)
     tj = rig.twist_joints
+    if clip in CLIP_NAMES and not tj:
+        names = ", ".join(dict.fromkeys(asset.nodes[j].name for s in asset.skins for j in s.joints))
+        raise OptionError(f"clip {clip} turns twist joints, and none was found by name or limb chain",
+                          path=asset.path, hint=f"name one with --joint; the joints are: {names}")
     animation = resolve_clip(asset, clip, [t.joint for t in tj], {t.joint: t.axis_local for t in tj},
                              duration=duration, keys=keys)
     times = frame_times(animation.start, animation.end, fps)
