@@ -156,16 +156,18 @@ def _skin(rig, pr, motion: Motion, method, mats, world, frames, single, position
         return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
     if method == "dqs":
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
-    if method == "dw":
+    blend = motion.blend[fr]
+    if method == "dw" or (method == "dw-blend" and np.all((blend == 0) | (blend == 1))):
         # frames grouped by which twist regions use rotation weights: one lbs pass per group
-        states, group = np.unique(motion.use_rotation[fr], axis=0, return_inverse=True)
+        # (a dw-blend whose factors are all 0 or 1, as in a pure twist, is the same choice)
+        use = motion.use_rotation[fr] if method == "dw" else blend == 1
+        states, group = np.unique(use, axis=0, return_inverse=True)
         choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
         return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                          choose_b, np.asarray(group).reshape(-1), mats, normals=normals))
     if method == "dw-blend":
         # s[f, v]: the largest blend factor over the twist regions the vertex lies in
-        factor = motion.blend[fr]
-        select = np.max(factor[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
+        select = np.max(blend[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
         return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                            select, mats, normals=normals))
     if method == "dw-twist":

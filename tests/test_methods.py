@@ -84,6 +84,8 @@ def test_bend_keeps_the_original_weights():
 def test_twist_changes_dw_only_inside_the_region():
     lbs = bake_positions(ARM, "twist180", "lbs", fps=10)
     dw = bake_positions(ARM, "twist180", "dw", fps=10)
+    # a pure twist is all twist: dw-blend's factor is 1 wherever dw switches, so they agree
+    np.testing.assert_allclose(bake_positions(ARM, "twist180", "dw-blend", fps=10), dw, atol=1e-6)
     x = load_asset(ARM).primitives[0].positions[:, 0]
     region = np.abs(x - 1.0) <= 0.5 + 1e-9
     moved = np.abs(dw - lbs).max(axis=(0, 2)) > 0
