@@ -129,33 +129,26 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
         if prim.targets and mw is not None and np.any(mw != 0):
             # morph targets vary per frame: the kernel runs once per frame on the morphed rest shape
             pos_f, nrm_f = morphed(prim, mw)
-            parts = [_skin(rig, pr, motion, method, mats[k:k + 1], world, frames, k, pos_f[k],
+            start = frames.start or 0
+            parts = [_skin(rig, pr, motion, method, mats[k:k + 1], slice(start + k, start + k + 1), pos_f[k],
                            None if nrm_f is None or not with_normals else nrm_f[k])
                      for k in range(mats.shape[0])]
             p = np.concatenate([a for a, _ in parts])
             n = None if parts[0][1] is None else np.concatenate([b for _, b in parts])
             out.append((p, n))
         else:
-            out.append(_skin(rig, pr, motion, method, mats, world, frames, None, prim.positions, normals))
+            out.append(_skin(rig, pr, motion, method, mats, frames, prim.positions, normals))
     return out
 
 
-def _frame_range(frames: slice, count: int, single: int | None) -> slice:
-    start = frames.start or 0
-    if single is not None:
-        return slice(start + single, start + single + 1)
-    return slice(start, start + count)
-
-
-def _skin(rig, pr, motion: Motion, method, mats, world, frames, single, positions, normals):
+def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice, positions: np.ndarray,
+          normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """One primitive, frames ``fr`` (joint matrices ``mats`` of those frames), with ``method``."""
     prim = pr.prim
-    fr = _frame_range(frames, mats.shape[0], single)
-    if method == "lbs" or not rig.twist_joints:
-        if method == "dqs":
-            return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
-        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
     if method == "dqs":
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
+    if method == "lbs" or not rig.twist_joints:
+        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
     blend = motion.blend[fr]
     if method == "dw" or (method == "dw-blend" and np.all((blend == 0) | (blend == 1))):
         # frames grouped by which twist regions use rotation weights: one lbs pass per group
@@ -171,8 +164,7 @@ def _skin(rig, pr, motion: Motion, method, mats, world, frames, single, position
         return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                            select, mats, normals=normals))
     if method == "dw-twist":
-        skin = rig.asset.skins[prim.skin]
-        swing_mats = joint_matrices(motion.swing_world[fr], skin)
+        swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
         return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
                                        motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
                                        normals=normals))
