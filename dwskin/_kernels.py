@@ -8,20 +8,25 @@ Layout (why it is fast):
   float32: frames last, in blocks of ``FB``. Every inner loop runs over the FB frames of one
   block with unit stride, so LLVM vectorises it (SIMD across frames), and one block of the
   joints' matrices stays in L1 while a tile of vertices is skinned.
-- Vertices are processed in tiles of ``TILE``. A tile's result is built in a ``(3 * TILE, FB)``
-  buffer and written to ``out[f, v, :]`` with 8×8 in-register transposes (``_transpose8``,
-  LLVM shuffles), so the output is written in contiguous runs.
-- The buffers are allocated with ``np.empty`` inside the kernel: LLVM then knows they alias
-  nothing, needs no runtime alias checks, and vectorises. (Passing them in, or building them
-  with ``np.zeros(...).reshape``, loses that and the loops stay scalar.)
+- Vertices are processed in tiles of ``TILE`` (512 for the LBS kernels: longer output runs
+  per frame measured ~10 % faster than 256; ``TILE_DQS`` = 256 for dqs). A tile's result is
+  built in a ``(3 * TILE, FB)`` buffer and written to ``out[f, v, :]`` with 8×8 in-register
+  transposes (``_transpose8``, LLVM shuffles), so the output is written in contiguous runs.
+  (Non-temporal stores were tried: the runs are too short for write-combining, 2.5× slower.)
+- The buffers are allocated with ``np.empty`` inside the kernel. LLVM cannot tell that they
+  do not overlap the input arrays, so the LBS rows are read with ``_ld`` (alias scope
+  "inputs") and written with ``_st`` (declared not to alias it): no runtime overlap checks.
+- The [A|t] rows are read with ``_ld`` at flat offsets (joint base + constant row offset):
+  numba's 3-D indexing multiplies by runtime strides, which cost one spilled pointer per
+  matrix entry and made the LBS loop ~1.5× slower.
 - Influences are taken four at a time (callers pad k to a multiple of 4 with zero weights)
   and summed in registers.
 - Every kernel is serial over a range of tiles ``[t0, t1)`` and releases the GIL; the caller
   runs ranges on threads (cheaper to compile than ``parallel=True``).
 
 Fast-math flags leave out ``reassoc``: sums are evaluated in the order written, so the LBS
-code shared by ``lbs`` (also ``dw_twist`` at θ = 0) and ``lbs_switched`` (at s = 0) gives the
-same bits.
+expression shared by ``lbs`` (also ``dw_twist`` at θ = 0) and ``lbs_switched`` (at s = 0:
+blended weights equal A's exactly, or two LBS sums mixed as 1·p_A + 0·p_B) gives the same bits.
 """
 from __future__ import annotations
 
@@ -33,8 +38,11 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-TILE = 256
+TILE = 512  # lbs kernels: longer contiguous runs of output per frame (measured faster than 256)
+TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
 FB = 64
+_JROW = 12 * FB  # floats per joint in one block of [A|t] rows
+_EXP = np.int32(0x7F800000)  # float32 exponent bits: all set for NaN and ±inf
 _FLAGS = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 _JIT = dict(nogil=True, fastmath=_FLAGS, cache=True, error_model="numpy", boundscheck=False)
 
@@ -59,6 +67,33 @@ def arrange_frames(data: np.ndarray) -> np.ndarray:
     padded = np.zeros((nblocks * FB, njoints, nrows), dtype=np.float32)
     padded[:nframes] = data
     return np.ascontiguousarray(padded.reshape(nblocks, FB, njoints, nrows).transpose(0, 2, 3, 1))
+
+
+@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def prepare_influences(joints, weights, n_joints, kp):
+    """(n, k) joints and weights -> (n, kp) int32 joints, float32 weights (kp ≥ k, zero-padded) and a status.
+
+    One pass, strict IEEE (no fast-math: the finiteness test must stay). A joint outside
+    [0, n_joints) with zero weight becomes joint 0; status 0 when all is well, 1 when such a
+    joint has a nonzero weight or a weight is NaN / infinite (the caller then reports it).
+    """
+    n, k = joints.shape
+    j32 = np.zeros((n, kp), np.int32)
+    w32 = np.zeros((n, kp), np.float32)
+    status = 0
+    for v in range(n):
+        for i in range(k):
+            j = joints[v, i]
+            w = weights[v, i]
+            if not math.isfinite(w):
+                status = 1
+            if j < 0 or j >= n_joints:
+                if w != 0:
+                    status = 1
+                j = 0
+            j32[v, i] = j
+            w32[v, i] = w
+    return j32, w32, status
 
 
 def _mask(*m):
@@ -101,6 +136,58 @@ def _transpose8(typingctx, src, s0, ss, dst, d0, ds):
     return sig, codegen
 
 
+def _scope_md(module):
+    """(scope list, domain) metadata: the kernels' per-frame input rows (``_ld``) vs their buffers (``_st``)."""
+    domain = module.add_metadata([ir.MetaDataString(module, "dwskin.kernels")])
+    scope = module.add_metadata([ir.MetaDataString(module, "dwskin.inputs"), domain])
+    return module.add_metadata([scope])
+
+
+@intrinsic
+def _ld(typingctx, arr, idx):
+    """arr.flat[idx] for a C-contiguous float32 array, unchecked: no wraparound select, so
+    ``_ld(a, o + f)`` with loop-invariant o is an affine address LLVM vectorises over f. The
+    load is in the kernels' "inputs" alias scope, which ``_st`` stores are declared not to touch."""
+    sig = arr.dtype(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        i = context.cast(builder, args[1], signature.args[1], types.intp)
+        ld = builder.load(builder.gep(a.data, [i]))
+        ld.set_metadata("alias.scope", _scope_md(builder.module))
+        return ld
+
+    return sig, codegen
+
+
+@intrinsic
+def _st(typingctx, arr, idx, val):
+    """arr.flat[idx] = val, unchecked, declared not to alias any ``_ld`` load (buffers the kernel
+    allocates itself): LLVM then vectorises without runtime overlap checks."""
+    sig = types.void(arr, idx, val)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        i = context.cast(builder, args[1], signature.args[1], types.intp)
+        v = context.cast(builder, args[2], signature.args[2], signature.args[0].dtype)
+        st = builder.store(v, builder.gep(a.data, [i]))
+        st.set_metadata("noalias", _scope_md(builder.module))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The IEEE bits of a float32 as int32 (fast-math may assume values finite; their bits still tell)."""
+    sig = types.int32(types.float32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+
+    return sig, codegen
+
+
 @nb.njit(inline="always", **_JIT)
 def _transpose(src, s0, ss, dst, d0, ds, nrows, ncols):
     """dst[d0 + c*ds + r] = src[s0 + r*ss + c] for r < nrows, c < ncols: 8×8 blocks, scalar edges."""
@@ -117,30 +204,35 @@ def _transpose(src, s0, ss, dst, d0, ds, nrows, ncols):
 
 @nb.njit(inline="always", **_JIT)
 def _store_tile(buf, out, n, v0, nv, f0, nf):
-    """out (F*n*3 flat)[f0+f, v0+vi, c] = buf (3*TILE*FB flat)[3*vi + c, f]."""
+    """out (F*n*3 flat)[f0+f, v0+vi, c] = buf (3*tile*FB flat)[3*vi + c, f]."""
     _transpose(buf, 0, FB, out, f0 * 3 * n + 3 * v0, 3 * n, 3 * nv, nf)
 
 
 
 @nb.njit(inline="always", **_JIT)
-def _row(m, j, row, wx, wy, wz, w, f):
-    return m[j, row, f] * wx + m[j, row + 1, f] * wy + m[j, row + 2, f] * wz + m[j, row + 3, f] * w
+def _row(mf, o, wx, wy, wz, w, f):
+    """Row of [A|t] at flat offset o (row start), frame f, dotted with (wx, wy, wz, w)."""
+    return _ld(mf, o + f) * wx + _ld(mf, o + FB + f) * wy + _ld(mf, o + 2 * FB + f) * wz + _ld(mf, o + 3 * FB + f) * w
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_rows(buf, r, m, jr, wr, x, y, z):
-    """buf[r:r+3, f] = sum_i w_i J_i (x, y, z, 1); m (J, 12, FB) one block of [A|t] rows, k = len(jr) a multiple of 4.
+def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z):
+    """buf[(r+c)*FB + f] = sum_i w_i J_i (x, y, z, 1), c < 3, buf flat (rows*FB,).
 
-    Four influences at a time, their joints and weights hoisted out of the frame loop by hand
-    (LLVM then sees affine addresses and vectorises).
+    mf: the flat mats, this block at mf[mb:] as (J, 12, FB) rows of [A|t].
+
+    k = len(jr) a multiple of 4. Four influences at a time, their joints and weights hoisted
+    out of the frame loop by hand. The matrices are indexed flat with the compile-time row
+    length: numba's 3-D indexing multiplies by runtime strides, so LLVM keeps one pointer per
+    entry (48, spilled); flat, each joint needs one base register and constant displacements.
     """
     for i0 in range(0, jr.shape[0], 4):
         if i0 > 0 and wr[i0] == _F0 and wr[i0 + 1] == _F0 and wr[i0 + 2] == _F0 and wr[i0 + 3] == _F0:
             continue  # padding: adds nothing
-        j0 = jr[i0]
-        j1 = jr[i0 + 1]
-        j2 = jr[i0 + 2]
-        j3 = jr[i0 + 3]
+        o0 = mb + jr[i0] * _JROW
+        o1 = mb + jr[i0 + 1] * _JROW
+        o2 = mb + jr[i0 + 2] * _JROW
+        o3 = mb + jr[i0 + 3] * _JROW
         w0 = wr[i0]
         w1 = wr[i0 + 1]
         w2 = wr[i0 + 2]
@@ -149,39 +241,77 @@ def _lbs_rows(buf, r, m, jr, wr, x, y, z):
         x1, y1, z1 = w1 * x, w1 * y, w1 * z
         x2, y2, z2 = w2 * x, w2 * y, w2 * z
         x3, y3, z3 = w3 * x, w3 * y, w3 * z
-        add = i0 > 0
-        for f in range(FB):
-            for c in range(3):
-                p = (((_row(m, j0, 4 * c, x0, y0, z0, w0, f) + _row(m, j1, 4 * c, x1, y1, z1, w1, f))
-                      + _row(m, j2, 4 * c, x2, y2, z2, w2, f)) + _row(m, j3, 4 * c, x3, y3, z3, w3, f))
-                buf[r + c, f] = buf[r + c, f] + p if add else p
+        if i0 == 0:
+            for f in range(FB):
+                for c in range(3):
+                    q = 4 * FB * c
+                    p = (((_row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
+                          + _row(mf, o2 + q, x2, y2, z2, w2, f)) + _row(mf, o3 + q, x3, y3, z3, w3, f))
+                    _st(buf, (r + c) * FB + f, p)
+        else:
+            for f in range(FB):
+                for c in range(3):
+                    q = 4 * FB * c
+                    _st(buf, (r + c) * FB + f, buf[(r + c) * FB + f] + (
+                        ((_row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
+                         + _row(mf, o2 + q, x2, y2, z2, w2, f)) + _row(mf, o3 + q, x3, y3, z3, w3, f)))
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_rows_varying(buf, r, m, jr, wf, wa, wb, x, y, z):
-    """_lbs_rows with per-frame weights wf[i, f] (between wa[i] and wb[i]): the same arithmetic, so equal weights give equal bits."""
+def _lbs_rows_mixed(buf, r, mf, mb, jr, wa, wb, s2, vi, x, y, z):
+    """_lbs_rows with the per-frame weights w_i = (1 − s) wa_i + s wb_i, s = s2[vi, f], on one joint list jr.
+
+    Per frame the weights are blended, then the very expression of ``_lbs_rows`` is
+    evaluated, so s = 0 gives lbs's bits on set A (and s = 1 on set B): one LBS instead of two.
+    """
     for i0 in range(0, jr.shape[0], 4):
         if i0 > 0 and (wa[i0] == _F0 and wa[i0 + 1] == _F0 and wa[i0 + 2] == _F0 and wa[i0 + 3] == _F0
                        and wb[i0] == _F0 and wb[i0 + 1] == _F0 and wb[i0 + 2] == _F0 and wb[i0 + 3] == _F0):
             continue
-        j0 = jr[i0]
-        j1 = jr[i0 + 1]
-        j2 = jr[i0 + 2]
-        j3 = jr[i0 + 3]
-        add = i0 > 0
+        o0 = mb + jr[i0] * _JROW
+        o1 = mb + jr[i0 + 1] * _JROW
+        o2 = mb + jr[i0 + 2] * _JROW
+        o3 = mb + jr[i0 + 3] * _JROW
+        a0 = wa[i0]
+        a1 = wa[i0 + 1]
+        a2 = wa[i0 + 2]
+        a3 = wa[i0 + 3]
+        b0 = wb[i0]
+        b1 = wb[i0 + 1]
+        b2 = wb[i0 + 2]
+        b3 = wb[i0 + 3]
         for f in range(FB):
-            w0 = wf[i0, f]
-            w1 = wf[i0 + 1, f]
-            w2 = wf[i0 + 2, f]
-            w3 = wf[i0 + 3, f]
+            s = s2[vi, f]
+            t = _F1 - s
+            w0 = t * a0 + s * b0
+            w1 = t * a1 + s * b1
+            w2 = t * a2 + s * b2
+            w3 = t * a3 + s * b3
             x0, y0, z0 = w0 * x, w0 * y, w0 * z
             x1, y1, z1 = w1 * x, w1 * y, w1 * z
             x2, y2, z2 = w2 * x, w2 * y, w2 * z
             x3, y3, z3 = w3 * x, w3 * y, w3 * z
             for c in range(3):
-                p = (((_row(m, j0, 4 * c, x0, y0, z0, w0, f) + _row(m, j1, 4 * c, x1, y1, z1, w1, f))
-                      + _row(m, j2, 4 * c, x2, y2, z2, w2, f)) + _row(m, j3, 4 * c, x3, y3, z3, w3, f))
-                buf[r + c, f] = buf[r + c, f] + p if add else p
+                q = 4 * FB * c
+                p = (((_row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
+                      + _row(mf, o2 + q, x2, y2, z2, w2, f)) + _row(mf, o3 + q, x3, y3, z3, w3, f))
+                if i0 > 0:
+                    p = buf[r + c, f] + p
+                buf[r + c, f] = p
+
+
+@nb.njit(inline="always", **_JIT)
+def _set_relation(ja, wa, jb, wb, v):
+    """0: vertex v has the same joints and weights in sets A and B; 1: same joints, other weights; 2: other joints."""
+    if ja.shape[1] != jb.shape[1]:
+        return 2
+    rel = 0
+    for i in range(ja.shape[1]):
+        if ja[v, i] != jb[v, i]:
+            return 2
+        if wa[v, i] != wb[v, i]:
+            rel = 1
+    return rel
 
 
 @nb.njit(inline="always", **_JIT)
@@ -200,21 +330,6 @@ def _blend3(a, m, jr, wr, row_step):
                 src = row_step * c + d
                 for f in range(FB):
                     a[3 * c + d, f] += w * m[j, src, f]
-
-
-@nb.njit(inline="always", **_JIT)
-def _blend3_varying(a, m, jr, wf):
-    """_blend3 of [A|t] rows with per-frame weights wf[i, f]."""
-    for rr in range(9):
-        for f in range(FB):
-            a[rr, f] = _F0
-    for i in range(jr.shape[0]):
-        j = jr[i]
-        for c in range(3):
-            for d in range(3):
-                src = 4 * c + d
-                for f in range(FB):
-                    a[3 * c + d, f] += wf[i, f] * m[j, src, f]
 
 
 @nb.njit(inline="always", **_JIT)
@@ -347,16 +462,18 @@ def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_norma
     a = np.empty((9, FB), np.float32)
     buf = b2.reshape(-1)
     nbuf = n2.reshape(-1)
+    mf = mats.reshape(-1)
     for t in range(t0, t1):
         v0 = t * TILE
         nv = min(n, v0 + TILE) - v0
         for blk in range(mats.shape[0]):
             m = mats[blk]
+            mb = blk * mats.shape[1] * _JROW
             tw = twist[blk]
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi
-                _lbs_rows(b2, r, m, joints[v], weights[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                _lbs_rows(buf, r, mf, mb, joints[v], weights[v], pos[v, 0], pos[v, 1], pos[v, 2])
                 if with_normals:
                     _blend3(a, m, joints[v], weights[v], 4)
                     _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
@@ -378,23 +495,38 @@ def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_norma
 
 
 @nb.njit(**_JIT)
-def lbs_switched(t0, t1, pos, nrm, joints, wa, wb, varies, select, mats, nframes, with_normals, out, out_n):
-    """LBS with per-frame weights (1 − s) wa + s wb over the union influences ``joints`` (n, m), tiles [t0, t1).
+def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, mats, nframes, with_normals, out, out_n):
+    """LBS with per-frame weights (1 − s) A + s B, tiles [t0, t1); ja/wa (n, ka), jb/wb (n, kb), k multiples of 4.
+
+    Per vertex (``_set_relation``), each path keeping s = 0 bit for bit equal to ``lbs`` on A:
+
+    - sets equal: plain LBS on A (s is not read);
+    - same joints, other weights: the weights are blended per frame, ``(1 − s) wa + s wb``, then
+      one LBS (``_lbs_rows_mixed``);
+    - other joints: by linearity in the weights, ``Σ_i ((1 − s) wa_i + s wb_i) J_i v =
+      (1 − s) p_A + s p_B``, both sums computed as ``lbs`` does.
+
+    Normals blend the two 3×3 sums, ``(1 − s) Σ wa A + s Σ wb A``, before the inverse transpose.
 
     select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
-    (TILE, FB) buffer so that the inner loops still run over frames. varies (n,) bool: the
-    vertex has wa != wb somewhere; the others take the plain LBS path on wa.
+    (TILE, FB) buffer so that the inner loops still run over frames.
+
+    Returns 1 when select holds a NaN / infinite entry in these tiles' columns, else 0 (the
+    check is done here, next to the pass that reads select anyway; the caller raises).
     """
     n = pos.shape[0]
-    m_inf = joints.shape[1]
+    top = np.int32(0)  # the largest exponent field seen: all ones for NaN / inf (an integer max vectorises)
     b2 = np.empty((3 * TILE, FB), np.float32)
     n2 = np.empty((3 * TILE, FB), np.float32)
     s2 = np.empty((TILE, FB), np.float32)
-    wf = np.empty((m_inf, FB), np.float32)
+    pb = np.empty((3, FB), np.float32)
+    varies = np.empty(TILE, np.int64)
     a = np.empty((9, FB), np.float32)
+    ab = np.empty((9, FB), np.float32)
     buf = b2.reshape(-1)
     nbuf = n2.reshape(-1)
     sbuf = s2.reshape(-1)
+    mf = mats.reshape(-1)
     for vi in range(TILE):
         for f in range(FB):
             s2[vi, f] = _F0  # frames / vertices past the ends stay 0
@@ -402,36 +534,48 @@ def lbs_switched(t0, t1, pos, nrm, joints, wa, wb, varies, select, mats, nframes
         v0 = t * TILE
         nv = min(n, v0 + TILE) - v0
         tile_varies = False
-        for v in range(v0, v0 + nv):
-            tile_varies = tile_varies or varies[v]
+        for vi in range(nv):
+            varies[vi] = _set_relation(ja, wa, jb, wb, v0 + vi)
+            tile_varies = tile_varies or varies[vi] != 0
         for blk in range(mats.shape[0]):
             m = mats[blk]
+            mb = blk * mats.shape[1] * _JROW
             f0 = blk * FB
             nf = min(FB, nframes - f0)
+            for f in range(nf):  # every s is checked, read or not; rows of the tile are contiguous
+                o = (f0 + f) * n + v0
+                for vi in range(nv):
+                    top = max(top, _bits(_ld(select, o + vi)) & _EXP)
             if tile_varies:  # a tile without region vertices never reads s
                 _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi
-                if not varies[v]:
-                    _lbs_rows(b2, r, m, joints[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
-                    if with_normals:
-                        _blend3(a, m, joints[v], wa[v], 4)
-                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
-                    continue
-                for i in range(m_inf):
-                    w_a = wa[v, i]
-                    w_b = wb[v, i]
+                if varies[vi] == 1:
+                    _lbs_rows_mixed(b2, r, mf, mb, ja[v], wa[v], wb[v], s2, vi, pos[v, 0], pos[v, 1], pos[v, 2])
+                else:
+                    _lbs_rows(buf, r, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                if with_normals:
+                    _blend3(a, m, ja[v], wa[v], 4)
+                if varies[vi] == 2:
+                    _lbs_rows(pb.reshape(-1), 0, mf, mb, jb[v], wb[v], pos[v, 0], pos[v, 1], pos[v, 2])
                     for f in range(FB):
                         s = s2[vi, f]
-                        wf[i, f] = (_F1 - s) * w_a + s * w_b
-                _lbs_rows_varying(b2, r, m, joints[v], wf, wa[v], wb[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                        b2[r, f] = (_F1 - s) * b2[r, f] + s * pb[0, f]
+                        b2[r + 1, f] = (_F1 - s) * b2[r + 1, f] + s * pb[1, f]
+                        b2[r + 2, f] = (_F1 - s) * b2[r + 2, f] + s * pb[2, f]
+                if varies[vi] != 0 and with_normals:
+                        _blend3(ab, m, jb[v], wb[v], 4)
+                        for rr in range(9):
+                            for f in range(FB):
+                                s = s2[vi, f]
+                                a[rr, f] = (_F1 - s) * a[rr, f] + s * ab[rr, f]
                 if with_normals:
-                    _blend3_varying(a, m, joints[v], wf)
                     _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
+    return 1 if top == _EXP else 0
 
 
 @nb.njit(**_JIT)
@@ -444,8 +588,8 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
     sets the vertex's hemisphere.
     """
     n = pos.shape[0]
-    b2 = np.empty((3 * TILE, FB), np.float32)
-    n2 = np.empty((3 * TILE, FB), np.float32)
+    b2 = np.empty((3 * TILE_DQS, FB), np.float32)
+    n2 = np.empty((3 * TILE_DQS, FB), np.float32)
     b = np.empty((8, FB), np.float32)
     a = np.empty((9, FB), np.float32)
     p1 = np.empty((3, FB), np.float32)
@@ -453,8 +597,8 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
     buf = b2.reshape(-1)
     nbuf = n2.reshape(-1)
     for t in range(t0, t1):
-        v0 = t * TILE
-        nv = min(n, v0 + TILE) - v0
+        v0 = t * TILE_DQS
+        nv = min(n, v0 + TILE_DQS) - v0
         for blk in range(dq.shape[0]):
             q = dq[blk]
             for vi in range(nv):

@@ -61,9 +61,38 @@ def _as_points(a, name: str, n: int | None = None) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 3 or (n is not None and a.shape[0] != n):
         want = "(n, 3)" if n is None else f"({n}, 3)"
         raise InputError(f"skinning: {name} must have shape {want}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not _all_finite(a):
         raise InputError(f"skinning: {name} holds NaN or infinite values")
     return a
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    """np.all(np.isfinite(a)) in one pass without a temporary: a finite sum has only finite terms.
+
+    An infinite sum (a NaN / inf term, or an overflow of huge finite terms) is looked at closer.
+    """
+    if a.dtype.kind != "f":
+        return True
+    return bool(np.isfinite(np.sum(a))) or bool(np.all(np.isfinite(a)))
+
+
+def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") -> tuple[np.ndarray, np.ndarray]:
+    """``_pad4(*_as_influences(...))`` for the kernels, in one pass: int32 / float32 (n, k padded to 4s).
+
+    The common case (integer joints, finite weights, out-of-range joints only with weight 0)
+    is converted by ``_kernels.prepare_influences``; anything else goes through
+    ``_as_influences`` for its checks and messages.
+    """
+    j = np.asarray(joints)
+    w = np.asarray(weights)
+    if (j.ndim != 2 or j.shape[0] != n or w.shape != j.shape or not np.issubdtype(j.dtype, np.integer)
+            or w.dtype.kind != "f"):
+        return _pad4(*_as_influences(joints, weights, n, n_joints, name))
+    kp = max(4, -(-j.shape[1] // 4) * 4)
+    j32, w32, status = _kernels.prepare_influences(j, w, n_joints, kp)
+    if status:
+        return _pad4(*_as_influences(joints, weights, n, n_joints, name))
+    return j32, w32
 
 
 def _as_influences(joints, weights, n: int, n_joints: int, name: str = "joints") -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +121,7 @@ def _as_mats(m, name: str) -> np.ndarray:
     m = np.asarray(m, dtype=np.float64)
     if m.ndim != 4 or m.shape[2:] != (4, 4):
         raise InputError(f"skinning: {name} must have shape (frames, joints, 4, 4), got {m.shape}")
-    if not np.all(np.isfinite(m)):
+    if not _all_finite(m):
         raise InputError(f"skinning: {name} hold NaN or infinite values")
     return m
 
@@ -319,7 +348,7 @@ def _pool() -> ThreadPoolExecutor:
     return _POOL
 
 
-def _run(kernel, pos, nrm, out, nout, *args):
+def _run(kernel, pos, nrm, out, nout, *args, tile: int | None = None):
     """Run a kernel over all vertex tiles, split over threads, into flat contiguous outputs.
 
     The kernels release the GIL; a few ranges per thread keep the threads busy when the
@@ -329,27 +358,32 @@ def _run(kernel, pos, nrm, out, nout, *args):
     no = None if nout is None else (nout if nout.flags.c_contiguous else np.empty(nout.shape, np.float32))
     call = (_f32(pos), _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)) + args + (
         o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
-    ntiles = -(-pos.shape[0] // _kernels.TILE)
+    ntiles = -(-pos.shape[0] // (tile or _kernels.TILE))
     nthreads = min(_kernels.default_threads(), ntiles)
     if nthreads <= 1:
-        kernel(0, ntiles, *call)
+        results = [kernel(0, ntiles, *call)]
     else:
-        edges = np.linspace(0, ntiles, min(ntiles, 4 * nthreads) + 1).astype(int)
+        edges = np.linspace(0, ntiles, min(ntiles, 8 * nthreads) + 1).astype(int)
         futures = [_pool().submit(kernel, int(a), int(b), *call) for a, b in zip(edges[:-1], edges[1:]) if b > a]
-        for fut in futures:
-            fut.result()
+        results = [fut.result() for fut in futures]
     if o is not out:
         np.copyto(out, o)
     if nout is not None and no is not nout:
         np.copyto(nout, no)
+    return results
 
 
-def _checked(positions, joints, weights, joint_mats, normals, out, normals_out, mats_name: str = "joint_mats"):
-    """The inputs every kernel takes, checked, and its outputs allocated (or checked when given)."""
+def _checked(positions, joints, weights, joint_mats, normals, out, normals_out, mats_name: str = "joint_mats",
+             padded: bool = False):
+    """The inputs every kernel takes, checked, and its outputs allocated (or checked when given).
+
+    padded: influences as the kernels take them (``_influences32``), else int64 / float64 (n, k).
+    """
     pos = _as_points(positions, "positions")
     n = pos.shape[0]
     mats = _as_mats(joint_mats, mats_name)
-    jnt, w = _as_influences(joints, weights, n, mats.shape[1])
+    influences = _influences32 if padded else _as_influences
+    jnt, w = influences(joints, weights, n, mats.shape[1])
     nrm = None if normals is None else _as_points(normals, "normals", n)
     shape = (mats.shape[0], n, 3)
     out = _output(out, shape, "out")
@@ -382,13 +416,14 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     -------
     (f, n, 3) float32 positions, or (positions, normals) when normals are given.
     """
+    fast = numba_enabled()
     pos, jnt, w, mats, nrm, out, nout = _checked(positions, joints, weights, joint_mats, normals, out,
-                                                 normals_out)
+                                                 normals_out, padded=fast)
     n, shape = pos.shape[0], out.shape
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
-    if numba_enabled():
-        _lbs_kernel(pos, nrm, out, nout, *_pad4(jnt, w), mats)
+    if fast:
+        _lbs_kernel(pos, nrm, out, nout, jnt, w, mats)
         return _finish(out, nout)
     step = _chunk(n)
     for s in range(0, shape[0], step):
@@ -424,12 +459,15 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
     pos = _as_points(positions, "positions")
     n = pos.shape[0]
     mats = _as_mats(joint_mats, "joint_mats")
-    ja, wa = _as_influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = _as_influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    fast = numba_enabled()
+    # the kernel takes each set padded to its groups of four: set A's columns sit exactly as in lbs
+    influences = _influences32 if fast else _as_influences
+    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
     sel = np.asarray(select, dtype=np.float32)
     if sel.shape != (mats.shape[0], n):
         raise InputError(f"skinning: select must have shape ({mats.shape[0]}, {n}), got {sel.shape}")
-    if not np.all(np.isfinite(sel)):
+    if not fast and not _all_finite(sel):  # the kernel checks select in its own pass over it
         raise InputError("skinning: select holds NaN or infinite values")
     nrm = None if normals is None else _as_points(normals, "normals", n)
     shape = (mats.shape[0], n, 3)
@@ -437,15 +475,11 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
     nout = None if nrm is None else _output(normals_out, shape, "normals_out")
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
-    if numba_enabled():
-        # pad each set to the kernel's groups of four first, so that A's columns sit exactly as in lbs
-        ja4, wa4 = _pad4(ja, wa)
-        jb4, wb4 = _pad4(jb, wb)
-        ju, wua, wub = union_influences(ja4, wa4, jb4, wb4)
-        ju, wua, wub = _pad4(ju, wua, wub)
-        varies = np.any(wua != wub, axis=1)
-        _run(_kernels.lbs_switched, pos, nrm, out, nout, ju, wua, wub, varies, _f32(sel).reshape(-1),
-             _mats12(mats), shape[0], nrm is not None)
+    if fast:
+        bad = _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(sel).reshape(-1),
+                   _mats12(mats), shape[0], nrm is not None)
+        if sum(bad):
+            raise InputError("skinning: select holds NaN or infinite values")
         return _finish(out, nout)
     ju, wua, wub = union_influences(ja, wa, jb, wb)
     step = _chunk(n)
@@ -545,7 +579,7 @@ def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
         dqb = _kernels.arrange_frames(dq)
         scb = _kernels.arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, _kernels.FB), np.float32)
         _run(_kernels.dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
-             with_scale, nrm is not None)
+             with_scale, nrm is not None, tile=_kernels.TILE_DQS)
         return _finish(out, nout)
     step = _chunk(n)
     for s in range(0, shape[0], step):

@@ -467,6 +467,47 @@ def test_errors_are_one_line_input_errors():
         sk.lbs_switched(pos, [[0]] * 3, [[1.0]] * 3, [[0]] * 3, [[1.0]] * 3, np.zeros((2, 3)), mats)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_select_and_weights_are_input_errors(backend, bad):
+    # select is checked everywhere, also at vertices whose two sets agree (s unused there), in
+    # tiles with and without varying vertices; weights likewise, in any dtype
+    rng = np.random.default_rng(12)
+    n, nj, f = 1200, 4, 3
+    pos = rng.normal(size=(n, 3))
+    ja, wa = random_skin(rng, n, nj)
+    wb = wa.copy()
+    wb[:5] = wb[:5, ::-1]  # only the first tile's first vertices vary
+    mats = random_rigid(rng, f, nj)
+    for v in (2, 700, n - 1):
+        sel = np.zeros((f, n))
+        sel[f - 1, v] = bad
+        with pytest.raises(InputError, match="select"):
+            sk.lbs_switched(pos, ja, wa, ja, wb, sel, mats)
+    w_bad = wa.astype(np.float32)
+    w_bad[n - 1, 1] = bad
+    with pytest.raises(InputError, match="weights"):
+        sk.lbs(pos, ja.astype(np.int32), w_bad, mats)
+    with pytest.raises(InputError, match="weights"):
+        sk.lbs_switched(pos, ja, wa, ja, w_bad, np.zeros((f, n)), mats)
+
+
+def test_kernel_dtypes_and_padding_give_the_same_numbers(backend):
+    # int32 / uint8 joints, float32 weights, k = 5 (padded to 8) and an out-of-range joint with
+    # zero weight: the same result as the plain int64 / float64 case, compared with a hand sum
+    rng = np.random.default_rng(13)
+    n, nj, f = 300, 6, 2
+    pos = rng.normal(size=(n, 3))
+    jnt = rng.integers(0, nj, (n, 5))
+    w = rng.random((n, 5))
+    w[:, 4] = 0.0
+    jnt[:, 4] = 99  # unused padding joint
+    mats = random_rigid(rng, f, nj)
+    m = mats[:, np.minimum(jnt, nj - 1)]  # (f, n, 5, 4, 4); the padding column has weight 0
+    ref = np.einsum("nk,fnkij,nj->fni", w, m[..., :3, :3], pos) + np.einsum("nk,fnki->fni", w, m[..., :3, 3])
+    for j, ww in ((jnt, w), (jnt.astype(np.int32), w.astype(np.float32)), (jnt.astype(np.uint8), w)):
+        np.testing.assert_allclose(sk.lbs(pos, j, ww, mats), ref, atol=2e-5)
+
+
 def test_bench_reports_ratios():
     from dwskin.bench_skinning import bench_kernels
 
