@@ -519,8 +519,11 @@ def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, fr
     pos = _as_points(positions, "positions")
     n = pos.shape[0]
     mats = _as_mats(joint_mats, "joint_mats")
-    ja, wa = _as_influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = _as_influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    fast = numba_enabled()
+    # the kernels' int32 / float32 padded influences once, not once per pattern and run
+    influences = _influences32 if fast else _as_influences
+    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
     choose_b = np.asarray(choose_b, dtype=bool)
     frame_group = np.asarray(frame_group, dtype=np.int64)
     if choose_b.ndim != 2 or choose_b.shape[1] != n:
@@ -529,7 +532,9 @@ def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, fr
             frame_group.min() < 0 or frame_group.max() >= choose_b.shape[0])):
         raise InputError(f"skinning: frame_group must be ({mats.shape[0]},) indices into choose_b")
     width = max(ja.shape[1], jb.shape[1])
-    ja, wa, jb, wb = (np.pad(a, ((0, 0), (0, width - a.shape[1]))) for a in (ja, wa, jb, wb))
+    if ja.shape[1] != jb.shape[1]:  # zero-weight padding on joint 0 adds nothing
+        ja, wa, jb, wb = (np.ascontiguousarray(np.pad(a, ((0, 0), (0, width - a.shape[1]))))
+                          for a in (ja, wa, jb, wb))
     nrm = None if normals is None else _as_points(normals, "normals", n)
     shape = (mats.shape[0], n, 3)
     out = _output(out, shape, "out")
@@ -541,8 +546,11 @@ def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, fr
         # consecutive runs of the pattern's frames are skinned in place
         for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1):
             a, b = int(run[0]), int(run[-1]) + 1
-            lbs(pos, j, w, mats[a:b], normals=nrm, out=out[a:b],
-                normals_out=None if nout is None else nout[a:b])
+            run_nout = None if nout is None else nout[a:b]
+            if fast:
+                _lbs_kernel(pos, nrm, out[a:b], run_nout, j, w, mats[a:b])
+            else:
+                lbs(pos, j, w, mats[a:b], normals=nrm, out=out[a:b], normals_out=run_nout)
     return _finish(out, nout)
 
 

@@ -372,6 +372,10 @@ def test_lbs_chosen_matches_each_set_and_lbs_switched(backend):
     np.testing.assert_allclose(p[on_b], pb[on_b], atol=2e-6)
     switched = sk.lbs_switched(pos, ja, wa, jb, wb, on_b.astype(float), mats)
     np.testing.assert_allclose(p, switched, atol=2e-6)
+    # sets of different widths (4 and 6 influences) pad to each other
+    jc = np.concatenate([jb, (jb[:, :2] + 1) % nj], axis=1)
+    wc = np.concatenate([wb, np.zeros((n, 2))], axis=1)
+    np.testing.assert_allclose(sk.lbs_chosen(pos, ja, wa, jc, wc, choose_b, group, mats), p, atol=2e-6)
 
 
 def test_union_and_blend_helpers():
