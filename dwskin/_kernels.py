@@ -495,7 +495,7 @@ def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_norma
 
 
 @nb.njit(**_JIT)
-def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, mats, nframes, with_normals, out, out_n):
+def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, nframes, with_normals, out, out_n):
     """LBS with per-frame weights (1 − s) A + s B, tiles [t0, t1); ja/wa (n, ka), jb/wb (n, kb), k multiples of 4.
 
     Per vertex (``_set_relation``), each path keeping s = 0 bit for bit equal to ``lbs`` on A:
@@ -509,7 +509,11 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, mats, nframes, with_n
     Normals blend the two 3×3 sums, ``(1 − s) Σ wa A + s Σ wb A``, before the inverse transpose.
 
     select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
-    (TILE, FB) buffer so that the inner loops still run over frames.
+    (TILE, FB) buffer so that the inner loops still run over frames. With ``nreg > 0`` it is
+    instead flat (F*nreg,) factors per region and ``region`` (n,) int32 the vertex's region
+    (−1: none, s = 0): ``s[f, v] = select[f * nreg + region[v]]`` (``dw-blend``, whose factor is
+    one per twist joint and frame), so the (F, n) array is never built or read; the caller
+    checks those few factors.
 
     Returns 1 when select holds a NaN / infinite entry in these tiles' columns, else 0 (the
     check is done here, next to the pass that reads select anyway; the caller raises).
@@ -542,12 +546,19 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, mats, nframes, with_n
             mb = blk * mats.shape[1] * _JROW
             f0 = blk * FB
             nf = min(FB, nframes - f0)
-            for f in range(nf):  # every s is checked, read or not; rows of the tile are contiguous
-                o = (f0 + f) * n + v0
-                for vi in range(nv):
-                    top = max(top, _bits(_ld(select, o + vi)) & _EXP)
-            if tile_varies:  # a tile without region vertices never reads s
-                _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
+            if nreg > 0:
+                if tile_varies:
+                    for vi in range(nv):
+                        rg = region[v0 + vi]
+                        for f in range(nf):
+                            s2[vi, f] = select[(f0 + f) * nreg + rg] if rg >= 0 else _F0
+            else:
+                for f in range(nf):  # every s is checked, read or not; rows of the tile are contiguous
+                    o = (f0 + f) * n + v0
+                    for vi in range(nv):
+                        top = max(top, _bits(_ld(select, o + vi)) & _EXP)
+                if tile_varies:  # a tile without region vertices never reads s
+                    _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi

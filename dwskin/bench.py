@@ -56,12 +56,14 @@ SIZES = {
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
 TARGETS = {
-    "lbs": ("min", 0.4), "lbs_chosen": ("min", 0.4), "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1),
+    "lbs": ("min", 0.4), "lbs_chosen": ("min", 0.4), "lbs_region_blend": ("min", 0.4),
+    "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1),
     "dw_twist": ("min", 0.1),
     "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
 }
 #: which SPEC methods each kernel serves
-KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_switched": "dw-blend", "dqs": "dqs",
+KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
+                  "lbs_switched": "dw-blend, vertices in two regions", "dqs": "dqs",
                   "dw_twist": "dw-twist"}
 RENDER_BUDGET_MS = 100.0
 #: a bake's clip: a procedural twist on the tube's ForeArm over this many seconds

@@ -50,7 +50,7 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
     tau = np.zeros((n, 2))
     tau[region] = rng.random((int(region.sum()), 2))
     return dict(positions=pos, normals=nrm, joints=jnt, weights=w, joint_mats=mats, joints_b=jnt, weights_b=wb,
-                region=region,
+                region=region, factors=rng.random((frames, 1)),
                 select=select, tau=tau, axis_origin=rng.normal(size=(frames, 2, 3)),
                 axis_dir=rng.normal(size=(frames, 2, 3)), theta=rng.uniform(-np.pi, np.pi, (frames, 2)))
 
@@ -73,7 +73,8 @@ def alternating_medians(runs: dict, repeats: int) -> dict:
 
 def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int = 7,
                   worst: bool = False, seed: int = 0) -> dict:
-    """Median seconds of copy, lbs, lbs_switched, lbs_chosen, dqs, dw_twist and ratios copy / kernel.
+    """Median seconds of copy and each kernel (lbs, lbs_switched, lbs_chosen, lbs_region_blend, dqs,
+    dw_twist) and the ratios copy / kernel.
 
     The kernels run in rounds (one of each per round) so that a change of machine load hits
     them all alike; outputs are preallocated and touched before timing; the numba kernels are
@@ -92,6 +93,11 @@ def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int 
                                                   c["weights_b"], np.stack([np.zeros(n, bool), c["region"]]),
                                                   (np.arange(frames) >= frames // 2).astype(int), c["joint_mats"],
                                                   out=out),
+        # dw-blend: one factor per frame for the twist region
+        "lbs_region_blend": lambda: skinning.lbs_region_blend(c["positions"], c["joints"], c["weights"],
+                                                              c["joints_b"], c["weights_b"],
+                                                              np.where(c["region"], 0, -1), c["factors"],
+                                                              c["joint_mats"], out=out),
         "dqs": lambda: skinning.dqs(c["positions"], c["joints"], c["weights"], c["joint_mats"], out=out),
         "dw_twist": lambda: skinning.dw_twist(c["positions"], c["joints"], c["weights"], c["joint_mats"], c["tau"],
                                               c["axis_origin"], c["axis_dir"], c["theta"], out=out),

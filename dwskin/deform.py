@@ -158,6 +158,11 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
         choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
         return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                          choose_b, np.asarray(group).reshape(-1), mats, normals=normals))
+    if method == "dw-blend" and pr.regions.sum(axis=1).max(initial=0) <= 1:
+        # each vertex in at most one region: its factor is that twist joint's, per frame
+        region = np.where(pr.regions.any(axis=1), pr.regions.argmax(axis=1), -1)
+        return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
+                                               pr.rot_weights, region, blend, mats, normals=normals))
     if method == "dw-blend":
         # s[f, v]: the largest blend factor over the twist regions the vertex lies in
         select = np.max(blend[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)

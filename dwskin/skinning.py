@@ -477,7 +477,7 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
         return _finish(out, nout)
     if fast:
         bad = _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(sel).reshape(-1),
-                   _mats12(mats), shape[0], nrm is not None)
+                   np.zeros(1, np.int32), 0, _mats12(mats), shape[0], nrm is not None)
         if sum(bad):
             raise InputError("skinning: select holds NaN or infinite values")
         return _finish(out, nout)
@@ -489,6 +489,48 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
         out[s:s + step] = p
         if nout is not None:
             nout[s:s + step] = nn
+    return _finish(out, nout)
+
+
+def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region, factors, joint_mats,
+                     normals=None, out=None, normals_out=None):
+    """``lbs_switched`` with one blend factor per region and frame: the skinning of ``dw-blend``.
+
+    ``select[f, v] = factors[f, region[v]]`` (0 where ``region[v] = −1``), without building or
+    reading the (f, n) select: a twist joint's factor is one number per frame.
+
+    Parameters
+    ----------
+    positions, joints_a, weights_a, joints_b, weights_b : as ``lbs_switched``
+    region : (n,) int               the vertex's twist region, −1 for none
+    factors : (f, R) float in [0, 1]
+    joint_mats, normals, out, normals_out : as ``lbs``
+    """
+    mats = _as_mats(joint_mats, "joint_mats")
+    region = np.asarray(region)
+    factors = np.asarray(factors, dtype=np.float64)
+    n = np.asarray(positions).shape[0]
+    if region.shape != (n,) or not np.issubdtype(region.dtype, np.integer):
+        raise InputError(f"skinning: region must be ({n},) integers, got {region.shape} {region.dtype}")
+    nreg = factors.shape[1] if factors.ndim == 2 else -1
+    if factors.shape != (mats.shape[0], nreg) or (region.size and (region.min() < -1 or region.max() >= nreg)):
+        raise InputError(f"skinning: factors must be ({mats.shape[0]}, R) and region in -1 .. R-1")
+    if not _all_finite(factors):
+        raise InputError("skinning: factors hold NaN or infinite values")
+    if not numba_enabled() or nreg == 0:
+        padded = np.concatenate([np.zeros((mats.shape[0], 1)), factors], axis=1)
+        return lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, padded[:, region + 1], mats,
+                            normals=normals, out=out, normals_out=normals_out)
+    pos = _as_points(positions, "positions")
+    ja, wa = _influences32(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = _influences32(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    nrm = None if normals is None else _as_points(normals, "normals", n)
+    shape = (mats.shape[0], n, 3)
+    out = _output(out, shape, "out")
+    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
+    if shape[0] and n:
+        _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors).reshape(-1),
+             np.ascontiguousarray(region, dtype=np.int32), nreg, _mats12(mats), shape[0], nrm is not None)
     return _finish(out, nout)
 
 

@@ -378,6 +378,29 @@ def test_lbs_chosen_matches_each_set_and_lbs_switched(backend):
     np.testing.assert_allclose(sk.lbs_chosen(pos, ja, wa, jc, wc, choose_b, group, mats), p, atol=2e-6)
 
 
+def test_lbs_region_blend_equals_the_dense_select(backend):
+    # dw-blend: one factor per twist region and frame, spread over the region's vertices
+    rng = np.random.default_rng(10)
+    n, nj, f = 700, 6, 9
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    ja, wa = random_skin(rng, n, nj)
+    jb, wb = random_skin(rng, n, nj)
+    region = rng.integers(-1, 3, n)
+    jb[region < 0], wb[region < 0] = ja[region < 0], wa[region < 0]
+    factors = rng.random((f, 3))
+    factors[2] = 0.0
+    mats = random_rigid(rng, f, nj)
+    select = np.where(region[None] >= 0, factors[:, np.maximum(region, 0)], 0.0)
+    p, nn = sk.lbs_region_blend(pos, ja, wa, jb, wb, region, factors, mats, normals=nrm)
+    q, nq = sk.lbs_switched(pos, ja, wa, jb, wb, select, mats, normals=nrm)
+    np.testing.assert_allclose(p, q, atol=1e-6)
+    np.testing.assert_allclose(nn, nq, atol=1e-6)
+    assert np.array_equal(p[2], sk.lbs(pos, ja, wa, mats[2:3])[0])  # factor 0: lbs bit for bit
+    with pytest.raises(InputError, match="factors"):
+        sk.lbs_region_blend(pos, ja, wa, jb, wb, region, np.full((f, 3), np.nan), mats)
+
+
 def test_union_and_blend_helpers():
     ja = np.array([[0, 1], [2, 3]])
     wa = np.array([[0.6, 0.4], [1.0, 0.0]])
@@ -516,6 +539,6 @@ def test_bench_reports_ratios():
     from dwskin.bench_skinning import bench_kernels
 
     r = bench_kernels(n=3000, frames=16, repeats=1)
-    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_switched", "dqs", "dw_twist"}
+    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_region_blend", "lbs_switched", "dqs", "dw_twist"}
     assert all(v > 0 for v in r["ratio"].values())
     assert r["seconds"]["copy"] > 0
