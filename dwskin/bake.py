@@ -26,13 +26,14 @@ from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
-from dwskin.metrics import LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop
-from dwskin.poses import Pose, pose
+from dwskin.metrics import (LimbSlabs, RigidSplit, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs,
+                            pop, rigid_faces, split_volume)
+from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.skinning import frame_chunks
 from dwskin.transforms import transform_points
-from dwskin.twist import subtree_skin_indices
-from dwskin.weights import WeightParams
+from dwskin.twist import descendants, subtree_skin_indices
+from dwskin.weights import WeightParams, single_influence
 from dwskin.weld import first_copies
 
 OUTPUTS = ("frames", "baked", "positions")
@@ -185,7 +186,7 @@ def frame_records(plan: Plan, methods: list[str]) -> list[dict]:
 class MetricsAccumulator:
     """Per-frame metrics of one method, filled chunk by chunk (SPEC §4)."""
 
-    def __init__(self, plan: Plan):
+    def __init__(self, plan: Plan, method: str = "lbs"):
         self.plan = plan
         f = len(plan.times)
         # the welded mesh's faces on each welded vertex's first copy: closed over seams, and indexing
@@ -193,6 +194,8 @@ class MetricsAccumulator:
         self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
                              for pr in plan.rig.primitives]
         self.offsets = plan.asset.vertex_offsets()
+        self.splits = [_rigid_split(plan, pr, faces, method) for pr, faces in zip(plan.rig.primitives,
+                                                                                 self.volume_faces)]
         # vertex indices (into the concatenation) of each twist joint's region
         self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
                         for i in range(len(plan.limbs))]
@@ -210,8 +213,14 @@ class MetricsAccumulator:
         for i, limb in enumerate(self.plan.limbs):
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
                                                                             limb.slabs)
-        vol = sum(enclosed_volume_frames(positions[:, a:b], faces)
-                  for a, b, faces in zip(self.offsets[:-1], self.offsets[1:], self.volume_faces))
+        vol = 0.0
+        for pr, a, b, faces, split in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
+                                          self.volume_faces, self.splits):
+            if split is None:
+                vol = vol + enclosed_volume_frames(positions[:, a:b], faces)
+            else:
+                mats = joint_matrices(self.plan.pose.world[frames], self.plan.asset.skins[pr.prim.skin])
+                vol = vol + split_volume(split, positions[:, a:b], mats)
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
         self.steps[frames] = frame_steps(positions, self._last)
         self._last = positions[-1]
@@ -346,7 +355,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             rest_normals=plan.rest_normals if normals_for_baked else None,
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
-    acc = MetricsAccumulator(plan)
+    acc = MetricsAccumulator(plan, method)
     try:
         for frames in chunk_frames(f, asset.vertex_count):
             start = frames.start
@@ -378,6 +387,24 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
         if positions is not None:
             positions.close()
     return acc
+
+
+def _rigid_split(plan: Plan, pr, faces: np.ndarray, method: str) -> RigidSplit | None:
+    """The faces of a primitive that move with one joint under ``method``, for the volume's closed form.
+
+    None where that does not hold for every vertex alone on a joint: a morphed primitive (its
+    rest shape changes per frame), or ``dw-twist`` with one twist joint below another (the
+    twists are applied one after the other about the swing pose's axes).
+    """
+    if pr.prim.targets:
+        return None
+    if method == "dw-twist":
+        joints = [tj.joint for tj in plan.rig.twist_joints]
+        if any(j != k and k in descendants(plan.asset, j) for j in joints for k in joints):
+            return None
+    a = single_influence(pr.prim.joints, pr.prim.weights)
+    b = single_influence(pr.rot_joints, pr.rot_weights)
+    return rigid_faces(pr.prim.positions, faces, np.where(a == b, a, -1))
 
 
 def concatenated(chunk: list) -> np.ndarray:

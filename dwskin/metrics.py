@@ -154,6 +154,65 @@ def enclosed_volume_frames(frames: np.ndarray, faces: np.ndarray, vertex_of: np.
     return enclosed_volume(np.asarray(frames, dtype=np.float64), faces)
 
 
+@dataclass
+class RigidSplit:
+    """A mesh's faces split for :func:`split_volume`: groups moving with one joint, and the rest.
+
+    joints : (g,) int64        the joint (index into the joint matrices) of each rigid group
+    constant : (g,) float64    ``Σ a · (b × c)`` of the group's faces at rest
+    normal_sum : (g, 3) float64  ``Σ (a × b + b × c + c × a)`` of the group's faces at rest
+    faces : (m', 3) int32      the faces that are not rigid, evaluated per frame
+    """
+
+    joints: np.ndarray
+    constant: np.ndarray
+    normal_sum: np.ndarray
+    faces: np.ndarray
+
+
+def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -> RigidSplit:
+    """Group the faces whose three corners move with the same single joint.
+
+    ``single_joint`` (n,) int: the joint a vertex follows alone (one influence of weight 1 in every
+    weight set a method may use), −1 otherwise. Such a vertex moves by exactly that joint's matrix
+    under every method here (lbs, dw, dw-blend, dqs, dw-twist), so its faces' share of the volume
+    has a closed form per frame (:func:`split_volume`).
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    j = np.asarray(single_joint)[faces]
+    rigid = (j[:, 0] >= 0) & (j[:, 0] == j[:, 1]) & (j[:, 0] == j[:, 2])
+    a, b, c = (rest[faces[rigid, i]] for i in range(3))
+    triple = np.einsum("ij,ij->i", a, np.cross(b, c))
+    normal = np.cross(a, b) + np.cross(b, c) + np.cross(c, a)
+    groups, which = np.unique(j[rigid, 0], return_inverse=True)
+    constant = np.bincount(which, weights=triple, minlength=len(groups))
+    normal_sum = np.stack([np.bincount(which, weights=normal[:, i], minlength=len(groups)) for i in range(3)], 1)
+    return RigidSplit(groups.astype(np.int64), constant, normal_sum.reshape(-1, 3),
+                      np.ascontiguousarray(faces[~rigid], dtype=np.int32))
+
+
+def split_volume(split: RigidSplit, frames: np.ndarray, joint_mats: np.ndarray) -> np.ndarray:
+    """(f,) enclosed volume: the rigid groups in closed form plus the other faces evaluated.
+
+    For a face moved by the affine ``x ↦ A x + t``, ``(Aa + t) · ((Ab + t) × (Ac + t)) =
+    det(A) a · (b × c) + t · cof(A) (a × b + b × c + c × a)`` with ``cof(A) = det(A) A⁻ᵀ``, so a
+    group costs one matrix per frame however many faces it has.
+
+    frames : (f, n, 3) float   the skinned positions the other faces index
+    joint_mats : (f, J, 4, 4)  the joint matrices of those frames
+    """
+    m = np.asarray(joint_mats, dtype=np.float64)[:, split.joints]
+    a3, t = m[..., :3, :3], m[..., :3, 3]
+    col = [a3[..., :, k] for k in range(3)]
+    # the cofactor matrix's columns are cross products of A's columns (no inverse: A may be singular)
+    cof = np.stack([np.cross(col[1], col[2]), np.cross(col[2], col[0]), np.cross(col[0], col[1])], axis=-1)
+    det = np.einsum("...i,...i->...", col[0], cof[..., :, 0])
+    rigid = det @ split.constant + np.einsum("fgi,fgij,gj->f", t, cof, split.normal_sum)
+    rest = enclosed_volume_frames(frames, split.faces) * 6.0 if len(split.faces) else 0.0
+    return (rigid + rest) / 6.0
+
+
 def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh)."""
     v0 = enclosed_volume(rest, faces)

@@ -317,3 +317,11 @@ def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray
     a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
     b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
     return 0.5 * np.sum(np.abs(a - b) * first, axis=1)
+
+
+def single_influence(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(n,) int64 the joint a vertex follows alone (one influence of weight exactly 1), −1 if none."""
+    weights = np.asarray(weights)
+    top = np.argmax(weights, axis=1)
+    alone = weights[np.arange(len(weights)), top] == 1.0
+    return np.where(alone, np.asarray(joints)[np.arange(len(weights)), top], -1).astype(np.int64)

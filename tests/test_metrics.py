@@ -120,3 +120,31 @@ def test_bend_fidelity_only_counts_bend_frames():
     b[2, 0, 0] = 0.25
     assert bend_fidelity(a, b, np.array([True, True, False])) == 0.0
     assert bend_fidelity(a, b, np.array([False, False, True])) == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs", "dw", "dw-twist"])
+def test_split_volume_equals_the_direct_sum(method):
+    """Faces on one joint in closed form plus the rest evaluated: the same volume as every face."""
+    from pathlib import Path
+
+    from dwskin.bake import plan_bake
+    from dwskin.deform import skin_chunk
+    from dwskin.gltf_io import load_asset
+    from dwskin.metrics import enclosed_volume_frames, rigid_faces, split_volume
+    from dwskin.poses import joint_matrices
+    from dwskin.weights import single_influence
+    from dwskin.weld import first_copies
+
+    arm = Path(__file__).resolve().parents[1] / "samples" / "arm.glb"
+    plan = plan_bake(load_asset(arm), "bend90-twist180", fps=10)
+    pr = plan.rig.primitives[0]
+    frames = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)))[0][0]
+    faces = first_copies(pr.weld_inverse)[pr.welded_faces]
+    a = single_influence(pr.prim.joints, pr.prim.weights)
+    b = single_influence(pr.rot_joints, pr.rot_weights)
+    single = np.where(a == b, a, -1)  # alone on one joint in both weight sets
+    split = rigid_faces(pr.prim.positions, faces, single)
+    assert 0 < len(split.faces) < 0.5 * len(faces)  # most faces are rigid on the arm
+    mats = joint_matrices(plan.pose.world, plan.asset.skins[0])
+    np.testing.assert_allclose(split_volume(split, frames, mats), enclosed_volume_frames(frames, faces),
+                               rtol=1e-5)
