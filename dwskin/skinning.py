@@ -434,6 +434,22 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     return _finish(out, nout)
 
 
+def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats):
+    """Checked positions and matrices and both weight sets, as the kernels take them when numba runs.
+
+    With numba each set is padded to its groups of four on its own (set A's columns sit exactly
+    as in ``lbs``, which keeps s = 0 bit for bit equal to it); else int64 / float64 (n, k).
+    """
+    pos = _as_points(positions, "positions")
+    n = pos.shape[0]
+    mats = _as_mats(joint_mats, "joint_mats")
+    fast = numba_enabled()
+    influences = _influences32 if fast else _as_influences
+    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
+    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    return pos, mats, fast, ja, wa, jb, wb
+
+
 def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, joint_mats,
                  normals=None, out=None, normals_out=None):
     """LBS with two weight sets mixed per frame and vertex: the skinning of ``dw`` and ``dw-blend``.
@@ -456,14 +472,8 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
     -------
     (f, n, 3) float32 positions, or (positions, normals).
     """
-    pos = _as_points(positions, "positions")
+    pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
     n = pos.shape[0]
-    mats = _as_mats(joint_mats, "joint_mats")
-    fast = numba_enabled()
-    # the kernel takes each set padded to its groups of four: set A's columns sit exactly as in lbs
-    influences = _influences32 if fast else _as_influences
-    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
     sel = np.asarray(select, dtype=np.float32)
     if sel.shape != (mats.shape[0], n):
         raise InputError(f"skinning: select must have shape ({mats.shape[0]}, {n}), got {sel.shape}")
@@ -558,14 +568,8 @@ def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, fr
     frame_group : (f,) int          the pattern of each frame
     joint_mats, normals, out, normals_out : as ``lbs``
     """
-    pos = _as_points(positions, "positions")
+    pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
     n = pos.shape[0]
-    mats = _as_mats(joint_mats, "joint_mats")
-    fast = numba_enabled()
-    # the kernels' int32 / float32 padded influences once, not once per pattern and run
-    influences = _influences32 if fast else _as_influences
-    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
     choose_b = np.asarray(choose_b, dtype=bool)
     frame_group = np.asarray(frame_group, dtype=np.int64)
     if choose_b.ndim != 2 or choose_b.shape[1] != n:
