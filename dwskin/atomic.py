@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -63,6 +63,22 @@ def remove_path(path) -> None:
 
 
 @contextmanager
+def cleanup_on_failure(path, cleanup: Callable[[], None]) -> Iterator[None]:
+    """Run ``cleanup`` if the body raises anything (Ctrl-C included); an OSError becomes OutputError.
+
+    The one place where a failed write of ``path`` turns into the user's one-line error.
+    """
+    try:
+        yield
+    except OSError as exc:
+        cleanup()
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path=str(path)) from exc
+    except BaseException:
+        cleanup()
+        raise
+
+
+@contextmanager
 def atomic_output(path, force: bool = False, protect: Iterable = ()) -> Iterator[Path]:
     """Yield a temporary path for one output file; rename it over ``path`` on success.
 
@@ -92,17 +108,11 @@ def atomic_output(path, force: bool = False, protect: Iterable = ()) -> Iterator
         raise OutputError("is a folder, not a file", path=str(path), hint="choose another -o")
     tmp = temporary_sibling(path)
     remove_path(tmp)  # a stale one from a killed run that had the same PID
-    try:
+    with cleanup_on_failure(path, lambda: remove_path(tmp)):
         yield tmp
         if not tmp.is_file():
             raise OutputError("nothing was written", path=str(path))
         os.replace(tmp, path)
-    except OSError as exc:
-        remove_path(tmp)
-        raise OutputError(f"cannot write: {exc.strerror or exc}", path=str(path)) from exc
-    except BaseException:
-        remove_path(tmp)
-        raise
 
 
 @contextmanager
@@ -138,7 +148,7 @@ def atomic_directory(path, force: bool = False, protect: Iterable = ()) -> Itera
     tmp = temporary_sibling(path)
     old = temporary_sibling(path, "old")
     remove_path(tmp)
-    try:
+    with cleanup_on_failure(path, lambda: remove_path(tmp)):
         tmp.mkdir()
         yield tmp
         if path.exists() or path.is_symlink():
@@ -152,9 +162,3 @@ def atomic_directory(path, force: bool = False, protect: Iterable = ()) -> Itera
             remove_path(old)
         else:
             os.replace(tmp, path)
-    except OSError as exc:
-        remove_path(tmp)
-        raise OutputError(f"cannot write: {exc.strerror or exc}", path=str(path)) from exc
-    except BaseException:
-        remove_path(tmp)
-        raise

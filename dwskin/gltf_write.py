@@ -31,7 +31,7 @@ import numpy as np
 
 from dwskin import __version__
 from dwskin.asset import SkinnedPrimitive
-from dwskin.atomic import atomic_output, check_output, remove_path, temporary_sibling
+from dwskin.atomic import atomic_output, check_output, cleanup_on_failure, remove_path, temporary_sibling
 from dwskin.errors import InputError, OutputError
 
 GENERATOR = f"dwskin {__version__}"
@@ -740,7 +740,7 @@ class BakedGlbWriter:
             raise ValueError("add_frame after close")
         if self.frames_added >= self.frame_count:
             raise ValueError(f"more than frame_count={self.frame_count} frames")
-        try:
+        with cleanup_on_failure(self.path, self.abort):
             positions = _per_primitive(self.primitives, positions, "positions")
             normals = _per_primitive(self.primitives, normals, "normals", optional=True)
             for i, (rest, rest_n) in enumerate(zip(self._rest, self._rest_normals)):
@@ -753,12 +753,6 @@ class BakedGlbWriter:
                         exact_delta(unit_normals(normals[i]), rest_n))
                 self._targets[i].append(target)
             self._bin.flush()  # the frame is on disk, not in a growing buffer
-        except BaseException as exc:
-            self.abort()
-            if isinstance(exc, OSError):
-                raise OutputError(f"cannot write: {exc.strerror or exc}",
-                                  path=str(self.path)) from exc
-            raise
         self.frames_added += 1
 
     def _animation(self) -> None:
@@ -798,7 +792,7 @@ class BakedGlbWriter:
         if self.frames_added != self.frame_count:
             self.abort()
             raise ValueError(f"{self.frames_added} frames added, frame_count={self.frame_count}")
-        try:
+        with cleanup_on_failure(self.path, self.abort):
             for i, (m, p) in enumerate(self._where):
                 self._doc["meshes"][m]["primitives"][p]["targets"] = self._targets[i]
             self._animation()
@@ -810,12 +804,6 @@ class BakedGlbWriter:
                                 self._bin)
             self._bin.close()
             os.replace(self._tmp, self.path)
-        except BaseException as exc:
-            self.abort()
-            if isinstance(exc, OSError):
-                raise OutputError(f"cannot write: {exc.strerror or exc}",
-                                  path=str(self.path)) from exc
-            raise
         remove_path(self._bin_path)
         self._closed = True
         return self.path

@@ -391,6 +391,18 @@ def _checked(positions, joints, weights, joint_mats, normals, out, normals_out, 
     return pos, jnt, w, mats, nrm, out, nout
 
 
+def _numpy_frames(out, nout, n: int, frames: int, skin_frames) -> tuple:
+    """The numpy path, a chunk of frames at a time: ``skin_frames(s)`` gives (positions, normals) of slice s."""
+    step = _chunk(n)
+    for start in range(0, frames, step):
+        s = slice(start, start + step)
+        p, nn = skin_frames(s)
+        out[s] = p
+        if nout is not None:
+            nout[s] = nn
+    return _finish(out, nout)
+
+
 def _finish(out, nout):
     return out if nout is None else (out, nout)
 
@@ -425,13 +437,7 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     if fast:
         _lbs_kernel(pos, nrm, out, nout, jnt, w, mats)
         return _finish(out, nout)
-    step = _chunk(n)
-    for s in range(0, shape[0], step):
-        p, nn = _lbs_numpy(pos, nrm, jnt, w, mats[s:s + step])
-        out[s:s + step] = p
-        if nout is not None:
-            nout[s:s + step] = nn
-    return _finish(out, nout)
+    return _numpy_frames(out, nout, n, shape[0], lambda s: _lbs_numpy(pos, nrm, jnt, w, mats[s]))
 
 
 def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats):
@@ -492,14 +498,12 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
             raise InputError("skinning: select holds NaN or infinite values")
         return _finish(out, nout)
     ju, wua, wub = union_influences(ja, wa, jb, wb)
-    step = _chunk(n)
-    for s in range(0, shape[0], step):
-        sc = sel[s:s + step].astype(np.float64)[..., None]
-        p, nn = _lbs_numpy(pos, nrm, ju, (1.0 - sc) * wua + sc * wub, mats[s:s + step])
-        out[s:s + step] = p
-        if nout is not None:
-            nout[s:s + step] = nn
-    return _finish(out, nout)
+
+    def blended(s):
+        sc = sel[s].astype(np.float64)[..., None]
+        return _lbs_numpy(pos, nrm, ju, (1.0 - sc) * wua + sc * wub, mats[s])
+
+    return _numpy_frames(out, nout, n, shape[0], blended)
 
 
 def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region, factors, joint_mats,
@@ -635,13 +639,8 @@ def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
         _run(_kernels.dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
              with_scale, nrm is not None, tile=_kernels.TILE_DQS)
         return _finish(out, nout)
-    step = _chunk(n)
-    for s in range(0, shape[0], step):
-        p, nn = _dqs_numpy(pos, nrm, jnt, w, ref, dq[s:s + step], scale[s:s + step], with_scale)
-        out[s:s + step] = p
-        if nout is not None:
-            nout[s:s + step] = nn
-    return _finish(out, nout)
+    return _numpy_frames(out, nout, n, shape[0],
+                         lambda s: _dqs_numpy(pos, nrm, jnt, w, ref, dq[s], scale[s], with_scale))
 
 
 def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axis_dir, theta,
@@ -698,11 +697,9 @@ def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axi
         twist = _kernels.arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
         _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f, nrm is not None)
         return _finish(out, nout)
-    step = _chunk(n)
-    for s in range(0, f, step):
-        p, nn = _lbs_numpy(pos, nrm, jnt, w, mats[s:s + step])
-        p, nn = _rotate_about_lines(p, nn, tau, origin[s:s + step], direction[s:s + step], theta[s:s + step])
-        out[s:s + step] = p
-        if nout is not None:
-            nout[s:s + step] = nn
-    return _finish(out, nout)
+
+    def twisted(s):
+        p, nn = _lbs_numpy(pos, nrm, jnt, w, mats[s])
+        return _rotate_about_lines(p, nn, tau, origin[s], direction[s], theta[s])
+
+    return _numpy_frames(out, nout, n, f, twisted)
