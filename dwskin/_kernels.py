@@ -667,3 +667,49 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
+
+
+@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def lbs_frames_f64(pos, nrm, joints, weights, mats, with_normals):
+    """LBS of a few frames in float64, vertex by vertex: ``lbs_float64``'s path under numba.
+
+    pos, nrm (n, 3) float64, joints (n, k) int64, weights (n, k) float64, mats (F, J, 3, 4)
+    float64. Positions, and normals by the blended 3×3's inverse transpose (sign(det)·cof,
+    renormalised): (F, n, 3) float64 each (normals zero unless with_normals).
+    """
+    n, k = joints.shape
+    nf = mats.shape[0]
+    out = np.zeros((nf, n, 3))
+    out_n = np.zeros((nf, n, 3) if with_normals else (0, n, 3))
+    b = np.zeros((3, 4))
+    for f in range(nf):
+        for v in range(n):
+            for r in range(3):
+                for c in range(4):
+                    b[r, c] = 0.0
+            for i in range(k):
+                w = weights[v, i]
+                if w != 0.0:
+                    j = joints[v, i]
+                    for r in range(3):
+                        for c in range(4):
+                            b[r, c] += w * mats[f, j, r, c]
+            for r in range(3):
+                out[f, v, r] = b[r, 0] * pos[v, 0] + b[r, 1] * pos[v, 1] + b[r, 2] * pos[v, 2] + b[r, 3]
+            if with_normals:
+                c0 = b[1, 1] * b[2, 2] - b[1, 2] * b[2, 1]
+                c1 = b[1, 2] * b[2, 0] - b[1, 0] * b[2, 2]
+                c2 = b[1, 0] * b[2, 1] - b[1, 1] * b[2, 0]
+                nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
+                rx = c0 * nx + c1 * ny + c2 * nz
+                ry = (b[0, 2] * b[2, 1] - b[0, 1] * b[2, 2]) * nx + (b[0, 0] * b[2, 2] - b[0, 2] * b[2, 0]) * ny \
+                    + (b[0, 1] * b[2, 0] - b[0, 0] * b[2, 1]) * nz
+                rz = (b[0, 1] * b[1, 2] - b[0, 2] * b[1, 1]) * nx + (b[0, 2] * b[1, 0] - b[0, 0] * b[1, 2]) * ny \
+                    + (b[0, 0] * b[1, 1] - b[0, 1] * b[1, 0]) * nz
+                s = 1.0 / math.sqrt(max(rx * rx + ry * ry + rz * rz, 1e-300))
+                if b[0, 0] * c0 + b[0, 1] * c1 + b[0, 2] * c2 < 0:
+                    s = -s
+                out_n[f, v, 0] = rx * s
+                out_n[f, v, 1] = ry * s
+                out_n[f, v, 2] = rz * s
+    return out, out_n

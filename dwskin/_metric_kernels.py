@@ -29,51 +29,81 @@ def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(parallel=True, cache=True)
-def slab_radius_sums(positions, vertices, segment, slab, chain, n_slabs):  # pragma: no cover - compiled
-    """(f, S) sum per slab of each vertex's distance from its posed bone line (p→c or c→cc)."""
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment, chain, n_slabs):  # pragma: no cover - compiled
+    """(f, S) sum per slab of each vertex's distance from its posed bone line (p→c or c→cc).
+
+    The vertices come grouped by (segment, slab): group g is ``vertices[group_start[g]:
+    group_start[g + 1]]``, all in slab ``group_slab[g]`` on segment ``group_segment[g]``, so the
+    inner loop is a plain reduction (no scatter, no branch) that LLVM vectorises.
+    """
     f = positions.shape[0]
     out = np.zeros((f, n_slabs))
     for k in numba.prange(f):
-        for s in range(2):
+        p = positions[k]
+        for g in range(group_slab.shape[0]):
+            s = group_segment[g]
             ax, ay, az = chain[k, s, 0], chain[k, s, 1], chain[k, s, 2]
             dx, dy, dz = chain[k, s + 1, 0] - ax, chain[k, s + 1, 1] - ay, chain[k, s + 1, 2] - az
-            norm = np.sqrt(dx * dx + dy * dy + dz * dz)
-            if norm < 1e-30:
-                norm = 1e-30
+            norm = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-30)
             dx, dy, dz = dx / norm, dy / norm, dz / norm
-            for i in range(vertices.shape[0]):
-                if segment[i] != s:
-                    continue
+            total = 0.0
+            for i in range(group_start[g], group_start[g + 1]):
                 v = vertices[i]
-                px = positions[k, v, 0] - ax
-                py = positions[k, v, 1] - ay
-                pz = positions[k, v, 2] - az
+                px = p[v, 0] - ax
+                py = p[v, 1] - ay
+                pz = p[v, 2] - az
                 cx = py * dz - pz * dy
                 cy = pz * dx - px * dz
                 cz = px * dy - py * dx
-                out[k, slab[i]] += np.sqrt(cx * cx + cy * cy + cz * cz)
+                total += np.sqrt(cx * cx + cy * cy + cz * cz)
+            out[k, group_slab[g]] += total
     return out
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=True)
 def largest_steps(positions, previous):  # pragma: no cover - compiled
-    """(f,) largest per-vertex distance of each frame from the one before (``previous`` before frame 0)."""
+    """(f,) largest per-vertex distance of each frame from the one before (``previous`` before frame 0).
+
+    float32 differences and squares (the positions' own precision), a max reduction LLVM
+    vectorises; the square root of the maximum in float64.
+    """
     f, n = positions.shape[0], positions.shape[1]
     out = np.zeros(f)
     for k in numba.prange(f):
-        best = 0.0
+        a = positions[k]
+        b = previous if k == 0 else positions[k - 1]
+        best = np.float32(0.0)
         for v in range(n):
-            if k == 0:
-                dx = np.float64(positions[0, v, 0]) - previous[v, 0]
-                dy = np.float64(positions[0, v, 1]) - previous[v, 1]
-                dz = np.float64(positions[0, v, 2]) - previous[v, 2]
-            else:
-                dx = np.float64(positions[k, v, 0]) - positions[k - 1, v, 0]
-                dy = np.float64(positions[k, v, 1]) - positions[k - 1, v, 1]
-                dz = np.float64(positions[k, v, 2]) - positions[k - 1, v, 2]
-            d = dx * dx + dy * dy + dz * dz
-            if d > best:
-                best = d
-        out[k] = np.sqrt(best)
+            dx = a[v, 0] - b[v, 0]
+            dy = a[v, 1] - b[v, 1]
+            dz = a[v, 2] - b[v, 2]
+            best = max(best, dx * dx + dy * dy + dz * dz)
+        out[k] = np.sqrt(np.float64(best))
     return out
+
+
+@numba.njit(cache=True)
+def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - compiled
+    """One pass of :func:`dwskin.metrics.rigid_faces`: per joint the faces' ``Σ a · (b × c)``,
+    ``Σ (a × b + b × c + c × a)`` and face count, and the mask of faces on one joint."""
+    constant = np.zeros(n_joints)
+    normal = np.zeros((n_joints, 3))
+    count = np.zeros(n_joints, np.int64)
+    rigid = np.zeros(faces.shape[0], np.bool_)
+    for t in range(faces.shape[0]):
+        ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+        j = single_joint[ia]
+        if j < 0 or single_joint[ib] != j or single_joint[ic] != j:
+            continue
+        rigid[t] = True
+        ax, ay, az = rest[ia, 0], rest[ia, 1], rest[ia, 2]
+        bx, by, bz = rest[ib, 0], rest[ib, 1], rest[ib, 2]
+        cx, cy, cz = rest[ic, 0], rest[ic, 1], rest[ic, 2]
+        bcx, bcy, bcz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+        constant[j] += ax * bcx + ay * bcy + az * bcz
+        normal[j, 0] += (ay * bz - az * by) + bcx + (cy * az - cz * ay)
+        normal[j, 1] += (az * bx - ax * bz) + bcy + (cz * ax - cx * az)
+        normal[j, 2] += (ax * by - ay * bx) + bcz + (cx * ay - cy * ax)
+        count[j] += 1
+    return constant, normal, count, rigid

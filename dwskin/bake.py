@@ -22,12 +22,12 @@ from dwskin.asset import Animation, Asset
 from dwskin.atomic import atomic_directory
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
-from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, skin_chunk
+from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, rest_frame, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
-from dwskin.metrics import (LimbSlabs, RigidSplit, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs,
-                            pop, rigid_faces, split_volume)
+from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop,
+                            rigid_faces, split_volume, with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.skinning import frame_chunks
@@ -72,12 +72,20 @@ def sha256_file(path: str | Path) -> str:
 
 @dataclass
 class Limb:
-    """The collapse metric's view of one twist joint: slabs, and the bone chain per frame."""
+    """The collapse metric's view of one twist joint: slabs, and the bone chain per frame.
+
+    ``owners`` (2,) are the nodes whose bones the two segments are (parent p, twist joint c);
+    ``rigid_segments`` (2,) whether that segment's line moves with its owner rigidly in every
+    frame (an unscaled owner, its end fixed in it): then a vertex that follows the owner alone
+    keeps its rest radius (:func:`dwskin.metrics.with_fixed_radii`).
+    """
 
     name: str
     slabs: LimbSlabs
     chain: np.ndarray  # (f, 3, 3) posed p, c, cc
     parent_length: float
+    owners: np.ndarray = field(default_factory=lambda: np.full(2, -1))
+    rigid_segments: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=bool))
 
 
 @dataclass
@@ -119,10 +127,9 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
     posed = pose(asset, animation, times)
     motion = analyse_motion(rig, posed)
     rest_pose = pose(asset, None, np.zeros(1))
-    rest_motion = analyse_motion(rig, rest_pose)
-    rest = skin_chunk(rig, rest_pose, rest_motion, "lbs", slice(0, 1))
+    rest = rest_frame(rig, rest_pose)
     plan = Plan(asset, rig, animation, clip, times, posed, motion,
-                [p[0] for p, _ in rest], [None if n is None else n[0] for _, n in rest], float(fps))
+                [p for p, _ in rest], [n for _, n in rest], float(fps))
     plan.limbs = [_limb(plan, rest_pose, i) for i in range(len(tj))]
     plan.twist_target_deg = procedural_twist_angles(animation, times)
     return plan
@@ -139,12 +146,35 @@ def _limb(plan: Plan, rest_pose: Pose, i: int) -> Limb:
     masks = []
     for pr in rig.primitives:
         skin = asset.skins[pr.prim.skin]
-        ids = np.concatenate([subtree_skin_indices(asset, skin.joints, tj.joint),
-                              np.flatnonzero(skin.joints == tj.parent)])
-        share = np.sum(np.where(np.isin(pr.prim.joints, ids), pr.prim.weights, 0.0), axis=1)
+        member = np.zeros(len(skin.joints), dtype=bool)
+        member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
+        member[skin.joints == tj.parent] = True
+        share = np.sum(np.where(member[pr.prim.joints], pr.prim.weights, 0.0), axis=1)
         masks.append(share > 0.5)
     rest = np.concatenate(plan.rest).astype(np.float64)
-    return Limb(tj.name, limb_slabs(rest, rest_chain[0], np.concatenate(masks)), chain, length)
+    owners = np.array([tj.parent, tj.joint])
+    rigid = np.array([_moves_rigidly(plan.pose.world[:, o], rest_pose.world[0, o], chain[:, s:s + 2],
+                                     rest_chain[0, s:s + 2]) for s, o in enumerate(owners)])
+    return Limb(tj.name, limb_slabs(rest, rest_chain[0], np.concatenate(masks)), chain, length, owners, rigid)
+
+
+#: relative tolerance of :func:`_moves_rigidly` (rotations from float32 keys are orthonormal to ~1e-7)
+RIGID_LINE_TOLERANCE = 1e-6
+
+
+def _moves_rigidly(world: np.ndarray, rest_world: np.ndarray, ends: np.ndarray, rest_ends: np.ndarray) -> bool:
+    """Whether ``R_f = world[f] · rest_world⁻¹`` is a rotation plus translation in every frame and
+    carries the segment's rest ends (2, 3) onto its posed ends (f, 2, 3)."""
+    try:
+        rel = world @ np.linalg.inv(rest_world)
+    except np.linalg.LinAlgError:
+        return False
+    a = rel[:, :3, :3]
+    if np.abs(np.swapaxes(a, 1, 2) @ a - np.eye(3)).max(initial=0.0) > RIGID_LINE_TOLERANCE:
+        return False
+    moved = np.einsum("fij,kj->fki", a, rest_ends) + rel[:, None, :3, 3]
+    scale = max(float(np.linalg.norm(rest_ends[1] - rest_ends[0])), 1e-30)
+    return bool(np.abs(moved - ends).max(initial=0.0) <= RIGID_LINE_TOLERANCE * scale)
 
 
 def _chain(world: np.ndarray, tj, length: float | None) -> np.ndarray:
@@ -194,8 +224,14 @@ class MetricsAccumulator:
         self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
                              for pr in plan.rig.primitives]
         self.offsets = plan.asset.vertex_offsets()
-        self.splits = [_rigid_split(plan, pr, faces, method) for pr, faces in zip(plan.rig.primitives,
-                                                                                 self.volume_faces)]
+        singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
+        self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
+                       for pr, faces, one in zip(plan.rig.primitives, self.volume_faces, singles)]
+        # the node each vertex follows alone (−1: none), over all primitives
+        nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if one is None else
+                                np.where(one >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(one, 0)], -1)
+                                for pr, one in zip(plan.rig.primitives, singles)])
+        self.slabs = [_fixed_radii(limb, nodes) for limb in plan.limbs]
         # vertex indices (into the concatenation) of each twist joint's region
         self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
                         for i in range(len(plan.limbs))]
@@ -212,7 +248,7 @@ class MetricsAccumulator:
         """Metrics of the frames ``frames``: positions (fc, V, 3) of all primitives concatenated."""
         for i, limb in enumerate(self.plan.limbs):
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
-                                                                            limb.slabs)
+                                                                            self.slabs[i])
         vol = 0.0
         for pr, a, b, faces, split in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
                                           self.volume_faces, self.splits):
@@ -389,10 +425,12 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     return acc
 
 
-def _rigid_split(plan: Plan, pr, faces: np.ndarray, method: str) -> RigidSplit | None:
-    """The faces of a primitive that move with one joint under ``method``, for the volume's closed form.
+def _single_joints(plan: Plan, pr, method: str) -> np.ndarray | None:
+    """(n,) the skin joint each vertex of a primitive follows alone under ``method``, −1 for none.
 
-    None where that does not hold for every vertex alone on a joint: a morphed primitive (its
+    A vertex with one influence of weight 1, the same in every weight set the method may use,
+    moves by exactly that joint's matrix under every method here (lbs, dw, dw-blend, dqs,
+    dw-twist). None where that does not hold for every such vertex: a morphed primitive (its
     rest shape changes per frame), or ``dw-twist`` with one twist joint below another (the
     twists are applied one after the other about the swing pose's axes).
     """
@@ -404,7 +442,14 @@ def _rigid_split(plan: Plan, pr, faces: np.ndarray, method: str) -> RigidSplit |
             return None
     a = single_influence(pr.prim.joints, pr.prim.weights)
     b = single_influence(pr.rot_joints, pr.rot_weights)
-    return rigid_faces(pr.prim.positions, faces, np.where(a == b, a, -1))
+    return np.where(a == b, a, -1)
+
+
+def _fixed_radii(limb: Limb, single_node: np.ndarray) -> LimbSlabs:
+    """The limb's slabs with the vertices that keep their rest radius counted once (see :class:`Limb`)."""
+    sl = limb.slabs
+    fixed = limb.rigid_segments[sl.segment] & (single_node[sl.vertices] == limb.owners[sl.segment])
+    return with_fixed_radii(sl, fixed)
 
 
 def concatenated(chunk: list) -> np.ndarray:

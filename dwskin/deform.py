@@ -141,6 +141,27 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
     return out
 
 
+def rest_frame(rig: Rig, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """World-space rest positions (n, 3) float32 and normals (or None) of every primitive.
+
+    ``rest_pose`` is the one-frame pose without animation (morph weights at their defaults).
+    LBS in float64 numpy (:func:`dwskin.skinning.lbs_float64`): for one frame a kernel call
+    would compute a whole block of frames.
+    """
+    out = []
+    for i, pr in enumerate(rig.primitives):
+        prim = pr.prim
+        mats = joint_matrices(rest_pose.world[:1], rig.asset.skins[prim.skin])
+        mw = rest_pose.morph_weights[i][:1] if rest_pose.morph_weights else None
+        pos, nrm = prim.positions, prim.normals
+        if prim.targets and mw is not None and np.any(mw != 0):
+            pos_f, nrm_f = morphed(prim, mw)
+            pos, nrm = pos_f[0], None if nrm_f is None else nrm_f[0]
+        p, n = _pair(skinning.lbs_float64(pos, prim.joints, prim.weights, mats, normals=nrm))
+        out.append((p[0].astype(np.float32), None if n is None else n[0].astype(np.float32)))
+    return out
+
+
 def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice, positions: np.ndarray,
           normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
     """One primitive, frames ``fr`` (joint matrices ``mats`` of those frames), with ``method``."""

@@ -37,6 +37,10 @@ class LimbSlabs:
     slab : (s,) int64         slab index of each vertex
     slab_centre : (S,) float  signed arc-length position of each slab centre from the joint c
     rest_radius : (s,) float  distance from the rest bone line of its segment
+    fixed_count, fixed_sum : (S,) or None   vertices counted at their rest radius in every
+                              frame, not listed above (:func:`with_fixed_radii`)
+
+    :func:`limb_slabs` lists the vertices ordered by (segment, slab).
     """
 
     vertices: np.ndarray
@@ -44,6 +48,26 @@ class LimbSlabs:
     slab: np.ndarray
     slab_centre: np.ndarray
     rest_radius: np.ndarray
+    fixed_count: np.ndarray | None = None
+    fixed_sum: np.ndarray | None = None
+
+
+def with_fixed_radii(limb: LimbSlabs, fixed: np.ndarray) -> LimbSlabs:
+    """The same slabs with the vertices ``fixed`` (s,) bool taken out and counted once, at rest.
+
+    A vertex that moves rigidly with the bone its radius is measured from keeps its rest
+    radius in every frame, so its slab's sum gets that constant (``fixed_sum``, and its count
+    ``fixed_count``, both (S,)) instead of a per-frame evaluation.
+    """
+    fixed = np.asarray(fixed, dtype=bool)
+    n_slabs = limb.slab_centre.shape[0]
+    count = np.bincount(limb.slab[fixed], minlength=n_slabs)
+    total = np.bincount(limb.slab[fixed], weights=limb.rest_radius[fixed], minlength=n_slabs)
+    if limb.fixed_count is not None:
+        count, total = count + limb.fixed_count, total + limb.fixed_sum
+    keep = ~fixed
+    return LimbSlabs(limb.vertices[keep], limb.segment[keep], limb.slab[keep], limb.slab_centre,
+                     limb.rest_radius[keep], count, total)
 
 
 def point_line_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -76,11 +100,16 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     l1 = np.linalg.norm(cc - c)
     d0 = (c - p) / max(l0, 1e-30)
     d1 = (cc - c) / max(l1, 1e-30)
-    t0 = np.clip((x - p) @ d0, 0.0, l0)
-    t1 = np.clip((x - c) @ d1, 0.0, l1)
-    e0 = np.linalg.norm(x - (p + t0[:, None] * d0), axis=1)
-    e1 = np.linalg.norm(x - (c + t1[:, None] * d1), axis=1)
-    seg = (e1 < e0).astype(np.int64)
+    xp, xc = x - p, x - c
+    a0, a1 = xp @ d0, xc @ d1
+    q0, q1 = np.einsum("ij,ij->i", xp, xp), np.einsum("ij,ij->i", xc, xc)
+    t0 = np.clip(a0, 0.0, l0)
+    t1 = np.clip(a1, 0.0, l1)
+    # squared distances to the clamped projections, from the difference vectors: a joint ring
+    # is equally near both and must tie exactly (it stays on the parent's segment)
+    r0 = xp - t0[:, None] * d0
+    r1 = xc - t1[:, None] * d1
+    seg = (np.einsum("ij,ij->i", r1, r1) < np.einsum("ij,ij->i", r0, r0)).astype(np.int64)
     u = np.where(seg == 0, t0 - l0, t1)
     width = (l0 + l1) / slabs
     # slab k covers [(k - 0.5) w, (k + 0.5) w) from c: the joint ring sits in the middle of slab 0
@@ -89,8 +118,10 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     slab = k - k_min
     count = int(np.floor(l1 / width + 0.5)) - k_min + 1
     centres = (np.arange(count) + k_min) * width
-    radius = np.where(seg == 0, point_line_distance(x, p, c), point_line_distance(x, c, cc))
-    return LimbSlabs(idx, seg, slab, centres, radius)
+    # distance from the infinite line of its segment: |x − a|² − ((x − a)·d)²
+    radius = np.sqrt(np.maximum(np.where(seg == 0, q0 - a0 * a0, q1 - a1 * a1), 0.0))
+    order = np.lexsort((slab, seg))  # the collapse kernel reduces one (segment, slab) run at a time
+    return LimbSlabs(idx[order], seg[order], slab[order], centres, radius[order])
 
 
 def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs) -> tuple[np.ndarray, np.ndarray]:
@@ -111,12 +142,21 @@ def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs
     n_slabs = limb.slab_centre.shape[0]
     count = np.bincount(limb.slab, minlength=n_slabs)
     rest_sum = np.bincount(limb.slab, weights=limb.rest_radius, minlength=n_slabs)
+    fixed = np.zeros(n_slabs) if limb.fixed_sum is None else limb.fixed_sum
+    if limb.fixed_count is not None:
+        count, rest_sum = count + limb.fixed_count, rest_sum + fixed
     valid = (count >= MIN_SLAB_VERTICES) & (rest_sum > 0)
     f = len(frames)
-    if _fast():
-        sums = _metric_kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), limb.vertices,
-                                                limb.segment, limb.slab, np.ascontiguousarray(chain_frames),
-                                                n_slabs)
+    if not len(limb.vertices):
+        sums = np.zeros((f, n_slabs))
+    elif _fast():
+        key = limb.segment * n_slabs + limb.slab
+        order = slice(None) if np.all(key[1:] >= key[:-1]) else np.argsort(key, kind="stable")
+        key, vertices = key[order], limb.vertices[order]
+        start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+        sums = _metric_kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), vertices,
+                                                np.r_[start, len(key)], key[start] % n_slabs, key[start] // n_slabs,
+                                                np.ascontiguousarray(chain_frames), n_slabs)
     else:
         x = np.asarray(frames, dtype=np.float64)[:, limb.vertices]
         r0 = point_line_distance(x, chain_frames[:, 0], chain_frames[:, 1])
@@ -125,6 +165,7 @@ def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs
         # one bincount over (frame, slab) pairs: no loop over frames
         flat = (np.arange(f)[:, None] * n_slabs + limb.slab[None, :]).ravel()
         sums = np.bincount(flat, weights=r.ravel(), minlength=f * n_slabs).reshape(f, n_slabs)
+    sums = sums + fixed[None, :]
     ratio = np.where(valid[None, :], sums / np.where(valid, rest_sum, 1.0)[None, :], np.inf)
     if not np.any(valid):
         return np.ones(f), np.zeros(f)
@@ -180,7 +221,14 @@ def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -
     """
     rest = np.asarray(rest, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    j = np.asarray(single_joint)[faces]
+    single_joint = np.asarray(single_joint, dtype=np.int64)
+    if _fast() and len(faces):
+        n_joints = int(single_joint.max(initial=-1)) + 1
+        constant, normal, count, rigid = _metric_kernels.rigid_face_sums(rest, faces, single_joint, n_joints)
+        groups = np.flatnonzero(count)
+        return RigidSplit(groups.astype(np.int64), constant[groups], normal[groups].reshape(-1, 3),
+                          np.ascontiguousarray(faces[~rigid], dtype=np.int32))
+    j = single_joint[faces]
     rigid = (j[:, 0] >= 0) & (j[:, 0] == j[:, 1]) & (j[:, 0] == j[:, 2])
     a, b, c = (rest[faces[rigid, i]] for i in range(3))
     triple = np.einsum("ij,ij->i", a, np.cross(b, c))
@@ -231,7 +279,7 @@ def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.nd
         previous = np.asarray(frames[0], dtype=np.float64)
     if _fast():
         return _metric_kernels.largest_steps(np.ascontiguousarray(frames, dtype=np.float32),
-                                             np.ascontiguousarray(previous, dtype=np.float64))
+                                             np.ascontiguousarray(previous, dtype=np.float32))
     seq = np.concatenate([np.asarray(previous, dtype=np.float64)[None], np.asarray(frames, dtype=np.float64)])
     return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
 

@@ -440,6 +440,23 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     return _numpy_frames(out, nout, n, shape[0], lambda s: _lbs_numpy(pos, nrm, jnt, w, mats[s]))
 
 
+def lbs_float64(positions, joints, weights, joint_mats, normals=None):
+    """:func:`lbs` in float64, vertex by vertex (numba) or in numpy.
+
+    For a frame or two (a rest pose): a call of the float32 kernel costs a whole block of
+    frames. Shapes as :func:`lbs`; returns float64 positions, or (positions, normals).
+    """
+    pos, jnt, w, mats, nrm, _, _ = _checked(positions, joints, weights, joint_mats, normals, None, None)
+    if numba_enabled():
+        p, n = _kernels.lbs_frames_f64(np.ascontiguousarray(pos, dtype=np.float64),
+                                       np.zeros((1, 3)) if nrm is None else np.ascontiguousarray(nrm, dtype=np.float64),
+                                       np.ascontiguousarray(jnt, dtype=np.int64), np.ascontiguousarray(w, dtype=np.float64),
+                                       np.ascontiguousarray(mats[:, :, :3, :], dtype=np.float64), nrm is not None)
+    else:
+        p, n = _lbs_numpy(pos, nrm, jnt, w, mats)
+    return p if nrm is None else (p, n)
+
+
 def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats):
     """Checked positions and matrices and both weight sets, as the kernels take them when numba runs.
 
