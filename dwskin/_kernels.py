@@ -241,7 +241,20 @@ def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z):
         x1, y1, z1 = w1 * x, w1 * y, w1 * z
         x2, y2, z2 = w2 * x, w2 * y, w2 * z
         x3, y3, z3 = w3 * x, w3 * y, w3 * z
-        if i0 == 0:
+        if i0 == 0 and w2 == _F0 and w3 == _F0:
+            # one or two influences (most vertices of a character): the zero terms of the full
+            # sum below add exactly 0, so leaving them out gives the same bits at half the work
+            if w1 == _F0:
+                for f in range(FB):
+                    for c in range(3):
+                        _st(buf, (r + c) * FB + f, _row(mf, o0 + 4 * FB * c, x0, y0, z0, w0, f))
+            else:
+                for f in range(FB):
+                    for c in range(3):
+                        q = 4 * FB * c
+                        _st(buf, (r + c) * FB + f,
+                            _row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
+        elif i0 == 0:
             for f in range(FB):
                 for c in range(3):
                     q = 4 * FB * c

@@ -11,19 +11,23 @@ import numba
 import numpy as np
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=True)
 def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
-    """(f,) ``Σ a · (b × c) / 6`` over ``faces`` (m, 3) int32 of each frame of ``positions``."""
+    """(f,) ``Σ a · (b × c) / 6`` over ``faces`` (m, 3) int32 of each frame of ``positions``.
+
+    Each frame is read flat (``3 v + c``): numba's 2-D indexing costs a multiply by a runtime
+    stride per load, and this loop is all loads.
+    """
     f = positions.shape[0]
     out = np.zeros(f)
     for k in numba.prange(f):
-        p = positions[k]
+        p = positions[k].reshape(-1)
         s = 0.0
         for t in range(faces.shape[0]):
-            ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
-            ax, ay, az = np.float64(p[ia, 0]), np.float64(p[ia, 1]), np.float64(p[ia, 2])
-            bx, by, bz = np.float64(p[ib, 0]), np.float64(p[ib, 1]), np.float64(p[ib, 2])
-            cx, cy, cz = np.float64(p[ic, 0]), np.float64(p[ic, 1]), np.float64(p[ic, 2])
+            ia, ib, ic = 3 * faces[t, 0], 3 * faces[t, 1], 3 * faces[t, 2]
+            ax, ay, az = np.float64(p[ia]), np.float64(p[ia + 1]), np.float64(p[ia + 2])
+            bx, by, bz = np.float64(p[ib]), np.float64(p[ib + 1]), np.float64(p[ib + 2])
+            cx, cy, cz = np.float64(p[ic]), np.float64(p[ic + 1]), np.float64(p[ic + 2])
             s += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
         out[k] = s / 6.0
     return out
@@ -40,7 +44,7 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
     f = positions.shape[0]
     out = np.zeros((f, n_slabs))
     for k in numba.prange(f):
-        p = positions[k]
+        p = positions[k].reshape(-1)
         for g in range(group_slab.shape[0]):
             s = group_segment[g]
             ax, ay, az = chain[k, s, 0], chain[k, s, 1], chain[k, s, 2]
@@ -49,10 +53,10 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
             dx, dy, dz = dx / norm, dy / norm, dz / norm
             total = 0.0
             for i in range(group_start[g], group_start[g + 1]):
-                v = vertices[i]
-                px = p[v, 0] - ax
-                py = p[v, 1] - ay
-                pz = p[v, 2] - az
+                v = 3 * vertices[i]
+                px = p[v] - ax
+                py = p[v + 1] - ay
+                pz = p[v + 2] - az
                 cx = py * dz - pz * dy
                 cy = pz * dx - px * dz
                 cz = px * dy - py * dx
@@ -71,13 +75,14 @@ def largest_steps(positions, previous):  # pragma: no cover - compiled
     f, n = positions.shape[0], positions.shape[1]
     out = np.zeros(f)
     for k in numba.prange(f):
-        a = positions[k]
-        b = previous if k == 0 else positions[k - 1]
+        a = positions[k].reshape(-1)
+        b = previous.reshape(-1) if k == 0 else positions[k - 1].reshape(-1)
         best = np.float32(0.0)
-        for v in range(n):
-            dx = a[v, 0] - b[v, 0]
-            dy = a[v, 1] - b[v, 1]
-            dz = a[v, 2] - b[v, 2]
+        for i in range(n):
+            v = 3 * i
+            dx = a[v] - b[v]
+            dy = a[v + 1] - b[v + 1]
+            dz = a[v + 2] - b[v + 2]
             best = max(best, dx * dx + dy * dy + dz * dz)
         out[k] = np.sqrt(np.float64(best))
     return out

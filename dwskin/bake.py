@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -361,18 +362,41 @@ class PositionsWriter:
     """``positions.npy`` written as it is computed: the .npy header, then each chunk appended.
 
     Appending to a plain file keeps resident memory flat (a memmap's written pages count as
-    the process's own until they are evicted).
+    the process's own until they are evicted). Each chunk is written by a background thread
+    while the caller skins the next one (the copy into the page cache is as long as the
+    skinning); one write is in flight at a time.
     """
 
     def __init__(self, path: Path, shape: tuple[int, int, int]):
         self.file = open(path, "wb")
         np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-npy")
+        self._pending: Future | None = None
 
     def write(self, chunk: np.ndarray) -> None:
-        np.ascontiguousarray(chunk, dtype="<f4").tofile(self.file)
+        """Append ``chunk`` (fc, V, 3); leave it untouched until the next ``write`` or ``close`` returns."""
+        data = np.ascontiguousarray(chunk, dtype="<f4")
+        self._wait()
+        self._pending = self._thread.submit(data.tofile, self.file)
+
+    def _wait(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def close(self) -> None:
-        self.file.close()
+        try:
+            self._wait()
+        finally:
+            self._thread.shutdown(wait=True)
+            self.file.close()
+
+
+def _chunk_buffers(asset: Asset, frames: int, with_normals: bool) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """Per primitive (frames, n, 3) float32 positions and normals (None without) to skin chunks into."""
+    return [(np.empty((frames, p.vertex_count, 3), np.float32),
+             np.empty((frames, p.vertex_count, 3), np.float32) if with_normals and p.normals is not None else None)
+            for p in asset.primitives]
 
 
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
@@ -392,13 +416,21 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
     acc = MetricsAccumulator(plan, method)
+    chunks = chunk_frames(f, asset.vertex_count)
+    size = chunks[0].stop - chunks[0].start if chunks else 0
+    # two sets: the background write of one chunk's positions reads a set while the next is skinned
+    sets = [_chunk_buffers(asset, size, with_normals) for _ in range(2 if positions is not None else 1)]
+    joined = [np.empty((size, asset.vertex_count, 3), np.float32) for _ in sets] if len(asset.primitives) > 1 else None
+    lbs_set = _chunk_buffers(asset, size, False) if need_lbs else None
     try:
-        for frames in chunk_frames(f, asset.vertex_count):
-            start = frames.start
-            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals)
-            lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False)
-                         if need_lbs else None)
-            everything = concatenated(chunk)
+        for number, frames in enumerate(chunks):
+            start, fc = frames.start, frames.stop - frames.start
+            which = number % len(sets)
+            into = [(p[:fc], None if n is None else n[:fc]) for p, n in sets[which]]
+            chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
+            lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
+                                    out=[(p[:fc], None) for p, _ in lbs_set]) if need_lbs else None)
+            everything = concatenated(chunk, None if joined is None else joined[which][:fc])
             acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             if positions is not None:
                 positions.write(everything)
@@ -452,9 +484,9 @@ def _fixed_radii(limb: Limb, single_node: np.ndarray) -> LimbSlabs:
     return with_fixed_radii(sl, fixed)
 
 
-def concatenated(chunk: list) -> np.ndarray:
-    """(fc, V, 3) positions of all primitives side by side (no copy for a single primitive)."""
-    return chunk[0][0] if len(chunk) == 1 else np.concatenate([p for p, _ in chunk], axis=1)
+def concatenated(chunk: list, out: np.ndarray | None = None) -> np.ndarray:
+    """(fc, V, 3) positions of all primitives side by side (no copy for a single primitive), into ``out``."""
+    return chunk[0][0] if len(chunk) == 1 else np.concatenate([p for p, _ in chunk], axis=1, out=out)
 
 
 def baked_has_normals(plan: Plan) -> bool:

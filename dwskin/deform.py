@@ -109,23 +109,27 @@ def morphed(prim, morph_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | N
 
 
 def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
-               with_normals: bool = True) -> list[tuple[np.ndarray, np.ndarray | None]]:
+               with_normals: bool = True,
+               out: list[tuple[np.ndarray, np.ndarray | None]] | None = None) -> list[tuple[np.ndarray, np.ndarray | None]]:
     """Skin every primitive of ``rig`` for the frames ``frames`` with ``method``.
 
     Returns, per primitive in ``asset.primitives`` order, positions (fc, n, 3) float32 in world
     space and normals (fc, n, 3) float32 (None when the primitive has none or not asked).
+    ``out`` gives those arrays to fill (a chunked caller's buffers, reused: fresh pages cost
+    a page fault each); its normals entry may be None when normals are not asked.
     """
     if method not in METHODS:
         parse_methods([method])
     asset = rig.asset
     world = pose.world[frames]
-    out = []
+    result = []
     for i, pr in enumerate(rig.primitives):
         prim = pr.prim
         skin = asset.skins[prim.skin]
         mats = joint_matrices(world, skin)
         normals = prim.normals if with_normals else None
         mw = pose.morph_weights[i][frames] if pose.morph_weights else None
+        into = (None, None) if out is None else out[i]
         if prim.targets and mw is not None and np.any(mw != 0):
             # morph targets vary per frame: the kernel runs once per frame on the morphed rest shape
             pos_f, nrm_f = morphed(prim, mw)
@@ -133,12 +137,13 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
             parts = [_skin(rig, pr, motion, method, mats[k:k + 1], slice(start + k, start + k + 1), pos_f[k],
                            None if nrm_f is None or not with_normals else nrm_f[k])
                      for k in range(mats.shape[0])]
-            p = np.concatenate([a for a, _ in parts])
-            n = None if parts[0][1] is None else np.concatenate([b for _, b in parts])
-            out.append((p, n))
+            p = np.concatenate([a for a, _ in parts], out=into[0])
+            n = None if parts[0][1] is None else np.concatenate(
+                [b for _, b in parts], out=into[1] if normals is not None else None)
+            result.append((p, n))
         else:
-            out.append(_skin(rig, pr, motion, method, mats, frames, prim.positions, normals))
-    return out
+            result.append(_skin(rig, pr, motion, method, mats, frames, prim.positions, normals, *into))
+    return result
 
 
 def rest_frame(rig: Rig, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray | None]]:
@@ -163,13 +168,17 @@ def rest_frame(rig: Rig, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray |
 
 
 def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice, positions: np.ndarray,
-          normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+          normals: np.ndarray | None, out: np.ndarray | None = None,
+          normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """One primitive, frames ``fr`` (joint matrices ``mats`` of those frames), with ``method``."""
     prim = pr.prim
+    if normals is None:
+        normals_out = None
+    into = dict(normals=normals, out=out, normals_out=normals_out)
     if method == "dqs":
-        return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, normals=normals))
+        return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **into))
     if method == "lbs" or not rig.twist_joints:
-        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, normals=normals))
+        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, **into))
     blend = motion.blend[fr]
     if method == "dw" or (method == "dw-blend" and np.all((blend == 0) | (blend == 1))):
         # frames grouped by which twist regions use rotation weights: one lbs pass per group
@@ -178,22 +187,22 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
         states, group = np.unique(use, axis=0, return_inverse=True)
         choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
         return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
-                                         choose_b, np.asarray(group).reshape(-1), mats, normals=normals))
+                                         choose_b, np.asarray(group).reshape(-1), mats, **into))
     if method == "dw-blend" and pr.regions.sum(axis=1).max(initial=0) <= 1:
         # each vertex in at most one region: its factor is that twist joint's, per frame
         region = np.where(pr.regions.any(axis=1), pr.regions.argmax(axis=1), -1)
         return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
-                                               pr.rot_weights, region, blend, mats, normals=normals))
+                                               pr.rot_weights, region, blend, mats, **into))
     if method == "dw-blend":
         # s[f, v]: the largest blend factor over the twist regions the vertex lies in
         select = np.max(blend[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
         return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
-                                           select, mats, normals=normals))
+                                           select, mats, **into))
     if method == "dw-twist":
         swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
         return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
                                        motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
-                                       normals=normals))
+                                       **into))
     raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
 
 
