@@ -10,6 +10,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+#: running maxima / sums kept per SIMD lane: one accumulator is a dependency chain that stays scalar
+_LANES = 16
+
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
@@ -69,22 +72,24 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
 def largest_steps(positions, previous):  # pragma: no cover - compiled
     """(f,) largest per-vertex distance of each frame from the one before (``previous`` before frame 0).
 
-    float32 differences and squares (the positions' own precision), a max reduction LLVM
-    vectorises; the square root of the maximum in float64.
+    float32 differences and squares (the positions' own precision) in per-lane running maxima;
+    the square root of the maximum in float64.
     """
     f, n = positions.shape[0], positions.shape[1]
     out = np.zeros(f)
     for k in numba.prange(f):
         a = positions[k].reshape(-1)
         b = previous.reshape(-1) if k == 0 else positions[k - 1].reshape(-1)
-        best = np.float32(0.0)
-        for i in range(n):
-            v = 3 * i
-            dx = a[v] - b[v]
-            dy = a[v + 1] - b[v + 1]
-            dz = a[v + 2] - b[v + 2]
-            best = max(best, dx * dx + dy * dy + dz * dz)
-        out[k] = np.sqrt(np.float64(best))
+        lanes = np.zeros(_LANES, np.float32)
+        for i0 in range(0, n, _LANES):
+            for lane in range(min(_LANES, n - i0)):
+                v = 3 * (i0 + lane)
+                dx = a[v] - b[v]
+                dy = a[v + 1] - b[v + 1]
+                dz = a[v + 2] - b[v + 2]
+                d = dx * dx + dy * dy + dz * dz
+                lanes[lane] = d if d > lanes[lane] else lanes[lane]
+        out[k] = np.sqrt(np.float64(lanes.max()))
     return out
 
 
@@ -112,3 +117,76 @@ def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - 
         normal[j, 2] += (ax * by - ay * bx) + bcz + (cx * ay - cy * ax)
         count[j] += 1
     return constant, normal, count, rigid
+
+
+@numba.njit(cache=True, fastmath=True)
+def _group_max(xs, ys, zs, lo, hi, d):  # pragma: no cover - compiled
+    """max over points [lo, hi) of ``|[A|t] x|²`` for the 12 row-major entries d.
+
+    Running maxima per SIMD lane over whole blocks, then the tail: one running max is a
+    dependency chain that LLVM keeps scalar (5× slower).
+    """
+    a0, a1, a2, a3 = d[0], d[1], d[2], d[3]
+    b0, b1, b2, b3 = d[4], d[5], d[6], d[7]
+    c0, c1, c2, c3 = d[8], d[9], d[10], d[11]
+    lanes = np.zeros(_LANES, np.float32)
+    full = lo + (hi - lo) - (hi - lo) % _LANES
+    for i0 in range(lo, full, _LANES):
+        for lane in range(_LANES):
+            i = i0 + lane
+            x, y, z = xs[i], ys[i], zs[i]
+            dx = a0 * x + a1 * y + a2 * z + a3
+            dy = b0 * x + b1 * y + b2 * z + b3
+            dz = c0 * x + c1 * y + c2 * z + c3
+            v = dx * dx + dy * dy + dz * dz
+            lanes[lane] = v if v > lanes[lane] else lanes[lane]
+    best = np.float32(0.0)
+    for lane in range(_LANES):
+        best = max(best, lanes[lane])
+    for i in range(full, hi):
+        x, y, z = xs[i], ys[i], zs[i]
+        dx = a0 * x + a1 * y + a2 * z + a3
+        dy = b0 * x + b1 * y + b2 * z + b3
+        dz = c0 * x + c1 * y + c2 * z + c3
+        best = max(best, dx * dx + dy * dy + dz * dz)
+    return best
+
+
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def rigid_steps(xs, ys, zs, group_start, group_joint, delta):  # pragma: no cover - compiled
+    """(f,) largest ``|ΔM_j x|`` over points grouped by the joint j that alone moves them.
+
+    xs, ys, zs (m,) float32 bind-space coordinates, group g = ``[group_start[g],
+    group_start[g + 1])`` moved by joint ``group_joint[g]``; delta (f, J, 12) float32 rows of
+    ``M_j(k) − M_j(k − 1)`` ([A|t], row-major).
+    """
+    f = delta.shape[0]
+    out = np.zeros(f)
+    for k in numba.prange(f):
+        best = np.float32(0.0)
+        for g in range(group_joint.shape[0]):
+            best = max(best, _group_max(xs, ys, zs, group_start[g], group_start[g + 1], delta[k, group_joint[g]]))
+        out[k] = np.sqrt(np.float64(best))
+    return out
+
+
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compiled
+    """:func:`largest_steps` over the vertices ``vertices`` (q,) only."""
+    f = positions.shape[0]
+    out = np.zeros(f)
+    q = vertices.shape[0]
+    for k in numba.prange(f):
+        a = positions[k].reshape(-1)
+        b = previous.reshape(-1) if k == 0 else positions[k - 1].reshape(-1)
+        lanes = np.zeros(_LANES, np.float32)
+        for i0 in range(0, q, _LANES):
+            for lane in range(min(_LANES, q - i0)):
+                v = 3 * vertices[i0 + lane]
+                dx = a[v] - b[v]
+                dy = a[v + 1] - b[v + 1]
+                dz = a[v + 2] - b[v + 2]
+                d = dx * dx + dy * dy + dz * dz
+                lanes[lane] = d if d > lanes[lane] else lanes[lane]
+        out[k] = np.sqrt(np.float64(lanes.max()))
+    return out

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -28,7 +27,7 @@ from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop,
-                            rigid_faces, split_volume, with_fixed_radii)
+                            rigid_faces, rigid_points, split_steps, split_volume, with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.skinning import frame_chunks
@@ -228,6 +227,8 @@ class MetricsAccumulator:
         singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
         self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
                        for pr, faces, one in zip(plan.rig.primitives, self.volume_faces, singles)]
+        self.step_splits = [None if one is None else rigid_points(pr.prim.positions, one)
+                            for pr, one in zip(plan.rig.primitives, singles)]
         # the node each vertex follows alone (−1: none), over all primitives
         nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if one is None else
                                 np.where(one >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(one, 0)], -1)
@@ -251,15 +252,23 @@ class MetricsAccumulator:
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
                                                                             self.slabs[i])
         vol = 0.0
-        for pr, a, b, faces, split in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
-                                          self.volume_faces, self.splits):
+        steps = np.zeros(frames.stop - frames.start)
+        # the joint matrices of the frame before this chunk (frame 0's for the first) and of the chunk
+        world = self.plan.pose.world[max(frames.start - 1, 0):frames.stop]
+        if frames.start == 0:
+            world = np.concatenate([world[:1], world])
+        for pr, a, b, faces, split, points in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
+                                                  self.volume_faces, self.splits, self.step_splits):
+            last = None if self._last is None else self._last[a:b]
             if split is None:
                 vol = vol + enclosed_volume_frames(positions[:, a:b], faces)
+                steps = np.maximum(steps, frame_steps(positions[:, a:b], last))
             else:
-                mats = joint_matrices(self.plan.pose.world[frames], self.plan.asset.skins[pr.prim.skin])
-                vol = vol + split_volume(split, positions[:, a:b], mats)
+                mats = joint_matrices(world, self.plan.asset.skins[pr.prim.skin])
+                vol = vol + split_volume(split, positions[:, a:b], mats[1:])
+                steps = np.maximum(steps, split_steps(points, positions[:, a:b], last, mats))
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
-        self.steps[frames] = frame_steps(positions, self._last)
+        self.steps[frames] = steps
         self._last = positions[-1]
         if lbs_positions is not None:
             for i, region in enumerate(self.regions):
@@ -362,34 +371,18 @@ class PositionsWriter:
     """``positions.npy`` written as it is computed: the .npy header, then each chunk appended.
 
     Appending to a plain file keeps resident memory flat (a memmap's written pages count as
-    the process's own until they are evicted). Each chunk is written by a background thread
-    while the caller skins the next one (the copy into the page cache is as long as the
-    skinning); one write is in flight at a time.
+    the process's own until they are evicted).
     """
 
     def __init__(self, path: Path, shape: tuple[int, int, int]):
         self.file = open(path, "wb")
         np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
-        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-npy")
-        self._pending: Future | None = None
 
     def write(self, chunk: np.ndarray) -> None:
-        """Append ``chunk`` (fc, V, 3); leave it untouched until the next ``write`` or ``close`` returns."""
-        data = np.ascontiguousarray(chunk, dtype="<f4")
-        self._wait()
-        self._pending = self._thread.submit(data.tofile, self.file)
-
-    def _wait(self) -> None:
-        pending, self._pending = self._pending, None
-        if pending is not None:
-            pending.result()
+        np.ascontiguousarray(chunk, dtype="<f4").tofile(self.file)
 
     def close(self) -> None:
-        try:
-            self._wait()
-        finally:
-            self._thread.shutdown(wait=True)
-            self.file.close()
+        self.file.close()
 
 
 def _chunk_buffers(asset: Asset, frames: int, with_normals: bool) -> list[tuple[np.ndarray, np.ndarray | None]]:
@@ -418,19 +411,19 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     acc = MetricsAccumulator(plan, method)
     chunks = chunk_frames(f, asset.vertex_count)
     size = chunks[0].stop - chunks[0].start if chunks else 0
-    # two sets: the background write of one chunk's positions reads a set while the next is skinned
-    sets = [_chunk_buffers(asset, size, with_normals) for _ in range(2 if positions is not None else 1)]
-    joined = [np.empty((size, asset.vertex_count, 3), np.float32) for _ in sets] if len(asset.primitives) > 1 else None
+    # one set of buffers for every chunk: skinned, measured and written while it is in cache
+    # (a second set, written by a thread while the next chunk is skinned, measured slower)
+    buffers = _chunk_buffers(asset, size, with_normals)
+    joined = np.empty((size, asset.vertex_count, 3), np.float32) if len(asset.primitives) > 1 else None
     lbs_set = _chunk_buffers(asset, size, False) if need_lbs else None
     try:
-        for number, frames in enumerate(chunks):
+        for frames in chunks:
             start, fc = frames.start, frames.stop - frames.start
-            which = number % len(sets)
-            into = [(p[:fc], None if n is None else n[:fc]) for p, n in sets[which]]
+            into = [(p[:fc], None if n is None else n[:fc]) for p, n in buffers]
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
                                     out=[(p[:fc], None) for p, _ in lbs_set]) if need_lbs else None)
-            everything = concatenated(chunk, None if joined is None else joined[which][:fc])
+            everything = concatenated(chunk, None if joined is None else joined[:fc])
             acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             if positions is not None:
                 positions.write(everything)

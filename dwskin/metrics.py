@@ -284,6 +284,69 @@ def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.nd
     return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
 
 
+@dataclass
+class RigidPoints:
+    """A mesh's vertices split for :func:`split_steps`: those moving with one joint, grouped, and the rest.
+
+    joints : (g,) int64        the joint (index into the joint matrices) of each group
+    start : (g + 1,) int64     group i is ``points[start[i]:start[i + 1]]``
+    points : (3, m) float32    bind-space x, y, z of the grouped vertices
+    others : (q,) int64        the vertices that are not in a group, read per frame
+    """
+
+    joints: np.ndarray
+    start: np.ndarray
+    points: np.ndarray
+    others: np.ndarray
+
+
+def rigid_points(positions: np.ndarray, single_joint: np.ndarray) -> RigidPoints:
+    """Group the vertices that move with one joint alone (``single_joint`` (n,) ≥ 0, as :func:`rigid_faces`)."""
+    single_joint = np.asarray(single_joint, dtype=np.int64)
+    moving = np.flatnonzero(single_joint >= 0)
+    order = moving[np.argsort(single_joint[moving], kind="stable")]
+    joints, first = np.unique(single_joint[order], return_index=True)
+    points = np.ascontiguousarray(np.asarray(positions, dtype=np.float32)[order].T)
+    return RigidPoints(joints.astype(np.int64), np.r_[first, len(order)].astype(np.int64), points,
+                       np.flatnonzero(single_joint < 0))
+
+
+def split_steps(split: RigidPoints, frames: np.ndarray, previous: np.ndarray | None,
+                joint_mats: np.ndarray) -> np.ndarray:
+    """(f,) :func:`frame_steps`, the grouped vertices in closed form: ``|(M_j(k) − M_j(k−1)) x|``.
+
+    A vertex moved by joint j alone is at ``M_j(k) x`` in frame k (x in bind space), so its
+    step needs the matrices only, not the skinned positions: the frames are read for the
+    other vertices alone.
+
+    frames : (f, n, 3) float   skinned positions (read at ``split.others``)
+    previous : (n, 3) or None  the frame before ``frames[0]`` (None: frame 0's step is 0)
+    joint_mats : (f + 1, J, 4, 4)  the joint matrices of the frame before and of ``frames``
+                               (without a frame before, ``joint_mats[0]`` repeats frame 0's)
+    """
+    m = np.asarray(joint_mats, dtype=np.float64)
+    delta = (m[1:, :, :3, :] - m[:-1, :, :3, :]).reshape(m.shape[0] - 1, m.shape[1], 12)
+    if previous is None:
+        previous = frames[0]
+    f = len(frames)
+    if _fast():
+        rigid = (_metric_kernels.rigid_steps(split.points[0], split.points[1], split.points[2], split.start,
+                                             split.joints, np.ascontiguousarray(delta, dtype=np.float32))
+                 if len(split.joints) else np.zeros(f))
+        rest = (_metric_kernels.largest_steps_of(np.ascontiguousarray(frames, dtype=np.float32),
+                                                 np.ascontiguousarray(previous, dtype=np.float32), split.others)
+                if len(split.others) else np.zeros(f))
+        return np.maximum(rigid, rest)
+    out = np.zeros(f)
+    for g, j in enumerate(split.joints):
+        x = split.points[:, split.start[g]:split.start[g + 1]].astype(np.float64)
+        d = delta[:, j].reshape(f, 3, 4)
+        out = np.maximum(out, np.linalg.norm(d[:, :, :3] @ x + d[:, :, 3:], axis=1).max(axis=1, initial=0.0))
+    if len(split.others):
+        out = np.maximum(out, frame_steps(np.asarray(frames)[:, split.others], np.asarray(previous)[split.others]))
+    return out
+
+
 def pop(steps: np.ndarray) -> tuple[float, np.ndarray]:
     """Pop (SPEC §4): the largest per-vertex step between consecutive frames over the mean step.
 
