@@ -682,7 +682,7 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
 
 
-@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False, parallel=True)
 def lbs_frames_f64(pos, nrm, joints, weights, mats, with_normals):
     """LBS of a few frames in float64, vertex by vertex: ``lbs_float64``'s path under numba.
 
@@ -694,33 +694,40 @@ def lbs_frames_f64(pos, nrm, joints, weights, mats, with_normals):
     nf = mats.shape[0]
     out = np.zeros((nf, n, 3))
     out_n = np.zeros((nf, n, 3) if with_normals else (0, n, 3))
-    b = np.zeros((3, 4))
     for f in range(nf):
-        for v in range(n):
-            for r in range(3):
-                for c in range(4):
-                    b[r, c] = 0.0
+        m = mats[f]
+        for v in nb.prange(n):
+            b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = 0.0
             for i in range(k):
                 w = weights[v, i]
                 if w != 0.0:
                     j = joints[v, i]
-                    for r in range(3):
-                        for c in range(4):
-                            b[r, c] += w * mats[f, j, r, c]
-            for r in range(3):
-                out[f, v, r] = b[r, 0] * pos[v, 0] + b[r, 1] * pos[v, 1] + b[r, 2] * pos[v, 2] + b[r, 3]
+                    b00 += w * m[j, 0, 0]
+                    b01 += w * m[j, 0, 1]
+                    b02 += w * m[j, 0, 2]
+                    b03 += w * m[j, 0, 3]
+                    b10 += w * m[j, 1, 0]
+                    b11 += w * m[j, 1, 1]
+                    b12 += w * m[j, 1, 2]
+                    b13 += w * m[j, 1, 3]
+                    b20 += w * m[j, 2, 0]
+                    b21 += w * m[j, 2, 1]
+                    b22 += w * m[j, 2, 2]
+                    b23 += w * m[j, 2, 3]
+            x, y, z = pos[v, 0], pos[v, 1], pos[v, 2]
+            out[f, v, 0] = b00 * x + b01 * y + b02 * z + b03
+            out[f, v, 1] = b10 * x + b11 * y + b12 * z + b13
+            out[f, v, 2] = b20 * x + b21 * y + b22 * z + b23
             if with_normals:
-                c0 = b[1, 1] * b[2, 2] - b[1, 2] * b[2, 1]
-                c1 = b[1, 2] * b[2, 0] - b[1, 0] * b[2, 2]
-                c2 = b[1, 0] * b[2, 1] - b[1, 1] * b[2, 0]
+                c0 = b11 * b22 - b12 * b21
+                c1 = b12 * b20 - b10 * b22
+                c2 = b10 * b21 - b11 * b20
                 nx, ny, nz = nrm[v, 0], nrm[v, 1], nrm[v, 2]
                 rx = c0 * nx + c1 * ny + c2 * nz
-                ry = (b[0, 2] * b[2, 1] - b[0, 1] * b[2, 2]) * nx + (b[0, 0] * b[2, 2] - b[0, 2] * b[2, 0]) * ny \
-                    + (b[0, 1] * b[2, 0] - b[0, 0] * b[2, 1]) * nz
-                rz = (b[0, 1] * b[1, 2] - b[0, 2] * b[1, 1]) * nx + (b[0, 2] * b[1, 0] - b[0, 0] * b[1, 2]) * ny \
-                    + (b[0, 0] * b[1, 1] - b[0, 1] * b[1, 0]) * nz
+                ry = (b02 * b21 - b01 * b22) * nx + (b00 * b22 - b02 * b20) * ny + (b01 * b20 - b00 * b21) * nz
+                rz = (b01 * b12 - b02 * b11) * nx + (b02 * b10 - b00 * b12) * ny + (b00 * b11 - b01 * b10) * nz
                 s = 1.0 / math.sqrt(max(rx * rx + ry * ry + rz * rz, 1e-300))
-                if b[0, 0] * c0 + b[0, 1] * c1 + b[0, 2] * c2 < 0:
+                if b00 * c0 + b01 * c1 + b02 * c2 < 0:
                     s = -s
                 out_n[f, v, 0] = rx * s
                 out_n[f, v, 1] = ry * s

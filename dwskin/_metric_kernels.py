@@ -190,3 +190,40 @@ def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compi
                 lanes[lane] = d if d > lanes[lane] else lanes[lane]
         out[k] = np.sqrt(np.float64(lanes.max()))
     return out
+
+
+@numba.njit(parallel=True, cache=True)
+def limb_coordinates(rest, idx, p, c, cc):  # pragma: no cover - compiled
+    """Per vertex ``rest[idx]`` of a limb p → c → cc: its nearer segment (0, 1; a tie stays on 0),
+    arc-length ``u`` from c of its clamped projection, and distance from that segment's line.
+
+    The numbers of :func:`dwskin.metrics.limb_slabs`'s numpy path, in one pass.
+    """
+    m = idx.shape[0]
+    seg = np.zeros(m, np.int64)
+    u = np.zeros(m)
+    radius = np.zeros(m)
+    d0 = c - p
+    d1 = cc - c
+    l0 = np.sqrt(d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2])
+    l1 = np.sqrt(d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2])
+    d0 = d0 / max(l0, 1e-30)
+    d1 = d1 / max(l1, 1e-30)
+    for i in numba.prange(m):
+        v = idx[i]
+        ax, ay, az = rest[v, 0] - p[0], rest[v, 1] - p[1], rest[v, 2] - p[2]
+        bx, by, bz = rest[v, 0] - c[0], rest[v, 1] - c[1], rest[v, 2] - c[2]
+        a0 = ax * d0[0] + ay * d0[1] + az * d0[2]
+        a1 = bx * d1[0] + by * d1[1] + bz * d1[2]
+        t0 = min(max(a0, 0.0), l0)
+        t1 = min(max(a1, 0.0), l1)
+        rx, ry, rz = ax - t0 * d0[0], ay - t0 * d0[1], az - t0 * d0[2]
+        sx, sy, sz = bx - t1 * d1[0], by - t1 * d1[1], bz - t1 * d1[2]
+        if sx * sx + sy * sy + sz * sz < rx * rx + ry * ry + rz * rz:
+            seg[i] = 1
+            u[i] = t1
+            radius[i] = np.sqrt(max(bx * bx + by * by + bz * bz - a1 * a1, 0.0))
+        else:
+            u[i] = t0 - l0
+            radius[i] = np.sqrt(max(ax * ax + ay * ay + az * az - a0 * a0, 0.0))
+    return seg, u, radius

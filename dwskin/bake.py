@@ -8,8 +8,6 @@ BIN chunk), so memory does not grow with the number of frames.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -26,6 +24,7 @@ from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
+from dwskin.jsonio import readable_json
 from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop,
                             rigid_faces, rigid_points, split_steps, split_volume, with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
@@ -34,7 +33,6 @@ from dwskin.skinning import frame_chunks
 from dwskin.transforms import transform_points
 from dwskin.twist import descendants, subtree_skin_indices
 from dwskin.weights import WeightParams, single_influence
-from dwskin.weld import first_copies
 
 OUTPUTS = ("frames", "baked", "positions")
 #: the methods that read rotation weights (the others need no curvature)
@@ -60,14 +58,6 @@ def parse_outputs(text: str | list[str]) -> list[str]:
 def default_outdir(input_path: str | Path) -> Path:
     """``INPUT-stem.bake`` in the current folder (the input's folder may be read-only)."""
     return Path.cwd() / f"{Path(input_path).stem}.bake"
-
-
-def sha256_file(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 @dataclass
@@ -219,10 +209,9 @@ class MetricsAccumulator:
     def __init__(self, plan: Plan, method: str = "lbs"):
         self.plan = plan
         f = len(plan.times)
-        # the welded mesh's faces on each welded vertex's first copy: closed over seams, and indexing
-        # the skinned positions directly
-        self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
-                             for pr in plan.rig.primitives]
+        # the primitives' own faces: Σ a · (b × c) needs a closed surface, not a connected mesh, and
+        # the copies of a seam vertex (same position, same weights) are skinned to the same point
+        self.volume_faces = [np.ascontiguousarray(pr.prim.faces, dtype=np.int32) for pr in plan.rig.primitives]
         self.offsets = plan.asset.vertex_offsets()
         singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
         self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
@@ -339,7 +328,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     manifest = {
         "dwskin": __version__,
         "outdir": str(outdir),
-        "input": {"file": input_path.name, "sha256": sha256_file(input_path)},
+        "input": {"file": input_path.name, "sha256": asset.sha256},
         "clip": {"name": clip, "start": _r(plan.clip.start), "end": _r(plan.clip.end),
                  "duration": _r(plan.clip.end - plan.clip.start), "frames": f},
         "methods": methods,
@@ -363,7 +352,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
             acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
                                counter, progress)
             manifest["metrics"][method] = acc.summary(method)
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=False) + "\n")
+        (tmp / "manifest.json").write_text(readable_json(manifest) + "\n")
     return manifest
 
 
@@ -466,6 +455,8 @@ def _single_joints(plan: Plan, pr, method: str) -> np.ndarray | None:
         if any(j != k and k in descendants(plan.asset, j) for j in joints for k in joints):
             return None
     a = single_influence(pr.prim.joints, pr.prim.weights)
+    if pr.rot_joints is pr.prim.joints and pr.rot_weights is pr.prim.weights:
+        return a
     b = single_influence(pr.rot_joints, pr.rot_weights)
     return np.where(a == b, a, -1)
 

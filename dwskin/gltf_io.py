@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 import json
 import os
 import struct
@@ -194,6 +195,19 @@ def _load(path: Path, name: str) -> Asset:
     except OSError as exc:
         raise InputError(f"cannot be read ({exc.strerror or exc})", name,
                          hint="check the path and the file's permissions") from exc
+    # the digest is computed on a thread while the file is decoded (hashlib releases the GIL)
+    hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-sha256")
+    try:
+        digest = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
+        asset = _decode(data, path, name)
+        asset.sha256 = digest.result()
+        return asset
+    finally:
+        hasher.shutdown(wait=True)
+
+
+def _decode(data: bytes, path: Path, name: str) -> Asset:
+    """The Asset of a file's bytes (its ``sha256`` left for the caller)."""
     raw, json_text, bin_chunk = _parse_container(data, path, name)
     _check_version(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
@@ -214,7 +228,7 @@ def _load(path: Path, name: str) -> Asset:
     _check_joints_in_scene(reader, nodes, skins, scene_roots)
     return Asset(
         path=name,
-        sha256=hashlib.sha256(data).hexdigest(),
+        sha256="",
         nodes=nodes,
         skins=skins,
         primitives=primitives,

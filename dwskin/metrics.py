@@ -95,22 +95,27 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     rest = np.asarray(rest, dtype=np.float64)
     p, c, cc = np.asarray(chain, dtype=np.float64)
     idx = np.flatnonzero(mask)
-    x = rest[idx]
     l0 = np.linalg.norm(c - p)
     l1 = np.linalg.norm(cc - c)
-    d0 = (c - p) / max(l0, 1e-30)
-    d1 = (cc - c) / max(l1, 1e-30)
-    xp, xc = x - p, x - c
-    a0, a1 = xp @ d0, xc @ d1
-    q0, q1 = np.einsum("ij,ij->i", xp, xp), np.einsum("ij,ij->i", xc, xc)
-    t0 = np.clip(a0, 0.0, l0)
-    t1 = np.clip(a1, 0.0, l1)
-    # squared distances to the clamped projections, from the difference vectors: a joint ring
-    # is equally near both and must tie exactly (it stays on the parent's segment)
-    r0 = xp - t0[:, None] * d0
-    r1 = xc - t1[:, None] * d1
-    seg = (np.einsum("ij,ij->i", r1, r1) < np.einsum("ij,ij->i", r0, r0)).astype(np.int64)
-    u = np.where(seg == 0, t0 - l0, t1)
+    if _fast():
+        seg, u, radius = _metric_kernels.limb_coordinates(rest, idx, p, c, cc)
+    else:
+        x = rest[idx]
+        d0 = (c - p) / max(l0, 1e-30)
+        d1 = (cc - c) / max(l1, 1e-30)
+        xp, xc = x - p, x - c
+        a0, a1 = xp @ d0, xc @ d1
+        t0 = np.clip(a0, 0.0, l0)
+        t1 = np.clip(a1, 0.0, l1)
+        # squared distances to the clamped projections, from the difference vectors: a joint ring
+        # is equally near both and must tie exactly (it stays on the parent's segment)
+        r0 = xp - t0[:, None] * d0
+        r1 = xc - t1[:, None] * d1
+        seg = (np.einsum("ij,ij->i", r1, r1) < np.einsum("ij,ij->i", r0, r0)).astype(np.int64)
+        u = np.where(seg == 0, t0 - l0, t1)
+        # distance from the infinite line of its segment: |x − a|² − ((x − a)·d)²
+        q0, q1 = np.einsum("ij,ij->i", xp, xp), np.einsum("ij,ij->i", xc, xc)
+        radius = np.sqrt(np.maximum(np.where(seg == 0, q0 - a0 * a0, q1 - a1 * a1), 0.0))
     width = (l0 + l1) / slabs
     # slab k covers [(k - 0.5) w, (k + 0.5) w) from c: the joint ring sits in the middle of slab 0
     k = np.floor(u / width + 0.5).astype(np.int64)
@@ -118,9 +123,9 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     slab = k - k_min
     count = int(np.floor(l1 / width + 0.5)) - k_min + 1
     centres = (np.arange(count) + k_min) * width
-    # distance from the infinite line of its segment: |x − a|² − ((x − a)·d)²
-    radius = np.sqrt(np.maximum(np.where(seg == 0, q0 - a0 * a0, q1 - a1 * a1), 0.0))
-    order = np.lexsort((slab, seg))  # the collapse kernel reduces one (segment, slab) run at a time
+    # ordered by (segment, slab), the runs the collapse kernel reduces (a small key: radix sort)
+    key = seg * count + slab
+    order = np.argsort(key.astype(np.int32 if count * 2 >= 2**15 else np.int16), kind="stable")
     return LimbSlabs(idx[order], seg[order], slab[order], centres, radius[order])
 
 

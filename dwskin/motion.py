@@ -136,4 +136,8 @@ def twist_fraction(joints2: np.ndarray, weights2: np.ndarray, tj: TwistJoint,
     """
     j = np.asarray(joints2)
     w = np.asarray(weights2, dtype=np.float64)
-    return np.sum(np.where(np.isin(j, np.asarray(descendants_skin_indices)), w, 0.0), axis=1)
+    d = np.asarray(descendants_skin_indices, dtype=np.int64)
+    # a lookup table over the joint indices: np.isin sorts the (n, k) array
+    member = np.zeros(max(int(j.max(initial=-1)), int(d.max(initial=-1))) + 1, dtype=bool)
+    member[d[d >= 0]] = True
+    return np.sum(np.where(member[np.maximum(j, 0)] & (j >= 0), w, 0.0), axis=1)

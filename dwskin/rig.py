@@ -25,24 +25,34 @@ class PrimitiveRig:
 
     prim : SkinnedPrimitive
     curvature : (n,) float64 or None  Gaussian curvature K (1/length²); None when not needed
-    weld_inverse : (n,) int64         vertex → welded vertex (seams merged by position)
-    welded_faces : (m, 3) int64       faces over welded vertices (for volume)
     rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
-    rot_weights : (n, k) float64
+    rot_weights : (n, k) float64      (the very arrays ``prim.joints`` / ``prim.weights`` when unchanged)
     regions : (n, T) bool             vertex in twist joint t's region
     tau : (n, T) float64              rotation weight on twist joint t and its descendants
     tau_original : (n, T) float64     the same over the original weights
+    weld_inverse : (n,) int64         vertex → welded vertex (seams merged by position), made
+                                      when first asked for (smoothing and normals need it)
+    welded_faces : (m, 3) int64       faces over welded vertices
     """
 
     prim: SkinnedPrimitive
     curvature: np.ndarray
-    weld_inverse: np.ndarray
-    welded_faces: np.ndarray
     rot_joints: np.ndarray
     rot_weights: np.ndarray
     regions: np.ndarray
     tau: np.ndarray
     tau_original: np.ndarray
+    weld: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def weld_inverse(self) -> np.ndarray:
+        if self.weld is None:
+            self.weld = weld_vertices(self.prim.positions)[1]
+        return self.weld
+
+    @property
+    def welded_faces(self) -> np.ndarray:
+        return self.weld_inverse[self.prim.faces]
 
 
 @dataclass
@@ -116,8 +126,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
     info: dict[int, dict] = {}
     for prim in asset.primitives:
         skin = asset.skins[prim.skin]
-        _, weld_inv = weld_vertices(prim.positions)
-        welded_faces = weld_inv[prim.faces]
+        weld_inv = None
         if prim.curvature is not None and not recompute:
             curvature = prim.curvature
         elif rotation:
@@ -127,11 +136,12 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
             rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
         elif twist_joints and rotation:
+            weld_inv = weld_vertices(prim.positions)[1]
             rot_j, rot_w, entries = rotation_weights(
                 prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
                 rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=weld_inv)
         else:
-            rot_j, rot_w, entries = prim.joints.copy(), prim.weights.copy(), []
+            rot_j, rot_w, entries = prim.joints, prim.weights, []
         n, t = prim.vertex_count, len(twist_joints)
         regions = np.zeros((n, t), dtype=bool)
         tau = np.zeros((n, t))
@@ -141,16 +151,16 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
                                             skin.joints, params.reach, inverse_bind=skin.inverse_bind)
             below = subtree_skin_indices(asset, skin.joints, tj.joint)
             tau[:, i] = twist_fraction(rot_j, rot_w, tj, below)
-            tau0[:, i] = twist_fraction(prim.joints, prim.weights, tj, below)
+            tau0[:, i] = tau[:, i] if rot_j is prim.joints and rot_w is prim.weights else twist_fraction(
+                prim.joints, prim.weights, tj, below)
         for i, entry in enumerate(entries):
             total = info.setdefault(i, {"joint": int(twist_joints[i].joint), "name": twist_joints[i].name,
                                         "region_vertices": 0, "changed_vertices": 0})
             total["region_vertices"] += int(entry.get("region_vertices", 0))
             total["changed_vertices"] += int(entry.get("changed_vertices", 0))
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
-                                  weld_inv, welded_faces,
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
-                                  regions, tau, tau0))
+                                  regions, tau, tau0, weld_inv))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

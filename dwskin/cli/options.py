@@ -6,7 +6,6 @@ default lives in one place.
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import replace
 
@@ -14,6 +13,7 @@ import click
 
 from dwskin.clips import CLIP_NAMES
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
+from dwskin.jsonio import readable_json
 from dwskin.weights import DEFAULTS as WEIGHT_DEFAULTS
 
 
@@ -94,7 +94,7 @@ def show_progress(quiet: bool) -> bool:
 
 def emit_json(data) -> None:
     """The one JSON document of a run, on stdout (docs/cli-json.md)."""
-    click.echo(json.dumps(data, indent=1, sort_keys=False))
+    click.echo(readable_json(data))
 
 
 class Progress:
