@@ -227,3 +227,97 @@ def limb_coordinates(rest, idx, p, c, cc):  # pragma: no cover - compiled
             u[i] = t0 - l0
             radius[i] = np.sqrt(max(ax * ax + ay * ay + az * az - a0 * a0, 0.0))
     return seg, u, radius
+
+
+@numba.njit(cache=True)
+def lbs_triple_index(joints, weights, faces, n_joints):  # pragma: no cover - compiled
+    """(J³,) int32 the index of each joint triple ``(i · J + j) · J + l`` that some face's corners'
+    nonzero influences form (−1 for the others), and their count."""
+    index = np.full(n_joints * n_joints * n_joints, -1, np.int32)
+    k = joints.shape[1]
+    count = 0
+    for t in range(faces.shape[0]):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        for r in range(k):
+            if weights[a, r] == 0.0:
+                continue
+            for s in range(k):
+                if weights[b, s] == 0.0:
+                    continue
+                for q in range(k):
+                    if weights[c, q] == 0.0:
+                        continue
+                    key = (joints[a, r] * n_joints + joints[b, s]) * n_joints + joints[c, q]
+                    if index[key] < 0:
+                        index[key] = count
+                        count += 1
+    return index, count
+
+
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_terms, parts):  # pragma: no cover - compiled
+    """(t, 4, 4, 4) ``T[(i,j,l)][α,β,γ] = Σ w_ai w_bj w_cl x̂_aα x̂_bβ x̂_cγ`` over faces (a, b, c),
+    x̂ = (x, y, z, 1), the triples numbered by :func:`lbs_triple_index`.
+
+    The faces are split in ``parts`` (the threads), each summed into its own copy (flat, 64
+    entries a triple); the copies are added at the end.
+    """
+    k = joints.shape[1]
+    m = faces.shape[0]
+    partial = np.zeros((parts, n_terms * 64))
+    for p in numba.prange(parts):
+        dst = partial[p]
+        uv = np.empty(16)
+        for t in range(p * m // parts, (p + 1) * m // parts):
+            a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+            for r in range(k):
+                wa = weights[a, r]
+                if wa == 0.0:
+                    continue
+                ux, uy, uz = wa * positions[a, 0], wa * positions[a, 1], wa * positions[a, 2]
+                for s in range(k):
+                    wb = weights[b, s]
+                    if wb == 0.0:
+                        continue
+                    vx, vy, vz = wb * positions[b, 0], wb * positions[b, 1], wb * positions[b, 2]
+                    uv[0], uv[1], uv[2], uv[3] = ux * vx, ux * vy, ux * vz, ux * wb
+                    uv[4], uv[5], uv[6], uv[7] = uy * vx, uy * vy, uy * vz, uy * wb
+                    uv[8], uv[9], uv[10], uv[11] = uz * vx, uz * vy, uz * vz, uz * wb
+                    uv[12], uv[13], uv[14], uv[15] = wa * vx, wa * vy, wa * vz, wa * wb
+                    base = (joints[a, r] * n_joints + joints[b, s]) * n_joints
+                    for q in range(k):
+                        wc = weights[c, q]
+                        if wc == 0.0:
+                            continue
+                        qx, qy, qz = wc * positions[c, 0], wc * positions[c, 1], wc * positions[c, 2]
+                        o = 64 * index[base + joints[c, q]]
+                        for e in range(16):
+                            dst[o + 4 * e] += uv[e] * qx
+                            dst[o + 4 * e + 1] += uv[e] * qy
+                            dst[o + 4 * e + 2] += uv[e] * qz
+                            dst[o + 4 * e + 3] += uv[e] * wc
+    return partial.sum(axis=0).reshape(n_terms, 4, 4, 4)
+
+
+@numba.njit(parallel=True, cache=True)
+def lbs_cubic_volume(tensors, triples, mats):  # pragma: no cover - compiled
+    """(f,) ``Σ_t Σ_αβγ T_t[α,β,γ] det(M_i[:, α], M_j[:, β], M_l[:, γ])`` for mats (f, J, 3, 4)."""
+    f = mats.shape[0]
+    out = np.zeros(f)
+    for k in numba.prange(f):
+        total = 0.0
+        cross = np.empty((4, 4, 3))
+        for t in range(triples.shape[0]):
+            mi, mj, ml = mats[k, triples[t, 0]], mats[k, triples[t, 1]], mats[k, triples[t, 2]]
+            for b in range(4):
+                for g in range(4):
+                    cross[b, g, 0] = mj[1, b] * ml[2, g] - mj[2, b] * ml[1, g]
+                    cross[b, g, 1] = mj[2, b] * ml[0, g] - mj[0, b] * ml[2, g]
+                    cross[b, g, 2] = mj[0, b] * ml[1, g] - mj[1, b] * ml[0, g]
+            for a in range(4):
+                x, y, z = mi[0, a], mi[1, a], mi[2, a]
+                for b in range(4):
+                    for g in range(4):
+                        total += tensors[t, a, b, g] * (x * cross[b, g, 0] + y * cross[b, g, 1] + z * cross[b, g, 2])
+        out[k] = total
+    return out

@@ -25,8 +25,9 @@ from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.jsonio import readable_json
-from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs, pop,
-                            rigid_faces, rigid_points, split_steps, split_volume, with_fixed_radii)
+from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs,
+                            lbs_volume_form, pop, rigid_faces, rigid_points, split_steps, split_volume,
+                            with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.skinning import frame_chunks
@@ -216,6 +217,10 @@ class MetricsAccumulator:
         singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
         self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
                        for pr, faces, one in zip(plan.rig.primitives, self.volume_faces, singles)]
+        if method == "lbs":  # its positions are LBS of the file's weights: the other faces' cubic form
+            for pr, split in zip(plan.rig.primitives, self.splits):
+                if split is not None:
+                    split.lbs = lbs_volume_form(pr.prim.positions, pr.prim.joints, pr.prim.weights, split.faces)
         self.step_splits = [None if one is None else rigid_points(pr.prim.positions, one)
                             for pr, one in zip(plan.rig.primitives, singles)]
         # the node each vertex follows alone (−1: none), over all primitives

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 try:  # fused kernels; the numpy below computes the same numbers
+    import numba
+
     from dwskin import _metric_kernels
 except ImportError:  # pragma: no cover - numba is a declared dependency
     _metric_kernels = None
@@ -214,6 +216,59 @@ class RigidSplit:
     constant: np.ndarray
     normal_sum: np.ndarray
     faces: np.ndarray
+    lbs: LbsVolume | None = None
+
+
+@dataclass
+class LbsVolume:
+    """``Σ a · (b × c)`` over faces skinned by LBS, as a cubic form in the joint matrices.
+
+    With ``p = Σ_i w_i M_i x̂`` (x̂ = (x, y, z, 1), M_i the 3×4 [A|t]) for every corner,
+    ``a · (b × c) = Σ_{i,j,l} w_ai w_bj w_cl Σ_{α,β,γ} x̂_aα x̂_bβ x̂_cγ det(M_i[:, α], M_j[:, β],
+    M_l[:, γ])``. Summed over the faces first, the per-frame cost is per joint triple, not per face.
+
+    triples : (t, 3) int64      the joint triples (i, j, l) that occur
+    tensors : (t, 4, 4, 4) float64  ``Σ_faces w_ai w_bj w_cl x̂_a ⊗ x̂_b ⊗ x̂_c`` of each triple
+    """
+
+    triples: np.ndarray
+    tensors: np.ndarray
+
+
+#: the cubic form is used when it has fewer joint triples than this share of the faces (a
+#: triple costs about as much per frame as this many faces)
+LBS_FORM_FACES_PER_TRIPLE = 20
+#: joints of a skin above which the form is not built (its triple table has J³ entries)
+LBS_FORM_MAX_JOINTS = 128
+
+
+def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarray,
+                    faces: np.ndarray) -> LbsVolume | None:
+    """The :class:`LbsVolume` of ``faces`` for the weights (n, k); None when evaluating the faces
+    per frame is as cheap (many joint triples for few faces) or numba is off."""
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    if not _fast() or len(faces) == 0:
+        return None
+    joints = np.ascontiguousarray(joints, dtype=np.int64)
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    n_joints = int(joints.max(initial=0)) + 1
+    if n_joints > LBS_FORM_MAX_JOINTS:
+        return None
+    index, count = _metric_kernels.lbs_triple_index(joints, weights, faces, n_joints)
+    if count * LBS_FORM_FACES_PER_TRIPLE > len(faces):
+        return None
+    tensors = _metric_kernels.lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
+                                                weights, faces, index, n_joints, count, numba.get_num_threads())
+    keys = np.flatnonzero(index >= 0)
+    keys = keys[np.argsort(index[keys])]  # in the order the tensors were numbered
+    triples = np.stack([keys // (n_joints * n_joints), keys // n_joints % n_joints, keys % n_joints], 1)
+    return LbsVolume(triples.astype(np.int64), tensors)
+
+
+def lbs_volume(form: LbsVolume, joint_mats: np.ndarray) -> np.ndarray:
+    """(f,) ``Σ a · (b × c)`` of the form's faces for joint matrices (f, J, 4, 4) (six times the volume)."""
+    m = np.ascontiguousarray(np.asarray(joint_mats, dtype=np.float64)[:, :, :3, :])
+    return _metric_kernels.lbs_cubic_volume(form.tensors, form.triples, m)
 
 
 def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -> RigidSplit:
@@ -246,23 +301,29 @@ def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -
 
 
 def split_volume(split: RigidSplit, frames: np.ndarray, joint_mats: np.ndarray) -> np.ndarray:
-    """(f,) enclosed volume: the rigid groups in closed form plus the other faces evaluated.
+    """(f,) enclosed volume: the rigid groups in closed form, plus the other faces evaluated
+    (or, when the split carries it, their LBS cubic form).
 
     For a face moved by the affine ``x ↦ A x + t``, ``(Aa + t) · ((Ab + t) × (Ac + t)) =
     det(A) a · (b × c) + t · cof(A) (a × b + b × c + c × a)`` with ``cof(A) = det(A) A⁻ᵀ``, so a
     group costs one matrix per frame however many faces it has.
 
-    frames : (f, n, 3) float   the skinned positions the other faces index
+    frames : (f, n, 3) float   the skinned positions the other faces index (not read when the
+                               split carries their LBS cubic form, ``split.lbs``)
     joint_mats : (f, J, 4, 4)  the joint matrices of those frames
     """
-    m = np.asarray(joint_mats, dtype=np.float64)[:, split.joints]
+    m = np.asarray(joint_mats, dtype=np.float64)
+    m, m_all = m[:, split.joints], m
     a3, t = m[..., :3, :3], m[..., :3, 3]
     col = [a3[..., :, k] for k in range(3)]
     # the cofactor matrix's columns are cross products of A's columns (no inverse: A may be singular)
     cof = np.stack([np.cross(col[1], col[2]), np.cross(col[2], col[0]), np.cross(col[0], col[1])], axis=-1)
     det = np.einsum("...i,...i->...", col[0], cof[..., :, 0])
     rigid = det @ split.constant + np.einsum("fgi,fgij,gj->f", t, cof, split.normal_sum)
-    rest = enclosed_volume_frames(frames, split.faces) * 6.0 if len(split.faces) else 0.0
+    if split.lbs is not None:
+        rest = lbs_volume(split.lbs, m_all)
+    else:
+        rest = enclosed_volume_frames(frames, split.faces) * 6.0 if len(split.faces) else 0.0
     return (rigid + rest) / 6.0
 
 

@@ -148,3 +148,29 @@ def test_split_volume_equals_the_direct_sum(method):
     mats = joint_matrices(plan.pose.world, plan.asset.skins[0])
     np.testing.assert_allclose(split_volume(split, frames, mats), enclosed_volume_frames(frames, faces),
                                rtol=1e-5)
+
+
+def test_lbs_cubic_volume_equals_the_direct_sum(kernels):
+    """The volume of an LBS mesh as a cubic form in the joint matrices: the per-face sum, for
+    random weights over four joints and matrices with shear and scale (no rigid motion assumed)."""
+    import trimesh
+
+    from dwskin.metrics import enclosed_volume, lbs_volume, lbs_volume_form
+
+    if kernels == "numpy":
+        pytest.skip("the cubic form is built by the numba kernels only (numpy evaluates the faces)")
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    x, faces = sphere.vertices, sphere.faces
+    rng = np.random.default_rng(7)
+    n = len(x)
+    joints = np.stack([rng.permutation(4)[:3] for _ in range(n)])
+    weights = rng.random((n, 3)) * (rng.random((n, 3)) < 0.7)
+    weights[:, 0] += 0.05
+    weights /= weights.sum(axis=1, keepdims=True)
+    mats = np.tile(np.eye(4), (5, 4, 1, 1))
+    mats[:, :, :3, :] += 0.3 * rng.normal(size=(5, 4, 3, 4))
+    blended = np.einsum("nk,fnkij->fnij", weights, mats[:, joints])  # Σ_i w_i M_i per vertex
+    skinned = np.einsum("fnij,nj->fni", blended[..., :3, :], np.c_[x, np.ones(n)])
+    form = lbs_volume_form(x, joints, weights, faces)
+    assert form is not None and len(form.triples) <= 4 ** 3
+    np.testing.assert_allclose(lbs_volume(form, mats) / 6.0, enclosed_volume(skinned, faces), rtol=1e-10)
