@@ -733,3 +733,35 @@ def lbs_frames_f64(pos, nrm, joints, weights, mats, with_normals):
                 out_n[f, v, 1] = ry * s
                 out_n[f, v, 2] = rz * s
     return out, out_n
+
+
+@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def checked_influences(joints, weights, n_joints):
+    """The loader's influence checks and normalisation in one pass (strict IEEE).
+
+    joints (n, k) integers, weights (n, k) float64 → (n, k) int64 joints with unused slots
+    past the skin set to 0, weights divided by their row sum ``((w0 + w1) + w2) + …``, and a
+    status: 0 when every weight is finite and ≥ 0, every row sums above 0 and no weighted
+    joint lies outside [0, n_joints); else 1 (the caller's numpy checks then say which).
+    """
+    n, k = joints.shape
+    out_j = np.empty((n, k), np.int64)
+    out_w = np.empty((n, k), np.float64)
+    for v in range(n):
+        total = 0.0
+        for i in range(k):
+            w = weights[v, i]
+            if not (w >= 0.0 and w < np.inf):  # NaN, negative or infinite
+                return out_j, out_w, 1
+            total += w
+        if not total > 0.0:
+            return out_j, out_w, 1
+        for i in range(k):
+            j = np.int64(joints[v, i])
+            if j < 0 or j >= n_joints:
+                if weights[v, i] > 0.0:
+                    return out_j, out_w, 1
+                j = 0
+            out_j[v, i] = j
+            out_w[v, i] = weights[v, i] / total
+    return out_j, out_w, 0

@@ -13,12 +13,12 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-from concurrent.futures import ThreadPoolExecutor
 import json
 import os
 import struct
 import urllib.parse
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,10 @@ from numpy.lib.stride_tricks import as_strided
 from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
 from .errors import InputError
 from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
+
+#: vertices from which the influences are checked by one numba pass (numba's import costs more
+#: than the numpy checks of a small mesh); numpy does the same checks and words the errors
+FUSED_CHECK_VERTICES = 20_000
 
 #: glTF componentType -> little-endian numpy dtype (glTF 2.0 §3.6.2.2)
 COMPONENT_DTYPES = {
@@ -803,8 +807,16 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
         joint_sets.append(j)
         weight_sets.append(w)
         s += 1
-    joints = np.concatenate(joint_sets, axis=1).astype(np.int64)
-    weights = np.concatenate(weight_sets, axis=1)
+    joints = np.concatenate(joint_sets, axis=1) if len(joint_sets) > 1 else joint_sets[0]
+    weights = np.concatenate(weight_sets, axis=1) if len(weight_sets) > 1 else weight_sets[0]
+    kernels = _fused_kernels() if n >= FUSED_CHECK_VERTICES else None
+    if kernels is not None:
+        # one pass over the influences; only bad ones go on to the numpy checks below, for the message
+        fast_j, fast_w, status = kernels.checked_influences(np.ascontiguousarray(joints),
+                                                             np.ascontiguousarray(weights), skin.joints.size)
+        if status == 0:
+            return fast_j, fast_w
+    joints = joints.astype(np.int64)
     label = f"{weights_key}n of {what}"
     if not np.all(np.isfinite(weights)):
         reader.fail(f"{label} contain NaN or infinity (first at vertex "
@@ -828,6 +840,17 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
                     "re-export the mesh with its skin")
     joints = np.where(outside, 0, joints)
     return joints, weights / total[:, None]
+
+
+def _fused_kernels():
+    """dwskin._kernels, or None when numba is missing or ``DWSKIN_NO_NUMBA=1``."""
+    if os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() in ("1", "true", "yes"):
+        return None
+    try:
+        from dwskin import _kernels
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        return None
+    return _kernels
 
 
 def _indices(reader: _Reader, index: Any, n: int, what: str) -> np.ndarray | None:
