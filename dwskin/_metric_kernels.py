@@ -165,7 +165,12 @@ def rigid_steps(xs, ys, zs, group_start, group_joint, delta):  # pragma: no cove
     for k in numba.prange(f):
         best = np.float32(0.0)
         for g in range(group_joint.shape[0]):
-            best = max(best, _group_max(xs, ys, zs, group_start[g], group_start[g + 1], delta[k, group_joint[g]]))
+            d = delta[k, group_joint[g]]
+            still = True
+            for e in range(12):
+                still = still and d[e] == 0.0
+            if not still:  # a joint that did not move moves none of its points
+                best = max(best, _group_max(xs, ys, zs, group_start[g], group_start[g + 1], d))
         out[k] = np.sqrt(np.float64(best))
     return out
 

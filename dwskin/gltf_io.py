@@ -815,7 +815,8 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
         fast_j, fast_w, status = kernels.checked_influences(np.ascontiguousarray(joints),
                                                              np.ascontiguousarray(weights), skin.joints.size)
         if status == 0:
-            return fast_j, fast_w
+            # numba's int64 is numpy's "q", not the platform's "l": a view gives the usual dtype
+            return fast_j.view(np.int64), fast_w
     joints = joints.astype(np.int64)
     label = f"{weights_key}n of {what}"
     if not np.all(np.isfinite(weights)):
