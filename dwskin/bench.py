@@ -5,7 +5,10 @@ mean the same on a laptop and on a loaded 2-core CI box:
 
 * skinning kernels (100k vertices × 240 frames, 4 influences): rate relative to ``np.copyto``
   of the same float32 (frames, vertices, 3) output — ``ratio = copy_s / kernel_s``, targets
-  ≥ 0.4 (``lbs``, ``lbs_switched`` = ``dw`` / ``dw-blend``) and ≥ 0.1 (``dqs``, ``dw_twist``);
+  ≥ 0.4 (``lbs``, ``lbs_chosen`` = ``dw``, ``lbs_region_blend`` / ``lbs_region_sets`` =
+  ``dw-blend`` with vertices in one / two twist regions) and ≥ 0.1 (``dqs``, ``dw_twist``);
+  ``lbs_switched`` (a dense per-vertex factor, which no method uses) is timed and reported in
+  the JSON without a target;
 * ``bake`` of a generated 100k-vertex tube writing only ``positions.npy``: time relative to
   ``np.save`` of the same (240, 100000, 3) float32 array to the same disk, target ≤ 2;
 * curvature of a 1M-triangle torus: time relative to libigl's ``gaussian_curvature`` +
@@ -57,13 +60,13 @@ SIZES = {
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
 TARGETS = {
     "lbs": ("min", 0.4), "lbs_chosen": ("min", 0.4), "lbs_region_blend": ("min", 0.4),
-    "lbs_switched": ("min", 0.4), "dqs": ("min", 0.1),
+    "lbs_region_sets": ("min", 0.4), "dqs": ("min", 0.1),
     "dw_twist": ("min", 0.1),
     "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
 }
 #: which SPEC methods each kernel serves
 KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
-                  "lbs_switched": "dw-blend, vertices in two regions", "dqs": "dqs",
+                  "lbs_region_sets": "dw-blend, vertices in two regions", "dqs": "dqs",
                   "dw_twist": "dw-twist"}
 RENDER_BUDGET_MS = 100.0
 #: a bake's clip: a procedural twist on the tube's ForeArm over this many seconds

@@ -7,9 +7,10 @@
 The case is a limb-like tube: ``joints`` joints in a chain, vertices in mesh order along it
 (as real meshes store them), each vertex on its ``k`` nearest joints with smooth weights, a
 random rigid pose per joint and frame. ``region_fraction`` of the vertices get a second
-weight set (``lbs_switched``, blended with s in [0, 1]) and a nonzero twist weight τ on each
-of two twist joints (``dw_twist``); the others use the original weights only, as outside
-the paper's regions. ``worst=True`` gives every vertex random joints, a second weight set
+weight set (blended with s in [0, 1]: one factor per frame for ``lbs_region_blend``, per set
+of two overlapping regions for ``lbs_region_sets``, per vertex for ``lbs_switched``) and a
+nonzero twist weight τ on each of two twist joints (``dw_twist``); the others use the
+original weights only, as outside the paper's regions. ``worst=True`` gives every vertex random joints, a second weight set
 and τ > 0.
 """
 
@@ -49,8 +50,13 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
     select[:, region] = rng.random((frames, int(region.sum())))
     tau = np.zeros((n, 2))
     tau[region] = rng.random((int(region.sum()), 2))
+    # two overlapping twist regions: the region's vertices in the first, the second, or both
+    # (dw-blend's factor sets: its own factor each, the larger of the two where they overlap)
+    two = rng.random((frames, 2))
+    region_set = np.where(region, np.arange(n) % 3, -1)
     return dict(positions=pos, normals=nrm, joints=jnt, weights=w, joint_mats=mats, joints_b=jnt, weights_b=wb,
-                region=region, factors=rng.random((frames, 1)),
+                region=region, factors=rng.random((frames, 1)), region_set=region_set,
+                set_factors=np.concatenate([two, two.max(axis=1, keepdims=True)], axis=1),
                 select=select, tau=tau, axis_origin=rng.normal(size=(frames, 2, 3)),
                 axis_dir=rng.normal(size=(frames, 2, 3)), theta=rng.uniform(-np.pi, np.pi, (frames, 2)))
 
@@ -73,8 +79,8 @@ def alternating_medians(runs: dict, repeats: int) -> dict:
 
 def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int = 7,
                   worst: bool = False, seed: int = 0) -> dict:
-    """Median seconds of copy and each kernel (lbs, lbs_switched, lbs_chosen, lbs_region_blend, dqs,
-    dw_twist) and the ratios copy / kernel.
+    """Median seconds of copy and each kernel (lbs, lbs_chosen, lbs_region_blend, lbs_region_sets,
+    lbs_switched, dqs, dw_twist) and the ratios copy / kernel.
 
     The kernels run in rounds (one of each per round) so that a change of machine load hits
     them all alike; outputs are preallocated and touched before timing; the numba kernels are
@@ -86,8 +92,6 @@ def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int 
     runs = {
         "copy": lambda: np.copyto(out, src),
         "lbs": lambda: skinning.lbs(c["positions"], c["joints"], c["weights"], c["joint_mats"], out=out),
-        "lbs_switched": lambda: skinning.lbs_switched(c["positions"], c["joints"], c["weights"], c["joints_b"],
-                                                      c["weights_b"], c["select"], c["joint_mats"], out=out),
         # dw: the first half of the frames bends (set A), the second half twists (set B in the region)
         "lbs_chosen": lambda: skinning.lbs_chosen(c["positions"], c["joints"], c["weights"], c["joints_b"],
                                                   c["weights_b"], np.stack([np.zeros(n, bool), c["region"]]),
@@ -98,6 +102,13 @@ def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int 
                                                               c["joints_b"], c["weights_b"],
                                                               np.where(c["region"], 0, -1), c["factors"],
                                                               c["joint_mats"], out=out),
+        # dw-blend with vertices in two regions: one factor per frame and set of regions
+        "lbs_region_sets": lambda: skinning.lbs_region_blend(c["positions"], c["joints"], c["weights"],
+                                                             c["joints_b"], c["weights_b"], c["region_set"],
+                                                             c["set_factors"], c["joint_mats"], out=out),
+        # a dense (frames, n) blend factor per vertex: the general API, which no method needs
+        "lbs_switched": lambda: skinning.lbs_switched(c["positions"], c["joints"], c["weights"], c["joints_b"],
+                                                      c["weights_b"], c["select"], c["joint_mats"], out=out),
         "dqs": lambda: skinning.dqs(c["positions"], c["joints"], c["weights"], c["joint_mats"], out=out),
         "dw_twist": lambda: skinning.dw_twist(c["positions"], c["joints"], c["weights"], c["joint_mats"], c["tau"],
                                               c["axis_origin"], c["axis_dir"], c["theta"], out=out),

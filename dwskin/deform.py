@@ -188,22 +188,39 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
         choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
         return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
                                          choose_b, np.asarray(group).reshape(-1), mats, **into))
-    if method == "dw-blend" and pr.regions.sum(axis=1).max(initial=0) <= 1:
-        # each vertex in at most one region: its factor is that twist joint's, per frame
-        region = np.where(pr.regions.any(axis=1), pr.regions.argmax(axis=1), -1)
-        return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
-                                               pr.rot_weights, region, blend, mats, **into))
     if method == "dw-blend":
-        # s[f, v]: the largest blend factor over the twist regions the vertex lies in
-        select = np.max(blend[:, None, :] * pr.regions[None, :, :], axis=2, initial=0.0)
-        return _pair(skinning.lbs_switched(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
-                                           select, mats, **into))
+        # s[f, v]: the largest blend factor over the twist regions the vertex lies in, one per
+        # frame and set of regions (a handful: each region, and where two overlap), never (f, n)
+        region, factors = region_factors(pr.regions, blend)
+        return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
+                                               pr.rot_weights, region, factors, mats, **into))
     if method == "dw-twist":
         swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
         return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
                                        motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
                                        **into))
     raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
+
+
+def region_factors(regions: np.ndarray, blend: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``dw-blend``'s factor per vertex as one factor per frame and set of regions.
+
+    regions (n, T) bool, blend (f, T) → ``region`` (n,) int: the index of the vertex's set of
+    regions (−1 for none), and ``factors`` (f, S): for each set, the largest of its regions'
+    blend factors in each frame (a vertex in two regions blends by the larger).
+    """
+    regions = np.asarray(regions, dtype=bool)
+    blend = np.asarray(blend, dtype=np.float64)
+    if regions.shape[1] == 0:
+        return np.full(regions.shape[0], -1), np.zeros((blend.shape[0], 0))
+    sets, which = np.unique(regions, axis=0, return_inverse=True)
+    which = np.asarray(which).reshape(-1)
+    used = sets.any(axis=1)
+    number = np.cumsum(used) - 1  # the sets with at least one region, in order
+    region = np.where(used[which], number[which], -1)
+    factors = np.stack([np.max(np.where(row, blend, -np.inf), axis=1) for row in sets[used]], axis=1) \
+        if used.any() else np.zeros((blend.shape[0], 0))
+    return region, factors
 
 
 def _pair(result) -> tuple[np.ndarray, np.ndarray | None]:

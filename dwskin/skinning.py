@@ -1,9 +1,9 @@
 """Skinning kernels: arrays in, float32 (frames, vertices, 3) positions (and normals) out.
 
-Methods (SPEC §2): ``lbs`` (glTF 2.0 §3.7.3), ``lbs_switched`` (the weights of ``dw`` and
-``dw-blend``: two weight sets mixed per frame and vertex), ``dqs`` (Kavan et al. 2007 with
-the two-phase scale split) and ``dw_twist`` (LBS of the swing, then the twist as a rotation
-about the bone axis by τ(v)·θ).
+Methods (SPEC §2): ``lbs`` (glTF 2.0 §3.7.3), ``lbs_switched`` (two weight sets mixed per
+frame and vertex; ``lbs_chosen`` and ``lbs_region_blend`` are its cases for ``dw`` and
+``dw-blend``), ``dqs`` (Kavan et al. 2007 with the two-phase scale split) and ``dw_twist``
+(LBS of the swing, then the twist as a rotation about the bone axis by τ(v)·θ).
 
 Conventions: column vectors; ``joint_mats[f, j] = G_j(f) · IBM_j``, (frames, J, 4, 4)
 float; ``joints`` (n, k) int index into J; weights are used as given (glTF says they sum to
@@ -528,12 +528,14 @@ def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region
     """``lbs_switched`` with one blend factor per region and frame: the skinning of ``dw-blend``.
 
     ``select[f, v] = factors[f, region[v]]`` (0 where ``region[v] = −1``), without building or
-    reading the (f, n) select: a twist joint's factor is one number per frame.
+    reading the (f, n) select: a twist joint's factor is one number per frame. A "region" here
+    is a set of twist regions (``dwskin.deform.region_factors``: where two overlap, the set's
+    factor is the larger).
 
     Parameters
     ----------
     positions, joints_a, weights_a, joints_b, weights_b : as ``lbs_switched``
-    region : (n,) int               the vertex's twist region, −1 for none
+    region : (n,) int               the vertex's region (set of twist regions), −1 for none
     factors : (f, R) float in [0, 1]
     joint_mats, normals, out, normals_out : as ``lbs``
     """

@@ -539,6 +539,25 @@ def test_bench_reports_ratios():
     from dwskin.bench_skinning import bench_kernels
 
     r = bench_kernels(n=3000, frames=16, repeats=1)
-    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_region_blend", "lbs_switched", "dqs", "dw_twist"}
+    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_region_blend", "lbs_region_sets", "lbs_switched", "dqs",
+                               "dw_twist"}
     assert all(v > 0 for v in r["ratio"].values())
     assert r["seconds"]["copy"] > 0
+
+
+def test_region_factors_give_dw_blend_the_larger_factor_where_regions_overlap():
+    # dw-blend's s[f, v] = max over the vertex's regions of the joint's factor (0 outside all),
+    # as one factor per frame and set of regions: the dense formula, exactly
+    from dwskin.deform import region_factors
+
+    rng = np.random.default_rng(21)
+    n, t, f = 500, 3, 7
+    regions = rng.random((n, t)) < 0.3  # some vertices in two or three regions, some in none
+    blend = rng.random((f, t))
+    dense = np.max(blend[:, None, :] * regions[None, :, :], axis=2, initial=0.0)
+    region, factors = region_factors(regions, blend)
+    assert factors.shape[1] == len({tuple(r) for r in regions if r.any()})
+    padded = np.concatenate([np.zeros((f, 1)), factors], axis=1)
+    np.testing.assert_array_equal(padded[:, region + 1], dense)
+    none, empty = region_factors(np.zeros((n, 0), bool), np.zeros((f, 0)))
+    assert (none == -1).all() and empty.shape == (f, 0)
