@@ -523,10 +523,11 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
 
     select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
     (TILE, FB) buffer so that the inner loops still run over frames. With ``nreg > 0`` it is
-    instead flat (F*nreg,) factors per region and ``region`` (n,) int32 the vertex's region
-    (−1: none, s = 0): ``s[f, v] = select[f * nreg + region[v]]`` (``dw-blend``, whose factor is
-    one per twist joint and frame), so the (F, n) array is never built or read; the caller
-    checks those few factors.
+    instead flat (nreg*F,) factors, region by region, and ``region`` (n,) int32 the vertex's
+    region (−1: none, s = 0): ``s[f, v] = select[region[v] * F + f]`` (``dw-blend``, whose factor
+    is one per twist joint and frame; a region's frames are contiguous, so they are copied at
+    unit stride), and the (F, n) array is never built or read; the caller checks those few
+    factors.
 
     Returns 1 when select holds a NaN / infinite entry in these tiles' columns, else 0 (the
     check is done here, next to the pass that reads select anyway; the caller raises).
@@ -562,9 +563,16 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
             if nreg > 0:
                 if tile_varies:
                     for vi in range(nv):
+                        if varies[vi] == 0:
+                            continue  # s is not read for it
                         rg = region[v0 + vi]
-                        for f in range(nf):
-                            s2[vi, f] = select[(f0 + f) * nreg + rg] if rg >= 0 else _F0
+                        if rg >= 0:
+                            o = rg * nframes + f0
+                            for f in range(nf):
+                                s2[vi, f] = _ld(select, o + f)
+                        else:
+                            for f in range(nf):
+                                s2[vi, f] = _F0
             else:
                 for f in range(nf):  # every s is checked, read or not; rows of the tile are contiguous
                     o = (f0 + f) * n + v0
@@ -572,7 +580,16 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
                         top = max(top, _bits(_ld(select, o + vi)) & _EXP)
                 if tile_varies:  # a tile without region vertices never reads s
                     _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
+            if not with_normals:
+                # plain LBS for the vertices whose sets agree, in a loop of their own (the
+                # branches of the general loop below cost ~1.4× on them), then the others
+                for vi in range(nv):
+                    if varies[vi] == 0:
+                        v = v0 + vi
+                        _lbs_rows(buf, 3 * vi, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
             for vi in range(nv):
+                if not with_normals and varies[vi] == 0:
+                    continue
                 v = v0 + vi
                 r = 3 * vi
                 if varies[vi] == 1:

@@ -562,7 +562,7 @@ def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region
     out = _output(out, shape, "out")
     nout = None if nrm is None else _output(normals_out, shape, "normals_out")
     if shape[0] and n:
-        _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors).reshape(-1),
+        _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
              np.ascontiguousarray(region, dtype=np.int32), nreg, _mats12(mats), shape[0], nrm is not None)
     return _finish(out, nout)
 
