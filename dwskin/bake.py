@@ -8,6 +8,7 @@ BIN chunk), so memory does not grow with the number of frames.
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -326,8 +327,25 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
 
     check_output(outdir, force, protect=[input_path])
     asset = load_asset(input_path)
-    plan = plan_bake(asset, clip, fps, joints, params, duration, keys,
-                     rotation=any(m in ROTATION_METHODS for m in methods))
+    need_lbs = any(m in ROTATION_METHODS for m in methods)
+    plan = plan_bake(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
+    with_normals = "frames" in outputs or ("baked" in outputs and baked_has_normals(plan))
+    # the chunk buffers' pages are touched on a thread while the manifest and the metrics are
+    # prepared (a fresh page costs a fault the first time it is written); they serve every method
+    toucher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-buffers")
+    try:
+        buffers = toucher.submit(ChunkBuffers.touched, asset, len(plan.times), with_normals, need_lbs)
+        return _bake_planned(plan, input_path, clip, methods, fps, outdir, outputs, duration, keys, force,
+                             progress, need_lbs, buffers)
+    finally:
+        toucher.shutdown(wait=True)
+
+
+def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], fps: float, outdir: Path,
+                  outputs: list[str], duration: float, keys: int, force: bool, progress, need_lbs: bool,
+                  buffers: Future) -> dict:
+    """:func:`bake` once the clip is planned; ``buffers`` gives the :class:`ChunkBuffers`."""
+    asset = plan.asset
     source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
     manifest = {
@@ -350,12 +368,11 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
         "frames": frame_records(plan, methods),
         "metrics": {},
     }
-    need_lbs = any(m in ROTATION_METHODS for m in methods)
     counter = {"done": 0, "total": f * len(methods)}
     with atomic_directory(outdir, force, protect=[input_path]) as tmp:
         for method in methods:
             acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
-                               counter, progress)
+                               counter, progress, buffers)
             manifest["metrics"][method] = acc.summary(method)
         (tmp / "manifest.json").write_text(readable_json(manifest) + "\n")
     return manifest
@@ -379,15 +396,43 @@ class PositionsWriter:
         self.file.close()
 
 
-def _chunk_buffers(asset: Asset, frames: int, with_normals: bool) -> list[tuple[np.ndarray, np.ndarray | None]]:
-    """Per primitive (frames, n, 3) float32 positions and normals (None without) to skin chunks into."""
-    return [(np.empty((frames, p.vertex_count, 3), np.float32),
-             np.empty((frames, p.vertex_count, 3), np.float32) if with_normals and p.normals is not None else None)
-            for p in asset.primitives]
+@dataclass
+class ChunkBuffers:
+    """The arrays every chunk of a bake is skinned into, reused from chunk to chunk and method to method.
+
+    positions, normals : per primitive (rows, n, 3) float32 (normals None where not needed)
+    joined : (rows, V, 3) float32 all primitives side by side (None for one primitive)
+    lbs : per primitive (rows, n, 3) float32 for the lbs positions bend fidelity compares with, or None
+    """
+
+    positions: list[np.ndarray]
+    normals: list[np.ndarray | None]
+    joined: np.ndarray | None
+    lbs: list[np.ndarray] | None
+
+    @property
+    def rows(self) -> int:
+        return self.positions[0].shape[0] if self.positions else 0
+
+    @classmethod
+    def touched(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool) -> "ChunkBuffers":
+        """Buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`), every page written once."""
+        rows = chunk_frames(max(1, frames), asset.vertex_count)[0].stop
+
+        def block(n):
+            a = np.empty((rows, n, 3), np.float32)
+            a.fill(0.0)
+            return a
+
+        prims = asset.primitives
+        return cls([block(p.vertex_count) for p in prims],
+                   [block(p.vertex_count) if with_normals and p.normals is not None else None for p in prims],
+                   block(asset.vertex_count) if len(prims) > 1 else None,
+                   [block(p.vertex_count) for p in prims] if with_lbs else None)
 
 
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
-                 counter: dict, progress) -> MetricsAccumulator:
+                 counter: dict, progress, buffers: Future | None = None) -> MetricsAccumulator:
     """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics."""
     asset = plan.asset
     f = len(plan.times)
@@ -403,21 +448,20 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
     acc = MetricsAccumulator(plan, method)
-    chunks = chunk_frames(f, asset.vertex_count)
-    size = chunks[0].stop - chunks[0].start if chunks else 0
+    buffers = (buffers.result() if buffers is not None
+               else ChunkBuffers.touched(asset, f, with_normals, need_lbs))
     # one set of buffers for every chunk: skinned, measured and written while it is in cache
     # (a second set, written by a thread while the next chunk is skinned, measured slower)
-    buffers = _chunk_buffers(asset, size, with_normals)
-    joined = np.empty((size, asset.vertex_count, 3), np.float32) if len(asset.primitives) > 1 else None
-    lbs_set = _chunk_buffers(asset, size, False) if need_lbs else None
+    chunks = frame_chunks(f, asset.vertex_count, 12 * asset.vertex_count * max(1, buffers.rows))
     try:
         for frames in chunks:
             start, fc = frames.start, frames.stop - frames.start
-            into = [(p[:fc], None if n is None else n[:fc]) for p, n in buffers]
+            into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
+                    for p, n in zip(buffers.positions, buffers.normals)]
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
-                                    out=[(p[:fc], None) for p, _ in lbs_set]) if need_lbs else None)
-            everything = concatenated(chunk, None if joined is None else joined[:fc])
+                                    out=[(p[:fc], None) for p in buffers.lbs]) if need_lbs else None)
+            everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             if positions is not None:
                 positions.write(everything)
