@@ -264,43 +264,45 @@ def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_term
     """(t, 4, 4, 4) ``T[(i,j,l)][α,β,γ] = Σ w_ai w_bj w_cl x̂_aα x̂_bβ x̂_cγ`` over faces (a, b, c),
     x̂ = (x, y, z, 1), the triples numbered by :func:`lbs_triple_index`.
 
-    The faces are split in ``parts`` (the threads), each summed into its own copy (flat, 64
-    entries a triple); the copies are added at the end.
+    Per face the outer product ``x̂_a ⊗ x̂_b ⊗ x̂_c`` is formed once; each combination of
+    influences then adds it times its weight product (64 contiguous entries: a vector loop).
+    The faces are split in ``parts`` (the threads), each summed into its own copy; the copies
+    are added at the end.
     """
     k = joints.shape[1]
     m = faces.shape[0]
     partial = np.zeros((parts, n_terms * 64))
     for p in numba.prange(parts):
         dst = partial[p]
-        uv = np.empty(16)
+        outer = np.empty(64)
         for t in range(p * m // parts, (p + 1) * m // parts):
             a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+            ha = (positions[a, 0], positions[a, 1], positions[a, 2], 1.0)
+            hb = (positions[b, 0], positions[b, 1], positions[b, 2], 1.0)
+            hc = (positions[c, 0], positions[c, 1], positions[c, 2], 1.0)
+            for i in range(4):
+                for j in range(4):
+                    ab = ha[i] * hb[j]
+                    for g in range(4):
+                        outer[16 * i + 4 * j + g] = ab * hc[g]
             for r in range(k):
                 wa = weights[a, r]
                 if wa == 0.0:
                     continue
-                ux, uy, uz = wa * positions[a, 0], wa * positions[a, 1], wa * positions[a, 2]
                 for s in range(k):
                     wb = weights[b, s]
                     if wb == 0.0:
                         continue
-                    vx, vy, vz = wb * positions[b, 0], wb * positions[b, 1], wb * positions[b, 2]
-                    uv[0], uv[1], uv[2], uv[3] = ux * vx, ux * vy, ux * vz, ux * wb
-                    uv[4], uv[5], uv[6], uv[7] = uy * vx, uy * vy, uy * vz, uy * wb
-                    uv[8], uv[9], uv[10], uv[11] = uz * vx, uz * vy, uz * vz, uz * wb
-                    uv[12], uv[13], uv[14], uv[15] = wa * vx, wa * vy, wa * vz, wa * wb
                     base = (joints[a, r] * n_joints + joints[b, s]) * n_joints
+                    wab = wa * wb
                     for q in range(k):
                         wc = weights[c, q]
                         if wc == 0.0:
                             continue
-                        qx, qy, qz = wc * positions[c, 0], wc * positions[c, 1], wc * positions[c, 2]
+                        w = wab * wc
                         o = 64 * index[base + joints[c, q]]
-                        for e in range(16):
-                            dst[o + 4 * e] += uv[e] * qx
-                            dst[o + 4 * e + 1] += uv[e] * qy
-                            dst[o + 4 * e + 2] += uv[e] * qz
-                            dst[o + 4 * e + 3] += uv[e] * wc
+                        for e in range(64):
+                            dst[o + e] += w * outer[e]
     return partial.sum(axis=0).reshape(n_terms, 4, 4, 4)
 
 

@@ -815,8 +815,9 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
         fast_j, fast_w, status = kernels.checked_influences(np.ascontiguousarray(joints),
                                                              np.ascontiguousarray(weights), skin.joints.size)
         if status == 0:
-            # numba's int64 is numpy's "q", not the platform's "l": a view gives the usual dtype
-            return fast_j.view(np.int64), fast_w
+            # numba's dtypes are equal to numpy's but not the same objects ("q" for "l"): views with
+            # numpy's own keep np.asarray(..., dtype) from copying them later
+            return fast_j.view(np.int64), fast_w.view(np.float64)
     joints = joints.astype(np.int64)
     label = f"{weights_key}n of {what}"
     if not np.all(np.isfinite(weights)):
