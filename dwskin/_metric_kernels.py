@@ -68,31 +68,6 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
     return out
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
-def largest_steps(positions, previous):  # pragma: no cover - compiled
-    """(f,) largest per-vertex distance of each frame from the one before (``previous`` before frame 0).
-
-    float32 differences and squares (the positions' own precision) in per-lane running maxima;
-    the square root of the maximum in float64.
-    """
-    f, n = positions.shape[0], positions.shape[1]
-    out = np.zeros(f)
-    for k in numba.prange(f):
-        a = positions[k].reshape(-1)
-        b = previous.reshape(-1) if k == 0 else positions[k - 1].reshape(-1)
-        lanes = np.zeros(_LANES, np.float32)
-        for i0 in range(0, n, _LANES):
-            for lane in range(min(_LANES, n - i0)):
-                v = 3 * (i0 + lane)
-                dx = a[v] - b[v]
-                dy = a[v + 1] - b[v + 1]
-                dz = a[v + 2] - b[v + 2]
-                d = dx * dx + dy * dy + dz * dz
-                lanes[lane] = d if d > lanes[lane] else lanes[lane]
-        out[k] = np.sqrt(np.float64(lanes.max()))
-    return out
-
-
 @numba.njit(cache=True)
 def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - compiled
     """One pass of :func:`dwskin.metrics.rigid_faces`: per joint the faces' ``Σ a · (b × c)``,
@@ -177,7 +152,12 @@ def rigid_steps(xs, ys, zs, group_start, group_joint, delta):  # pragma: no cove
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compiled
-    """:func:`largest_steps` over the vertices ``vertices`` (q,) only."""
+    """(f,) largest distance of the vertices ``vertices`` (q,) in each frame from the frame before
+    (``previous`` before frame 0).
+
+    float32 differences and squares (the positions' own precision) in per-lane running maxima
+    (one running max is a dependency chain LLVM keeps scalar); the square root in float64.
+    """
     f = positions.shape[0]
     out = np.zeros(f)
     q = vertices.shape[0]

@@ -344,8 +344,9 @@ def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.nd
     if previous is None:
         previous = np.asarray(frames[0], dtype=np.float64)
     if _fast():
-        return _metric_kernels.largest_steps(np.ascontiguousarray(frames, dtype=np.float32),
-                                             np.ascontiguousarray(previous, dtype=np.float32))
+        frames = np.ascontiguousarray(frames, dtype=np.float32)
+        return _metric_kernels.largest_steps_of(frames, np.ascontiguousarray(previous, dtype=np.float32),
+                                                np.arange(frames.shape[1]))
     seq = np.concatenate([np.asarray(previous, dtype=np.float64)[None], np.asarray(frames, dtype=np.float64)])
     return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
 
