@@ -178,9 +178,10 @@ def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compi
 
 
 @numba.njit(parallel=True, cache=True)
-def limb_coordinates(rest, idx, p, c, cc):  # pragma: no cover - compiled
-    """Per vertex ``rest[idx]`` of a limb p → c → cc: its nearer segment (0, 1; a tie stays on 0),
-    arc-length ``u`` from c of its clamped projection, and distance from that segment's line.
+def limb_coordinates(rest, idx, p, c, cc, tie):  # pragma: no cover - compiled
+    """Per vertex ``rest[idx]`` of a limb p → c → cc: its nearer segment (0, 1; within ``tie`` of
+    a tie it stays on 0), arc-length ``u`` from c of its clamped projection, and distance from
+    that segment's line.
 
     The numbers of :func:`dwskin.metrics.limb_slabs`'s numpy path, in one pass.
     """
@@ -204,7 +205,7 @@ def limb_coordinates(rest, idx, p, c, cc):  # pragma: no cover - compiled
         t1 = min(max(a1, 0.0), l1)
         rx, ry, rz = ax - t0 * d0[0], ay - t0 * d0[1], az - t0 * d0[2]
         sx, sy, sz = bx - t1 * d1[0], by - t1 * d1[1], bz - t1 * d1[2]
-        if sx * sx + sy * sy + sz * sz < rx * rx + ry * ry + rz * rz:
+        if np.sqrt(sx * sx + sy * sy + sz * sz) < np.sqrt(rx * rx + ry * ry + rz * rz) - tie:
             seg[i] = 1
             u[i] = t1
             radius[i] = np.sqrt(max(bx * bx + by * by + bz * bz - a1 * a1, 0.0))

@@ -28,6 +28,8 @@ def _fast() -> bool:
 COLLAPSE_SLABS = 64
 #: a slab needs at least this many vertices to count (fewer give a noisy mean)
 MIN_SLAB_VERTICES = 3
+#: a vertex nearer the child segment by less than this share of the limb's length stays on the parent's
+SEGMENT_TIE = 1e-6
 
 
 @dataclass
@@ -91,16 +93,20 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     mask : (n,) bool      vertices of the limb (influenced by p, c or c's descendants)
     slabs : int           slab count over the polyline p → c → cc
 
-    Each vertex takes the segment it is nearer to (its projection clamped to the segment) and
-    the arc-length coordinate ``u`` of that projection measured from c (negative towards p).
+    Each vertex takes the segment it is nearer to (its projection clamped to the segment; by
+    less than ``SEGMENT_TIE`` of the limb's length counts as a tie, which stays on the parent's)
+    and the arc-length coordinate ``u`` of that projection measured from c (negative towards p).
     """
     rest = np.asarray(rest, dtype=np.float64)
     p, c, cc = np.asarray(chain, dtype=np.float64)
     idx = np.flatnonzero(mask)
     l0 = np.linalg.norm(c - p)
     l1 = np.linalg.norm(cc - c)
+    # the joint ring is about equally near both segments: within this it stays on the parent's,
+    # so rounding in the rest positions (float32 files) cannot move it from one bone to the other
+    tie = SEGMENT_TIE * (l0 + l1)
     if _fast():
-        seg, u, radius = _metric_kernels.limb_coordinates(rest, idx, p, c, cc)
+        seg, u, radius = _metric_kernels.limb_coordinates(rest, idx, p, c, cc, tie)
     else:
         x = rest[idx]
         d0 = (c - p) / max(l0, 1e-30)
@@ -109,11 +115,10 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
         a0, a1 = xp @ d0, xc @ d1
         t0 = np.clip(a0, 0.0, l0)
         t1 = np.clip(a1, 0.0, l1)
-        # squared distances to the clamped projections, from the difference vectors: a joint ring
-        # is equally near both and must tie exactly (it stays on the parent's segment)
+        # distances to the clamped projections
         r0 = xp - t0[:, None] * d0
         r1 = xc - t1[:, None] * d1
-        seg = (np.einsum("ij,ij->i", r1, r1) < np.einsum("ij,ij->i", r0, r0)).astype(np.int64)
+        seg = (np.sqrt(np.einsum("ij,ij->i", r1, r1)) < np.sqrt(np.einsum("ij,ij->i", r0, r0)) - tie).astype(np.int64)
         u = np.where(seg == 0, t0 - l0, t1)
         # distance from the infinite line of its segment: |x − a|² − ((x − a)·d)²
         q0, q1 = np.einsum("ij,ij->i", xp, xp), np.einsum("ij,ij->i", xc, xc)

@@ -174,3 +174,18 @@ def test_lbs_cubic_volume_equals_the_direct_sum(kernels):
     form = lbs_volume_form(x, joints, weights, faces)
     assert form is not None and len(form.triples) <= 4 ** 3
     np.testing.assert_allclose(lbs_volume(form, mats) / 6.0, enclosed_volume(skinned, faces), rtol=1e-10)
+
+
+def test_the_joint_ring_stays_on_the_parent_segment_under_rounding(kernels):
+    # the ring at the joint is equally near both segments: a tie, which stays on the parent's
+    # bone however the rest positions round (float32 files, float64 rest poses)
+    rest = tube()
+    ring = np.isclose(rest[:, 0], 1.0)
+    rng = np.random.default_rng(3)
+    for scale in (0.0, 1e-7, 1e-7):
+        noisy = rest + scale * rng.normal(size=rest.shape)
+        limb = limb_slabs(noisy, CHAIN, np.ones(len(rest), bool))
+        seg = np.empty(len(rest), np.int64)
+        seg[limb.vertices] = limb.segment
+        assert ring.sum() == 32 and np.all(seg[ring] == 0)
+        assert np.all(seg[rest[:, 0] < 0.99] == 0) and np.all(seg[rest[:, 0] > 1.01] == 1)
