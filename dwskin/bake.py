@@ -35,6 +35,7 @@ from dwskin.skinning import frame_chunks
 from dwskin.transforms import transform_points
 from dwskin.twist import descendants, subtree_skin_indices
 from dwskin.weights import WeightParams, single_influence
+from dwskin.weld import first_copies
 
 OUTPUTS = ("frames", "baked", "positions")
 #: the methods that read rotation weights (the others need no curvature)
@@ -211,9 +212,10 @@ class MetricsAccumulator:
     def __init__(self, plan: Plan, method: str = "lbs"):
         self.plan = plan
         f = len(plan.times)
-        # the primitives' own faces: Σ a · (b × c) needs a closed surface, not a connected mesh, and
-        # the copies of a seam vertex (same position, same weights) are skinned to the same point
-        self.volume_faces = [np.ascontiguousarray(pr.prim.faces, dtype=np.int32) for pr in plan.rig.primitives]
+        # SPEC §4: the welded mesh, its faces on each welded vertex's first copy (closed over seams
+        # whatever the copies' weights, and indexing the skinned positions directly)
+        self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
+                             for pr in plan.rig.primitives]
         self.offsets = plan.asset.vertex_offsets()
         singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
         self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
