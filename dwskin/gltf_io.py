@@ -215,7 +215,7 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     raw, json_text, bin_chunk = _parse_container(data, path, name)
     _check_version(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
-    document = _make_document(json_text, path, bin_chunk)
+    document = _make_document(json_text, path, bin_chunk, raw)
     buffers = _load_buffers(document, path.parent, bin_chunk, name)
     # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
     document._dwskin_buffers = buffers
@@ -378,19 +378,88 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
         bad("an object")
 
 
-def _make_document(json_text: str, path: Path, bin_chunk: bytes | None) -> Any:
-    """The pygltflib GLTF2 of the JSON (kept on the Asset for writing back)."""
+def _make_document(json_text: str, path: Path, bin_chunk: bytes | None, raw: dict | None = None) -> Any:
+    """The pygltflib GLTF2 of the JSON (kept on the Asset for writing back).
+
+    Built from the parsed JSON ``raw`` by :func:`gltf_document` (the same objects as
+    ``GLTF2.gltf_from_json``, which spends most of a small file's load in dataclasses_json).
+    """
     import pygltflib
 
-    with warnings.catch_warnings():
-        # why: pygltflib warns about things we check ourselves with better messages
-        warnings.simplefilter("ignore")
-        document = pygltflib.GLTF2.gltf_from_json(json_text)
+    if raw is not None:
+        document = gltf_document(raw)
+    else:
+        with warnings.catch_warnings():
+            # why: pygltflib warns about things we check ourselves with better messages
+            warnings.simplefilter("ignore")
+            document = pygltflib.GLTF2.gltf_from_json(json_text)
     if bin_chunk is not None:
         document.set_binary_blob(bin_chunk)
     document._path = path.parent
     document._name = path.name
     return document
+
+
+def gltf_document(raw: dict) -> Any:
+    """``pygltflib.GLTF2.gltf_from_json`` of already parsed JSON, without dataclasses_json.
+
+    Every pygltflib dataclass is built from its fields' type hints, resolved once per class:
+    nested dataclasses and lists of them are built, numbers, strings and booleans are cast to
+    the field's type when they differ, ``extensions`` / ``extras`` dicts are kept as parsed, a
+    missing key takes the field's default and a key the class lacks is dropped — as
+    dataclasses_json does with ``infer_missing``. Primitive attributes become ``pygltflib.Attributes`` (custom ones
+    included) and morph targets stay dicts, as pygltflib leaves them.
+    """
+    import pygltflib
+
+    document = _build(pygltflib.GLTF2, raw)
+    for mesh in document.meshes or []:
+        for primitive in mesh.primitives or []:
+            if primitive.attributes and isinstance(primitive.attributes, dict):
+                primitive.attributes = pygltflib.Attributes(**primitive.attributes)
+    return document
+
+
+_FIELDS: dict[type, list] = {}
+
+
+def _build(cls, data):
+    if not isinstance(data, dict):
+        return data
+    fields = _FIELDS.get(cls)
+    if fields is None:
+        import dataclasses
+        import typing
+
+        hints = typing.get_type_hints(cls)
+        fields = _FIELDS[cls] = [(f.name, _decoder(hints[f.name])) for f in dataclasses.fields(cls)]
+    return cls(**{name: convert(data[name]) for name, convert in fields if name in data})
+
+
+def _keep(value):
+    return value
+
+
+def _decoder(hint):
+    """value → decoded value for one type hint (see :func:`gltf_document`)."""
+    import dataclasses
+    import typing
+
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is typing.Union:
+        inner = [a for a in args if a is not type(None)]
+        return _decoder(inner[0]) if len(inner) == 1 else _keep
+    if origin is list and args:
+        item = _decoder(args[0])
+        if item is _keep:
+            return lambda v: list(v) if isinstance(v, list) else v
+        return lambda v: [item(x) for x in v] if isinstance(v, list) else v
+    if dataclasses.is_dataclass(hint):
+        return lambda v: _build(hint, v)
+    if hint in (int, float, str, bool):
+        # dataclasses_json casts a value of another type: 1 → 1.0 for a float field, 2.0 → 2 for an int
+        return lambda v: v if isinstance(v, hint) else hint(v)
+    return _keep
 
 
 def _load_buffers(document: Any, folder: Path, bin_chunk: bytes | None, name: str) -> list[np.ndarray]:

@@ -8,6 +8,7 @@ spec describes), the spec's formulas (normalized integers §3.11, strip/fan topo
 from __future__ import annotations
 
 import hashlib
+import json
 import struct
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from tests.gltf_builder import (
     UNSIGNED_SHORT, GltfBuilder, encode_elements, two_joint_strip,
 )
 
-ASSETS = Path("/work/shared/assets")
+from tests.paths import ASSETS  # noqa: E402
 FORMS = ("glb", "embedded", "separate")
 BITS = {BYTE: 8, UNSIGNED_BYTE: 8, SHORT: 16, UNSIGNED_SHORT: 16, UNSIGNED_INT: 32}
 
@@ -673,3 +674,28 @@ def test_wrong_json_types_name_the_field(tmp_path):
     line = expect_error(saved(b, tmp_path, "weird"))
     assert "meshes is" in line and "not a list" in line
     expect_error(tmp_path / "missing.glb", "cannot be read")
+
+
+@pytest.mark.parametrize("path", ASSET_FILES + [Path(__file__).resolve().parents[1] / "samples" / "arm.glb"],
+                         ids=lambda p: p.name)
+def test_document_is_what_pygltflib_decodes(path):
+    # the loader builds pygltflib's objects itself (dataclasses_json costs most of a small load):
+    # the same document as GLTF2.gltf_from_json, written back to the same JSON
+    import warnings
+
+    import pygltflib
+
+    from dwskin.gltf_io import gltf_document
+
+    data = path.read_bytes()
+    if data[:4] == b"glTF":
+        length = int.from_bytes(data[12:16], "little")
+        text = data[20:20 + length].decode("utf-8").rstrip("\x00 ")
+    else:
+        text = data.decode("utf-8-sig")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = pygltflib.GLTF2.gltf_from_json(text)
+    ours = gltf_document(json.loads(text))
+    assert ours.gltf_to_json() == reference.gltf_to_json()
+    assert type(ours.meshes[0].primitives[0].attributes) is pygltflib.Attributes

@@ -30,10 +30,7 @@ from dwskin.gltf_write import (
 )
 from tests.validator import assert_valid, validate_glb
 
-ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
-if not ASSETS.is_dir():
-    ASSETS = Path("/work/shared/assets")
-ASSET_FILES = sorted(p for p in ASSETS.glob("*/*") if p.suffix in (".glb", ".gltf"))
+from tests.paths import ASSET_FILES, ASSETS
 
 DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}

@@ -35,7 +35,7 @@ from dwskin.gltf_io import load_asset
 from tests import make_corpus
 
 ROOT = Path(__file__).resolve().parents[1]
-ASSETS = Path("/work/shared/assets")
+from tests.paths import ASSETS  # noqa: E402
 SOURCE_PATHS = [ROOT / "samples" / "arm.glb", ASSETS / "SimpleSkin" / "SimpleSkin.glb",
                 ASSETS / "RiggedSimple" / "RiggedSimple.glb", ASSETS / "RiggedFigure" / "RiggedFigure.glb"]
 SOURCES = {p.stem: p.read_bytes() for p in SOURCE_PATHS if p.is_file()}

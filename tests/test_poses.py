@@ -11,6 +11,8 @@ from dwskin.errors import InputError
 from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices, pose, topological_order
 from dwskin.animation import sample_local_trs
 
+from tests.paths import ASSETS
+
 RZ90 = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])   # written by hand: x -> y, y -> -x
 RX90 = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]])   # y -> z, z -> -y
 H = math.sqrt(0.5)
@@ -148,7 +150,7 @@ def test_pose_morph_weights_from_channel_else_defaults():
         pose(asset, bad, np.array([0.0]))
 
 
-CESIUM = "/work/shared/assets/CesiumMan/CesiumMan.glb"
+CESIUM = str(ASSETS / "CesiumMan" / "CesiumMan.glb")
 
 
 def test_cesiumman_rest_joint_matrices_equal_the_mesh_node_transform():

@@ -21,10 +21,11 @@ import pytest
 
 from tests.reference.threejs import bbox_diagonal, threejs_available, threejs_frames, threejs_positions
 
-ASSETS = Path(__file__).resolve().parents[2] / "shared" / "assets"
+from tests.paths import ASSETS
+
 SIMPLE_SKIN = ASSETS / "SimpleSkin" / "SimpleSkin.gltf"
 RIGGED_SIMPLE = ASSETS / "RiggedSimple" / "RiggedSimple.gltf"
-ASSET_FILES = sorted(p for p in ASSETS.glob("*/*") if p.suffix in (".glb", ".gltf"))
+from tests.paths import ASSET_FILES  # noqa: E402
 # Vertex counts from ASSETS/README.md (one skinned primitive per asset).
 README_VERTICES = {
     "RiggedSimple": 96, "SimpleSkin": 10, "RiggedFigure": 370, "CesiumMan": 3273, "Fox": 1728,

@@ -11,6 +11,8 @@ from dwskin.transforms import quat_from_axis_angle, trs_to_matrix
 from dwskin.twist import (bone_axis, find_twist_joints, limb_chains, rest_global_matrices,
                           subtree_skin_indices)
 
+from tests.paths import ASSETS as SHARED_ASSETS
+
 
 def make_asset(spec, non_joints=()):
     """spec: list of (name, parent name or None, translation, rotation or None), in order."""
@@ -223,7 +225,7 @@ def test_subtree_skin_indices():
 
 # --- the real Khronos assets ------------------------------------------------------------
 
-ASSETS = "/work/shared/assets"
+ASSETS = str(SHARED_ASSETS)
 EXPECTED = {
     "RiggedFigure/RiggedFigure.glb": {n: "limb chain" for n in
                                       ("arm_joint_L_2", "arm_joint_R_2", "leg_joint_L_2", "leg_joint_R_2")},

@@ -12,6 +12,8 @@ from dwskin.twist import find_twist_joints, rest_global_matrices
 from dwskin.weights import (DEFAULTS, WeightParams, falloff, rotation_weights, transfer_weight,
                             twist_region)
 
+from tests.paths import ASSETS
+
 RINGS, SEGMENTS, RADIUS = 81, 16, 0.1
 
 
@@ -206,7 +208,7 @@ def test_real_asset_rotation_weights(rel):
     from dwskin.gltf_io import load_asset
     from dwskin.weights import asset_rotation_weights
 
-    path = os.path.join("/work/shared/assets", rel)
+    path = os.path.join(str(ASSETS), rel)
     if not os.path.exists(path):
         pytest.skip(f"{path} not present")
     a = load_asset(path)
