@@ -212,3 +212,32 @@ def test_morph_targets_are_applied_before_skinning(tmp_path):
         child = (morphed - [0, half, 0]) @ rot.T + [0, half, 0]
         w1 = truth["weights"][:, 1:2]
         np.testing.assert_allclose(frames[k], (1 - w1) * morphed + w1 * child, atol=1e-6)
+
+
+def test_a_mesh_of_two_primitives_bakes_as_each_alone(tmp_path):
+    # the arm's primitive twice in one mesh: positions.npy holds the same frames side by side,
+    # baked.glb animates both, and every metric (sums over both copies) equals the single arm's
+    import copy
+
+    doc = pygltflib.GLTF2().load(str(ARM))
+    doc.meshes[0].primitives.append(copy.deepcopy(doc.meshes[0].primitives[0]))
+    twice = tmp_path / "twice.glb"
+    doc.save(str(twice))
+    methods = ["lbs", "dw-blend", "dqs"]
+    one = bake(ARM, "bend90-twist180", methods, fps=10, outdir=tmp_path / "one", outputs=["positions"])
+    two = bake(twice, "bend90-twist180", methods, fps=10, outdir=tmp_path / "two",
+               outputs=["positions", "baked"])
+    assert [p["vertex_offset"] for p in two["primitives"]] == [0, one["primitives"][0]["vertex_count"]]
+    for method in methods:
+        single = np.load(tmp_path / "one" / method / "positions.npy")
+        double = np.load(tmp_path / "two" / method / "positions.npy")
+        n = single.shape[1]
+        assert double.shape == (single.shape[0], 2 * n, 3)
+        np.testing.assert_array_equal(double[:, :n], single)
+        np.testing.assert_array_equal(double[:, n:], single)
+        a, b = one["metrics"][method], two["metrics"][method]
+        for name in ("volume_ratio", "pop"):
+            np.testing.assert_allclose(b[name]["per_frame"], a[name]["per_frame"], atol=2e-6)
+        for joint, c in a["collapse"].items():
+            np.testing.assert_allclose(b["collapse"][joint]["per_frame"], c["per_frame"], atol=2e-6)
+        assert_valid(tmp_path / "two" / method / "baked.glb")
