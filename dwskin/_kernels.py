@@ -714,6 +714,8 @@ def lbs_frames_f64(pos, nrm, joints, weights, mats, with_normals):
     for f in range(nf):
         m = mats[f]
         for v in nb.prange(n):
+            # the blended [A|t] in twelve scalars, written out: a (3, 4) array per vertex would be
+            # allocated inside the parallel loop
             b00 = b01 = b02 = b03 = b10 = b11 = b12 = b13 = b20 = b21 = b22 = b23 = 0.0
             for i in range(k):
                 w = weights[v, i]
