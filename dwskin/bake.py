@@ -77,8 +77,8 @@ class Limb:
     slabs: LimbSlabs
     chain: np.ndarray  # (f, 3, 3) posed p, c, cc
     parent_length: float
-    owners: np.ndarray = field(default_factory=lambda: np.full(2, -1))
-    rigid_segments: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=bool))
+    owners: np.ndarray
+    rigid_segments: np.ndarray
 
 
 @dataclass
@@ -331,7 +331,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     asset = load_asset(input_path)
     need_lbs = any(m in ROTATION_METHODS for m in methods)
     plan = plan_bake(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
-    with_normals = "frames" in outputs or ("baked" in outputs and baked_has_normals(plan))
+    with_normals, _ = _normals_wanted(plan, outputs)
     # the chunk buffers' pages are touched on a thread while the manifest and the metrics are
     # prepared (a fresh page costs a fault the first time it is written); they serve every method
     toucher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-buffers")
@@ -412,10 +412,6 @@ class ChunkBuffers:
     joined: np.ndarray | None
     lbs: list[np.ndarray] | None
 
-    @property
-    def rows(self) -> int:
-        return self.positions[0].shape[0] if self.positions else 0
-
     @classmethod
     def touched(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool) -> "ChunkBuffers":
         """Buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`), every page written once."""
@@ -433,16 +429,25 @@ class ChunkBuffers:
                    [block(p.vertex_count) for p in prims] if with_lbs else None)
 
 
+def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
+    """(skin the normals, write them into baked.glb): frames always carry normals, baked.glb when
+    every primitive has them."""
+    for_baked = "baked" in outputs and baked_has_normals(plan)
+    return "frames" in outputs or for_baked, for_baked
+
+
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
-                 counter: dict, progress, buffers: Future | None = None) -> MetricsAccumulator:
-    """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics."""
+                 counter: dict, progress, buffers: Future) -> MetricsAccumulator:
+    """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics.
+
+    ``buffers`` gives the :class:`ChunkBuffers` (made on a thread while the metrics are prepared).
+    """
     asset = plan.asset
     f = len(plan.times)
     folder.mkdir()
     if "frames" in outputs:
         (folder / "frames").mkdir()
-    normals_for_baked = "baked" in outputs and baked_has_normals(plan)
-    with_normals = "frames" in outputs or normals_for_baked
+    with_normals, normals_for_baked = _normals_wanted(plan, outputs)
     positions = (PositionsWriter(folder / "positions.npy", (f, asset.vertex_count, 3))
                  if "positions" in outputs else None)
     baked = (BakedGlbWriter(folder / "baked.glb", asset.primitives, plan.rest, f, plan.fps,
@@ -450,13 +455,11 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
     acc = MetricsAccumulator(plan, method)
-    buffers = (buffers.result() if buffers is not None
-               else ChunkBuffers.touched(asset, f, with_normals, need_lbs))
+    buffers = buffers.result()
     # one set of buffers for every chunk: skinned, measured and written while it is in cache
     # (a second set, written by a thread while the next chunk is skinned, measured slower)
-    chunks = frame_chunks(f, asset.vertex_count, 12 * asset.vertex_count * max(1, buffers.rows))
     try:
-        for frames in chunks:
+        for frames in chunk_frames(f, asset.vertex_count):
             start, fc = frames.start, frames.stop - frames.start
             into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
                     for p, n in zip(buffers.positions, buffers.normals)]

@@ -17,7 +17,6 @@ import json
 import os
 import struct
 import urllib.parse
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from numpy.lib.stride_tricks import as_strided
 
 from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
 from .errors import InputError
+from .kernel_switch import kernels_allowed
 from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
 #: vertices from which the influences are checked by one numba pass (numba's import costs more
@@ -212,10 +212,10 @@ def _load(path: Path, name: str) -> Asset:
 
 def _decode(data: bytes, path: Path, name: str) -> Asset:
     """The Asset of a file's bytes (its ``sha256`` left for the caller)."""
-    raw, json_text, bin_chunk = _parse_container(data, path, name)
+    raw, bin_chunk = _parse_container(data, path, name)
     _check_version(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
-    document = _make_document(json_text, path, bin_chunk, raw)
+    document = _make_document(raw, path, bin_chunk)
     buffers = _load_buffers(document, path.parent, bin_chunk, name)
     # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
     document._dwskin_buffers = buffers
@@ -242,8 +242,8 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     )
 
 
-def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, str, bytes | None]:
-    """(raw JSON dict, JSON text, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
+def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, bytes | None]:
+    """(raw JSON dict, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
     if data[:4] == GLB_MAGIC:
         json_bytes, bin_chunk = _parse_glb(data, name)
     elif path.suffix.lower() == ".glb":
@@ -264,7 +264,7 @@ def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, str, byt
     if not isinstance(raw, dict):
         raise InputError("is not a glTF file (its JSON is not an object)", name,
                          hint="give a .glb or .gltf file exported as glTF 2.0")
-    return raw, text, bin_chunk
+    return raw, bin_chunk
 
 
 def _parse_glb(data: bytes, name: str) -> tuple[bytes, bytes | None]:
@@ -378,21 +378,10 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
         bad("an object")
 
 
-def _make_document(json_text: str, path: Path, bin_chunk: bytes | None, raw: dict | None = None) -> Any:
-    """The pygltflib GLTF2 of the JSON (kept on the Asset for writing back).
-
-    Built from the parsed JSON ``raw`` by :func:`gltf_document` (the same objects as
-    ``GLTF2.gltf_from_json``, which spends most of a small file's load in dataclasses_json).
-    """
-    import pygltflib
-
-    if raw is not None:
-        document = gltf_document(raw)
-    else:
-        with warnings.catch_warnings():
-            # why: pygltflib warns about things we check ourselves with better messages
-            warnings.simplefilter("ignore")
-            document = pygltflib.GLTF2.gltf_from_json(json_text)
+def _make_document(raw: dict, path: Path, bin_chunk: bytes | None) -> Any:
+    """The pygltflib GLTF2 of the parsed JSON (kept on the Asset for writing back), built by
+    :func:`gltf_document`."""
+    document = gltf_document(raw)
     if bin_chunk is not None:
         document.set_binary_blob(bin_chunk)
     document._path = path.parent
@@ -915,7 +904,7 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
 
 def _fused_kernels():
     """dwskin._kernels, or None when numba is missing or ``DWSKIN_NO_NUMBA=1``."""
-    if os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() in ("1", "true", "yes"):
+    if not kernels_allowed():
         return None
     try:
         from dwskin import _kernels

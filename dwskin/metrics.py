@@ -6,10 +6,11 @@ the asset's units. Every function is a plain function of arrays.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
+
+from dwskin.kernel_switch import kernels_allowed
 
 try:  # fused kernels; the numpy below computes the same numbers
     import numba
@@ -21,8 +22,7 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
 
 def _fast() -> bool:
     """The numba kernels run unless ``DWSKIN_NO_NUMBA=1`` (the same switch as the skinning kernels)."""
-    return _metric_kernels is not None and os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in (
-        "1", "true", "yes")
+    return _metric_kernels is not None and kernels_allowed()
 
 #: number of slabs the limb polyline is cut into for the collapse ratio
 COLLAPSE_SLABS = 64

@@ -22,13 +22,13 @@ skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``sele
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from dwskin import transforms as tf
 from dwskin.errors import InputError, OutputError
+from dwskin.kernel_switch import kernels_allowed
 
 try:  # the fast path is optional: numpy computes the same numbers
     from dwskin import _kernels
@@ -42,7 +42,7 @@ CHUNK_BYTES = 256 * 1024 * 1024
 
 def numba_enabled() -> bool:
     """True when the numba kernels are used: numba imports and ``DWSKIN_NO_NUMBA`` is not set to 1."""
-    return _kernels is not None and os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in ("1", "true", "yes")
+    return _kernels is not None and kernels_allowed()
 
 
 def frame_chunks(n_frames: int, n_vertices: int, max_bytes: int = CHUNK_BYTES) -> list[slice]:

@@ -699,3 +699,33 @@ def test_document_is_what_pygltflib_decodes(path):
     ours = gltf_document(json.loads(text))
     assert ours.gltf_to_json() == reference.gltf_to_json()
     assert type(ours.meshes[0].primitives[0].attributes) is pygltflib.Attributes
+
+
+def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path, monkeypatch):
+    # from FUSED_CHECK_VERTICES on, one numba pass checks and normalises the influences; it must
+    # give numpy's arrays, and a bad weight must still get numpy's worded error
+    import pygltflib
+
+    from dwskin import gltf_io
+    from dwskin.bench import tube_glb
+
+    path = tube_glb(tmp_path / "tube.glb", 2 * gltf_io.FUSED_CHECK_VERTICES)
+    fused = load_asset(path).primitives[0]
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    plain = load_asset(path).primitives[0]
+    monkeypatch.delenv("DWSKIN_NO_NUMBA")
+    assert fused.vertex_count >= gltf_io.FUSED_CHECK_VERTICES
+    np.testing.assert_array_equal(fused.joints, plain.joints)
+    np.testing.assert_array_equal(fused.weights, plain.weights)
+    assert fused.joints.dtype == np.int64 and fused.weights.dtype == np.float64
+
+    doc = pygltflib.GLTF2().load(str(path))
+    accessor = doc.accessors[doc.meshes[0].primitives[0].attributes.WEIGHTS_0]
+    view = doc.bufferViews[accessor.bufferView]
+    blob = bytearray(doc.binary_blob())
+    struct.pack_into("<f", blob, view.byteOffset + (accessor.byteOffset or 0) + 16 * 7, -0.5)
+    doc.set_binary_blob(bytes(blob))
+    bad = tmp_path / "bad.glb"
+    doc.save(str(bad))
+    with pytest.raises(InputError, match="negative weights .first at vertex 7"):
+        load_asset(bad)
