@@ -14,7 +14,7 @@ import numpy as np
 _LANES = 16
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, nogil=True, cache=True, fastmath=True)
 def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
     """(f,) ``Σ a · (b × c) / 6`` over ``faces`` (m, 3) int32 of each frame of ``positions``.
 
@@ -36,7 +36,7 @@ def enclosed_volume_frames(positions, faces):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, nogil=True, cache=True, fastmath=True)
 def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment, chain, n_slabs):  # pragma: no cover - compiled
     """(f, S) sum per slab of each vertex's distance from its posed bone line (p→c or c→cc).
 
@@ -68,7 +68,7 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(nogil=True, cache=True)
 def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - compiled
     """One pass of :func:`dwskin.metrics.rigid_faces`: per joint the faces' ``Σ a · (b × c)``,
     ``Σ (a × b + b × c + c × a)`` and face count, and the mask of faces on one joint."""
@@ -94,7 +94,7 @@ def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - 
     return constant, normal, count, rigid
 
 
-@numba.njit(cache=True, fastmath=True)
+@numba.njit(nogil=True, cache=True, fastmath=True)
 def _group_max(xs, ys, zs, lo, hi, d):  # pragma: no cover - compiled
     """max over points [lo, hi) of ``|[A|t] x|²`` for the 12 row-major entries d.
 
@@ -127,7 +127,7 @@ def _group_max(xs, ys, zs, lo, hi, d):  # pragma: no cover - compiled
     return best
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, nogil=True, cache=True, fastmath=True)
 def rigid_steps(xs, ys, zs, group_start, group_joint, delta):  # pragma: no cover - compiled
     """(f,) largest ``|ΔM_j x|`` over points grouped by the joint j that alone moves them.
 
@@ -150,7 +150,7 @@ def rigid_steps(xs, ys, zs, group_start, group_joint, delta):  # pragma: no cove
     return out
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, nogil=True, cache=True, fastmath=True)
 def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compiled
     """(f,) largest distance of the vertices ``vertices`` (q,) in each frame from the frame before
     (``previous`` before frame 0).
@@ -177,7 +177,7 @@ def largest_steps_of(positions, previous, vertices):  # pragma: no cover - compi
     return out
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, nogil=True, cache=True)
 def limb_coordinates(rest, idx, p, c, cc, tie):  # pragma: no cover - compiled
     """Per vertex ``rest[idx]`` of a limb p → c → cc: its nearer segment (0, 1; within ``tie`` of
     a tie it stays on 0), arc-length ``u`` from c of its clamped projection, and distance from
@@ -215,7 +215,7 @@ def limb_coordinates(rest, idx, p, c, cc, tie):  # pragma: no cover - compiled
     return seg, u, radius
 
 
-@numba.njit(cache=True)
+@numba.njit(nogil=True, cache=True)
 def lbs_triple_index(joints, weights, faces, n_joints):  # pragma: no cover - compiled
     """(J³,) int32 the index of each joint triple ``(i · J + j) · J + l`` that some face's corners'
     nonzero influences form (−1 for the others), and their count."""
@@ -240,7 +240,7 @@ def lbs_triple_index(joints, weights, faces, n_joints):  # pragma: no cover - co
     return index, count
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, nogil=True, cache=True, fastmath=True)
 def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_terms, parts):  # pragma: no cover - compiled
     """(t, 4, 4, 4) ``T[(i,j,l)][α,β,γ] = Σ w_ai w_bj w_cl x̂_aα x̂_bβ x̂_cγ`` over faces (a, b, c),
     x̂ = (x, y, z, 1), the triples numbered by :func:`lbs_triple_index`.
@@ -287,7 +287,7 @@ def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_term
     return partial.sum(axis=0).reshape(n_terms, 4, 4, 4)
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, nogil=True, cache=True)
 def lbs_cubic_volume(tensors, triples, mats):  # pragma: no cover - compiled
     """(f,) ``Σ_t Σ_αβγ T_t[α,β,γ] det(M_i[:, α], M_j[:, β], M_l[:, γ])`` for mats (f, J, 3, 4)."""
     f = mats.shape[0]

@@ -8,6 +8,7 @@ metres, seconds. Matrices are float64 (4, 4) with ``M @ [x, y, z, 1]``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -118,6 +119,14 @@ class SkinnedPrimitive:
     @property
     def vertex_count(self) -> int:
         return int(self.positions.shape[0])
+
+    @cached_property
+    def weld_inverse(self) -> np.ndarray:
+        """(n,) int64 the welded vertex of each vertex (seams merged by position,
+        :func:`dwskin.weld.weld_vertices`); made once, when first asked for."""
+        from dwskin.weld import weld_vertices
+
+        return weld_vertices(self.positions)[1]
 
 
 @dataclass

@@ -8,6 +8,7 @@ BIN chunk), so memory does not grow with the number of frames.
 
 from __future__ import annotations
 
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.jsonio import readable_json
+from dwskin.kernel_switch import one_kernel_thread
 from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs,
                             lbs_volume_form, pop, rigid_faces, rigid_points, split_steps, split_volume,
                             with_fixed_radii)
@@ -206,30 +208,62 @@ def frame_records(plan: Plan, methods: list[str]) -> list[dict]:
     return records
 
 
-class MetricsAccumulator:
-    """Per-frame metrics of one method, filled chunk by chunk (SPEC §4)."""
+@dataclass
+class MeshMeasures:
+    """What the volume and the steps of one primitive need, from its rest mesh and a method's weights.
 
-    def __init__(self, plan: Plan, method: str = "lbs"):
+    volume_faces : (m, 3) int32   the welded mesh's faces on each welded vertex's first copy
+                                  (SPEC §4: closed over seams whatever the copies' weights, and
+                                  indexing the skinned positions directly)
+    single : (n,) int64 or None   the skin joint each vertex follows alone (:func:`single_joints`),
+                                  −1 for none; None when that does not hold for the method
+    split : RigidSplit or None    the faces on one joint in closed form, under ``lbs`` with the
+                                  cubic form of the others (:func:`dwskin.metrics.lbs_volume_form`)
+    steps : RigidPoints or None   the vertices on one joint, for :func:`dwskin.metrics.split_steps`
+    """
+
+    volume_faces: np.ndarray
+    single: np.ndarray | None
+    split: object | None
+    steps: object | None
+
+
+def mesh_measures(prim, method: str, single: np.ndarray | None) -> MeshMeasures:
+    """:class:`MeshMeasures` of a primitive under ``method``, ``single`` from :func:`single_joints`."""
+    faces = first_copies(prim.weld_inverse)[prim.weld_inverse[prim.faces]].astype(np.int32)
+    if single is None:
+        return MeshMeasures(faces, None, None, None)
+    split = rigid_faces(prim.positions, faces, single)
+    if method == "lbs":  # its positions are LBS of the file's weights: the other faces' cubic form
+        split.lbs = lbs_volume_form(prim.positions, prim.joints, prim.weights, split.faces)
+    return MeshMeasures(faces, single, split, rigid_points(prim.positions, single))
+
+
+def asset_measures(asset: Asset, method: str) -> list[MeshMeasures]:
+    """:func:`mesh_measures` of every primitive from the asset alone: for ``lbs`` and ``dqs``, which
+    read no rotation weights (so this runs while the clip is planned)."""
+    return [mesh_measures(p, method, single_joints(p, method)) for p in asset.primitives]
+
+
+class MetricsAccumulator:
+    """Per-frame metrics of one method, filled chunk by chunk (SPEC §4).
+
+    ``measures`` (per primitive, :func:`asset_measures`) when made beforehand, else made here.
+    """
+
+    def __init__(self, plan: Plan, method: str = "lbs", measures: list[MeshMeasures] | None = None):
         self.plan = plan
         f = len(plan.times)
-        # SPEC §4: the welded mesh, its faces on each welded vertex's first copy (closed over seams
-        # whatever the copies' weights, and indexing the skinned positions directly)
-        self.volume_faces = [first_copies(pr.weld_inverse)[pr.welded_faces].astype(np.int32)
-                             for pr in plan.rig.primitives]
+        if measures is None:
+            measures = [mesh_measures(pr.prim, method, _single_joints(plan, pr, method)) for pr in plan.rig.primitives]
+        self.volume_faces = [m.volume_faces for m in measures]
         self.offsets = plan.asset.vertex_offsets()
-        singles = [_single_joints(plan, pr, method) for pr in plan.rig.primitives]
-        self.splits = [None if one is None else rigid_faces(pr.prim.positions, faces, one)
-                       for pr, faces, one in zip(plan.rig.primitives, self.volume_faces, singles)]
-        if method == "lbs":  # its positions are LBS of the file's weights: the other faces' cubic form
-            for pr, split in zip(plan.rig.primitives, self.splits):
-                if split is not None:
-                    split.lbs = lbs_volume_form(pr.prim.positions, pr.prim.joints, pr.prim.weights, split.faces)
-        self.step_splits = [None if one is None else rigid_points(pr.prim.positions, one)
-                            for pr, one in zip(plan.rig.primitives, singles)]
+        self.splits = [m.split for m in measures]
+        self.step_splits = [m.steps for m in measures]
         # the node each vertex follows alone (−1: none), over all primitives
-        nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if one is None else
-                                np.where(one >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(one, 0)], -1)
-                                for pr, one in zip(plan.rig.primitives, singles)])
+        nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if m.single is None else
+                                np.where(m.single >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(m.single, 0)], -1)
+                                for pr, m in zip(plan.rig.primitives, measures)])
         self.slabs = [_fixed_radii(limb, nodes) for limb in plan.limbs]
         # vertex indices (into the concatenation) of each twist joint's region
         self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
@@ -330,23 +364,46 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     check_output(outdir, force, protect=[input_path])
     asset = load_asset(input_path)
     need_lbs = any(m in ROTATION_METHODS for m in methods)
-    plan = plan_bake(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
-    with_normals, _ = _normals_wanted(plan, outputs)
-    # the chunk buffers' pages are touched on a thread while the manifest and the metrics are
-    # prepared (a fresh page costs a fault the first time it is written); they serve every method
-    toucher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-buffers")
+    # two helper threads beside the main one: the welds (the volume metric's mesh, and the
+    # rotation weights') and, for the methods that read no rotation weights, the metrics' mesh
+    # measures are made while the clip is planned; then each method's metrics are prepared
+    # while the first frames are skinned
+    prepare = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dwskin-prepare")
+    # every parallel numba kernel of the bake runs on one thread, as on the helper threads: a
+    # parallel region waits for its slowest thread, and one sharing its core with the other
+    # work turns a 6 ms pass into 25-35 ms (the skinning splits its tiles over threads itself)
     try:
-        buffers = toucher.submit(ChunkBuffers.touched, asset, len(plan.times), with_normals, need_lbs)
-        return _bake_planned(plan, input_path, clip, methods, fps, outdir, outputs, duration, keys, force,
-                             progress, need_lbs, buffers)
+        with one_kernel_thread():
+            for prim in asset.primitives:
+                prepare.submit(getattr, prim, "weld_inverse")  # cached on the primitive; an error resurfaces there
+            early = {m: prepare.submit(_one_kernel_thread, asset_measures, asset, m)
+                     for m in methods if m not in ROTATION_METHODS}
+            plan = plan_bake(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
+            with_normals, _ = _normals_wanted(plan, outputs)
+            buffers = ChunkBuffers.sets(asset, len(plan.times), with_normals, need_lbs, 2 if "positions" in outputs else 1)
+            metrics = {m: prepare.submit(_one_kernel_thread, _metrics_for, plan, m, early.get(m)) for m in methods}
+            return _bake_planned(plan, input_path, clip, methods, fps, outdir, outputs, duration, keys, force,
+                                 progress, need_lbs, buffers, metrics)
     finally:
-        toucher.shutdown(wait=True)
+        prepare.shutdown(wait=True, cancel_futures=True)
+
+
+def _one_kernel_thread(fn, *args):
+    """``fn(*args)`` with parallel numba kernels on one thread: it runs beside the main thread's work."""
+    with one_kernel_thread():
+        return fn(*args)
+
+
+def _metrics_for(plan: Plan, method: str, measures: Future | None) -> "MetricsAccumulator":
+    """:class:`MetricsAccumulator` of ``method``, with ``measures`` when they were made beforehand."""
+    return MetricsAccumulator(plan, method, None if measures is None else measures.result())
 
 
 def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], fps: float, outdir: Path,
                   outputs: list[str], duration: float, keys: int, force: bool, progress, need_lbs: bool,
-                  buffers: Future) -> dict:
-    """:func:`bake` once the clip is planned; ``buffers`` gives the :class:`ChunkBuffers`."""
+                  buffers: list[ChunkBuffers], metrics: dict[str, Future]) -> dict:
+    """:func:`bake` once the clip is planned, into the sets of ``buffers``; ``metrics`` gives each
+    method's :class:`MetricsAccumulator`."""
     asset = plan.asset
     source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
@@ -374,7 +431,7 @@ def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], f
     with atomic_directory(outdir, force, protect=[input_path]) as tmp:
         for method in methods:
             acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
-                               counter, progress, buffers)
+                               counter, progress, buffers, metrics[method])
             manifest["metrics"][method] = acc.summary(method)
         (tmp / "manifest.json").write_text(readable_json(manifest) + "\n")
     return manifest
@@ -384,18 +441,33 @@ class PositionsWriter:
     """``positions.npy`` written as it is computed: the .npy header, then each chunk appended.
 
     Appending to a plain file keeps resident memory flat (a memmap's written pages count as
-    the process's own until they are evicted).
+    the process's own until they are evicted). The chunks are written in order on a thread of
+    their own (the copy into the page cache releases the GIL), so the caller skins and measures
+    the next chunk meanwhile; a chunk's buffer may be filled again once :meth:`wait` says so.
     """
 
     def __init__(self, path: Path, shape: tuple[int, int, int]):
         self.file = open(path, "wb")
         np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-positions")
+        self._pending: deque[Future] = deque()
 
     def write(self, chunk: np.ndarray) -> None:
-        np.ascontiguousarray(chunk, dtype="<f4").tofile(self.file)
+        """Queue ``chunk`` (fc, V, 3) to be appended; it must stay unchanged until it is written."""
+        self._pending.append(self._thread.submit(np.ascontiguousarray(chunk, dtype="<f4").tofile, self.file))
+
+    def wait(self, pending: int = 0) -> None:
+        """Block until at most ``pending`` of the queued chunks are not yet in the file (the
+        oldest first; a write's error is raised here)."""
+        while len(self._pending) > pending:
+            self._pending.popleft().result()
 
     def close(self) -> None:
-        self.file.close()
+        try:
+            self.wait()
+        finally:
+            self._thread.shutdown(wait=True, cancel_futures=True)
+            self.file.close()
 
 
 @dataclass
@@ -413,20 +485,23 @@ class ChunkBuffers:
     lbs: list[np.ndarray] | None
 
     @classmethod
-    def touched(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool) -> "ChunkBuffers":
-        """Buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`), every page written once."""
+    def sets(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool, count: int) -> list["ChunkBuffers"]:
+        """``count`` sets of buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`),
+        which chunks take in turn; one set of lbs buffers serves them all (it is measured as soon
+        as it is skinned, never written)."""
         rows = chunk_frames(max(1, frames), asset.vertex_count)[0].stop
-
-        def block(n):
-            a = np.empty((rows, n, 3), np.float32)
-            a.fill(0.0)
-            return a
-
         prims = asset.primitives
-        return cls([block(p.vertex_count) for p in prims],
-                   [block(p.vertex_count) if with_normals and p.normals is not None else None for p in prims],
-                   block(asset.vertex_count) if len(prims) > 1 else None,
-                   [block(p.vertex_count) for p in prims] if with_lbs else None)
+        lbs = [np.empty((rows, p.vertex_count, 3), np.float32) for p in prims] if with_lbs else None
+
+        def one_set():
+            # not touched beforehand: the first chunk's skinning faults the pages in on both
+            # cores (a helper thread touching them measured slower: the cores are busy)
+            block = [np.empty((rows, p.vertex_count, 3), np.float32) for p in prims]
+            return cls(block, [np.empty_like(b) if with_normals and p.normals is not None else None
+                               for b, p in zip(block, prims)],
+                       np.empty((rows, asset.vertex_count, 3), np.float32) if len(prims) > 1 else None, lbs)
+
+        return [one_set() for _ in range(count)]
 
 
 def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
@@ -437,10 +512,11 @@ def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
 
 
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
-                 counter: dict, progress, buffers: Future) -> MetricsAccumulator:
+                 counter: dict, progress, sets: list[ChunkBuffers], metrics: Future) -> MetricsAccumulator:
     """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics.
 
-    ``buffers`` gives the :class:`ChunkBuffers` (made on a thread while the metrics are prepared).
+    Chunks take the ``sets`` of buffers in turn; ``metrics`` gives the method's empty
+    :class:`MetricsAccumulator` (made on a helper thread while the first chunk is skinned).
     """
     asset = plan.asset
     f = len(plan.times)
@@ -454,22 +530,24 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             rest_normals=plan.rest_normals if normals_for_baked else None,
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
-    acc = MetricsAccumulator(plan, method)
-    buffers = buffers.result()
-    # one set of buffers for every chunk: skinned, measured and written while it is in cache
-    # (a second set, written by a thread while the next chunk is skinned, measured slower)
+    # with positions.npy, chunk k is written on a thread while chunk k + 1 is skinned into the
+    # other set of buffers and chunk k is measured here, on one kernel thread
     try:
-        for frames in chunk_frames(f, asset.vertex_count):
+        for i, frames in enumerate(chunk_frames(f, asset.vertex_count)):
             start, fc = frames.start, frames.stop - frames.start
+            buffers = sets[i % len(sets)]
             into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
                     for p, n in zip(buffers.positions, buffers.normals)]
+            if positions is not None:
+                positions.wait(len(sets) - 1)  # the write that read these buffers is done
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
                                     out=[(p[:fc], None) for p in buffers.lbs]) if need_lbs else None)
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
-            acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             if positions is not None:
                 positions.write(everything)
+            acc = metrics.result()
+            acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]
                 nk = [None if n is None else n[k] for _, n in chunk]
@@ -490,29 +568,34 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     finally:
         if positions is not None:
             positions.close()
-    return acc
+    return metrics.result()
+
+
+def single_joints(prim, method: str, rot: tuple[np.ndarray, np.ndarray] | None = None,
+                  nested_twists: bool = False) -> np.ndarray | None:
+    """(n,) the skin joint each vertex of a primitive follows alone under ``method``, −1 for none.
+
+    A vertex with one influence of weight 1 in every weight set the method reads moves by
+    exactly that joint's matrix under every method here: ``lbs`` and ``dqs`` read the file's
+    weights alone; ``dw``, ``dw-blend`` and ``dw-twist`` also the rotation weights ``rot``
+    (joints, weights), when they differ. None where that does not hold for every such vertex:
+    a morphed primitive (its rest shape changes per frame), or ``dw-twist`` with one twist
+    joint below another (``nested_twists``: the twists are applied one after the other about
+    the swing pose's axes).
+    """
+    if prim.targets or (method == "dw-twist" and nested_twists):
+        return None
+    a = single_influence(prim.joints, prim.weights)
+    if method in ("lbs", "dqs") or rot is None or (rot[0] is prim.joints and rot[1] is prim.weights):
+        return a
+    return np.where(a == single_influence(*rot), a, -1)
 
 
 def _single_joints(plan: Plan, pr, method: str) -> np.ndarray | None:
-    """(n,) the skin joint each vertex of a primitive follows alone under ``method``, −1 for none.
-
-    A vertex with one influence of weight 1, the same in every weight set the method may use,
-    moves by exactly that joint's matrix under every method here (lbs, dw, dw-blend, dqs,
-    dw-twist). None where that does not hold for every such vertex: a morphed primitive (its
-    rest shape changes per frame), or ``dw-twist`` with one twist joint below another (the
-    twists are applied one after the other about the swing pose's axes).
-    """
-    if pr.prim.targets:
-        return None
-    if method == "dw-twist":
-        joints = [tj.joint for tj in plan.rig.twist_joints]
-        if any(j != k and k in descendants(plan.asset, j) for j in joints for k in joints):
-            return None
-    a = single_influence(pr.prim.joints, pr.prim.weights)
-    if pr.rot_joints is pr.prim.joints and pr.rot_weights is pr.prim.weights:
-        return a
-    b = single_influence(pr.rot_joints, pr.rot_weights)
-    return np.where(a == b, a, -1)
+    """:func:`single_joints` of a rigged primitive."""
+    joints = [tj.joint for tj in plan.rig.twist_joints]
+    nested = any(j != k and k in descendants(plan.asset, j) for j in joints for k in joints)
+    return single_joints(pr.prim, method, (pr.rot_joints, pr.rot_weights), nested)
 
 
 def _fixed_radii(limb: Limb, single_node: np.ndarray) -> LimbSlabs:

@@ -16,7 +16,6 @@ from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, subtree_skin_indices
 from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region, weight_change
-from dwskin.weld import weld_vertices
 
 
 @dataclass
@@ -30,8 +29,7 @@ class PrimitiveRig:
     regions : (n, T) bool             vertex in twist joint t's region
     tau : (n, T) float64              rotation weight on twist joint t and its descendants
     tau_original : (n, T) float64     the same over the original weights
-    weld_inverse : (n,) int64         vertex → welded vertex (seams merged by position), made
-                                      when first asked for (smoothing and normals need it)
+    weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
     welded_faces : (m, 3) int64       faces over welded vertices
     """
 
@@ -42,13 +40,10 @@ class PrimitiveRig:
     regions: np.ndarray
     tau: np.ndarray
     tau_original: np.ndarray
-    weld: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def weld_inverse(self) -> np.ndarray:
-        if self.weld is None:
-            self.weld = weld_vertices(self.prim.positions)[1]
-        return self.weld
+        return self.prim.weld_inverse
 
     @property
     def welded_faces(self) -> np.ndarray:
@@ -126,7 +121,6 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
     info: dict[int, dict] = {}
     for prim in asset.primitives:
         skin = asset.skins[prim.skin]
-        weld_inv = None
         if prim.curvature is not None and not recompute:
             curvature = prim.curvature
         elif rotation:
@@ -136,10 +130,9 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
             rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
         elif twist_joints and rotation:
-            weld_inv = weld_vertices(prim.positions)[1]
             rot_j, rot_w, entries = rotation_weights(
                 prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
-                rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=weld_inv)
+                rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=prim.weld_inverse)
         else:
             rot_j, rot_w, entries = prim.joints, prim.weights, []
         n, t = prim.vertex_count, len(twist_joints)
@@ -160,7 +153,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
             total["changed_vertices"] += int(entry.get("changed_vertices", 0))
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
-                                  regions, tau, tau0, weld_inv))
+                                  regions, tau, tau0))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

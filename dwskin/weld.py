@@ -13,6 +13,16 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError
+from .kernel_switch import kernels_allowed
+
+try:
+    from . import _weld_kernels
+except ImportError:  # numba missing: the numpy path below
+    _weld_kernels = None
+
+
+def _fast() -> bool:
+    return _weld_kernels is not None and kernels_allowed()
 
 #: default weld tolerance, as a fraction of the bounding-box diagonal
 WELD_TOLERANCE = 1e-6
@@ -76,7 +86,8 @@ def weld_vertices(vertices, tolerance=None):
     else:
         # cell coordinates fit 21 bits per axis unless the tolerance is tiny for the extent
         packed = bool(np.all(extent / tol < 2.0**_BITS))
-        labels = _grid_labels(v - lo, tol, packed)
+        labels = (_weld_kernels.grid_labels(v - lo, tol) if packed and _fast() else
+                  _grid_labels(v - lo, tol, packed))
     return _first_occurrence(v, labels)
 
 

@@ -241,3 +241,35 @@ def test_a_mesh_of_two_primitives_bakes_as_each_alone(tmp_path):
         for joint, c in a["collapse"].items():
             np.testing.assert_allclose(b["collapse"][joint]["per_frame"], c["per_frame"], atol=2e-6)
         assert_valid(tmp_path / "two" / method / "baked.glb")
+
+
+@pytest.mark.parametrize("method", ["lbs", "dqs"])
+def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
+    """lbs and dqs read the file's weights only, so their mesh measures are made from the asset
+    while the clip is planned; with rotation weights in the rig (a dw bake beside them) they
+    still give the metrics of the direct sums."""
+    from dwskin.bake import MetricsAccumulator, asset_measures, plan_bake, single_joints
+    from dwskin.deform import skin_chunk
+    from dwskin.gltf_io import load_asset
+    from dwskin.metrics import enclosed_volume_frames, frame_steps
+
+    asset = load_asset(ARM)
+    plan = plan_bake(asset, "bend90-twist180", fps=12, rotation=True)
+    pr = plan.rig.primitives[0]
+    assert pr.rot_weights is not pr.prim.weights  # the rig carries a second weight set
+    measures = asset_measures(asset, method)
+    # a vertex alone on a joint in the file's weights counts as rigid whatever its rotation weights
+    single, both = measures[0].single, single_joints(pr.prim, "dw", (pr.rot_joints, pr.rot_weights))
+    assert np.all(single[both >= 0] == both[both >= 0]) and (single >= 0).sum() > (both >= 0).sum()
+    frames = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)), with_normals=False)[0][0]
+    early, planned = MetricsAccumulator(plan, method, measures), MetricsAccumulator(plan, method)
+    for acc in (early, planned):
+        for chunk in (slice(0, 7), slice(7, len(plan.times))):
+            acc.add(chunk, frames[chunk], None)
+    np.testing.assert_allclose(early.volume, planned.volume, rtol=1e-9)
+    np.testing.assert_allclose(early.steps, planned.steps, rtol=1e-6)
+    np.testing.assert_allclose(early.collapse, planned.collapse, rtol=1e-9)
+    faces = measures[0].volume_faces
+    direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
+    np.testing.assert_allclose(early.volume, direct, rtol=1e-5)
+    np.testing.assert_allclose(early.steps, frame_steps(frames), rtol=1e-5, atol=1e-7)

@@ -300,3 +300,34 @@ def test_weld_zero_tolerance_and_faces():
     with pytest.raises(InputError):
         weld_faces([[0, 1, 4]], inverse)
     assert weld_vertices(np.zeros((0, 3)))[0].shape == (0, 3)
+
+
+def _weld_cases():
+    rng = np.random.default_rng(13)
+    base = rng.uniform(-1, 1, (3000, 3))
+    tol = 1e-6 * np.linalg.norm(np.ptp(base, axis=0))
+    near = base[rng.integers(0, 3000, 1500)] + rng.uniform(-1.9, 1.9, (1500, 3)) * tol
+    # chains: each point 1.5 tol from the one before, merged transitively through their neighbours
+    chain = base[:50, None] + np.arange(6)[None, :, None] * np.array([1.5 * tol, 0, 0])
+    grid = np.stack(np.meshgrid(*[np.linspace(0, 1, 12)] * 3), -1).reshape(-1, 3)  # on cell faces
+    yield "random copies", np.concatenate([base, near, base[:200]])
+    yield "chains", np.concatenate([base, chain.reshape(-1, 3)])
+    yield "grid", np.concatenate([grid, grid + 3e-7, grid - 6e-7])
+    from dwskin.gltf_io import load_asset
+    from tests.paths import ASSET_FILES
+
+    for path in ASSET_FILES:
+        if path.suffix == ".glb" and path.parent.name in ("CesiumMan", "Fox"):
+            yield path.name, load_asset(path).primitives[0].positions
+
+
+@pytest.mark.parametrize("name, v", list(_weld_cases()), ids=lambda x: x if isinstance(x, str) else "")
+def test_weld_kernel_equals_the_numpy_weld(name, v, monkeypatch):
+    """The numba weld (hash tables, union-find) gives exactly the numpy weld's merges and order."""
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    unique_np, inverse_np = weld_vertices(v)
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
+    unique, inverse = weld_vertices(v)
+    np.testing.assert_array_equal(inverse, inverse_np)
+    np.testing.assert_array_equal(unique, unique_np)
+    assert len(unique) < len(v)  # the case has merges to get right
