@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -487,21 +487,26 @@ class ChunkBuffers:
     @classmethod
     def sets(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool, count: int) -> list["ChunkBuffers"]:
         """``count`` sets of buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`),
-        which chunks take in turn; one set of lbs buffers serves them all (it is measured as soon
-        as it is skinned, never written)."""
+        which chunks take in turn while the one before is written on a thread.
+
+        Only what that thread reads differs from set to set (the positions of a single
+        primitive, else the joined array); the rest is read before the next chunk is skinned.
+        The buffers are not touched beforehand: the first chunks' skinning faults their pages in
+        on both cores (a helper thread touching them measured slower, the cores being busy).
+        """
         rows = chunk_frames(max(1, frames), asset.vertex_count)[0].stop
         prims = asset.primitives
-        lbs = [np.empty((rows, p.vertex_count, 3), np.float32) for p in prims] if with_lbs else None
 
-        def one_set():
-            # not touched beforehand: the first chunk's skinning faults the pages in on both
-            # cores (a helper thread touching them measured slower: the cores are busy)
-            block = [np.empty((rows, p.vertex_count, 3), np.float32) for p in prims]
-            return cls(block, [np.empty_like(b) if with_normals and p.normals is not None else None
-                               for b, p in zip(block, prims)],
-                       np.empty((rows, asset.vertex_count, 3), np.float32) if len(prims) > 1 else None, lbs)
+        def block(n):
+            return np.empty((rows, n, 3), np.float32)
 
-        return [one_set() for _ in range(count)]
+        first = cls([block(p.vertex_count) for p in prims],
+                    [block(p.vertex_count) if with_normals and p.normals is not None else None for p in prims],
+                    block(asset.vertex_count) if len(prims) > 1 else None,
+                    [block(p.vertex_count) for p in prims] if with_lbs else None)
+        if len(prims) > 1:
+            return [first] + [replace(first, joined=block(asset.vertex_count)) for _ in range(count - 1)]
+        return [first] + [replace(first, positions=[block(asset.vertex_count)]) for _ in range(count - 1)]
 
 
 def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:

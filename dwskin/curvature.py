@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .weld import weld_faces, weld_vertices
+from .weld import first_copies, weld_faces, weld_vertices
 
 
 def corner_angles(vertices, faces):
@@ -85,7 +85,7 @@ def mixed_voronoi_area(vertices, faces):
     return _scatter(len(v), f, _corner_terms(v, f)[1])
 
 
-def gaussian_curvature(vertices, faces, weld=True, return_area=False, tolerance=None):
+def gaussian_curvature(vertices, faces, weld=True, return_area=False, tolerance=None, weld_inverse=None):
     """Discrete Gaussian curvature per vertex, ``K = angle_defect / mixed_voronoi_area``.
 
     Parameters
@@ -103,6 +103,9 @@ def gaussian_curvature(vertices, faces, weld=True, return_area=False, tolerance=
         Also return the mixed Voronoi area.
     tolerance : float or None
         Weld tolerance as a fraction of the bounding-box diagonal (None: 1e-6).
+    weld_inverse : (n,) int or None
+        The weld already made (``weld_vertices(vertices, tolerance)[1]``), used instead of
+        welding again.
 
     Returns
     -------
@@ -116,7 +119,11 @@ def gaussian_curvature(vertices, faces, weld=True, return_area=False, tolerance=
     """
     v, f = _check_mesh(vertices, faces, "gaussian_curvature")
     if weld:
-        unique, inverse = weld_vertices(v, tolerance)
+        if weld_inverse is None:
+            unique, inverse = weld_vertices(v, tolerance)
+        else:
+            inverse = np.asarray(weld_inverse, dtype=np.int64)
+            unique = v[first_copies(inverse)]
         if len(unique) == len(v):
             # no duplicates: inverse is the identity, skip the gathers
             weld = False

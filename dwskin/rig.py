@@ -8,6 +8,7 @@ of ``dwskin weights``), else they are computed here with the given parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -27,7 +28,10 @@ class PrimitiveRig:
     rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
     rot_weights : (n, k) float64      (the very arrays ``prim.joints`` / ``prim.weights`` when unchanged)
     regions : (n, T) bool             vertex in twist joint t's region
-    tau : (n, T) float64              rotation weight on twist joint t and its descendants
+    twist_below : list                per twist joint t, (TwistJoint, skin indices of t and its
+                                      descendants): what τ sums over
+    tau : (n, T) float64              rotation weight on twist joint t and its descendants (made
+                                      when first asked for: only ``dw-twist`` reads it)
     tau_original : (n, T) float64     the same over the original weights
     weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
     welded_faces : (m, 3) int64       faces over welded vertices
@@ -38,8 +42,23 @@ class PrimitiveRig:
     rot_joints: np.ndarray
     rot_weights: np.ndarray
     regions: np.ndarray
-    tau: np.ndarray
-    tau_original: np.ndarray
+    twist_below: list = field(default_factory=list, repr=False)
+
+    @cached_property
+    def tau(self) -> np.ndarray:
+        return self._twist_fractions(self.rot_joints, self.rot_weights)
+
+    @cached_property
+    def tau_original(self) -> np.ndarray:
+        if self.rot_joints is self.prim.joints and self.rot_weights is self.prim.weights:
+            return self.tau
+        return self._twist_fractions(self.prim.joints, self.prim.weights)
+
+    def _twist_fractions(self, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.prim.vertex_count, len(self.twist_below)))
+        for i, (tj, below) in enumerate(self.twist_below):
+            out[:, i] = twist_fraction(joints, weights, tj, below)
+        return out
 
     @property
     def weld_inverse(self) -> np.ndarray:
@@ -124,7 +143,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         if prim.curvature is not None and not recompute:
             curvature = prim.curvature
         elif rotation:
-            curvature = gaussian_curvature(prim.positions, prim.faces)
+            curvature = gaussian_curvature(prim.positions, prim.faces, weld_inverse=prim.weld_inverse)
         else:
             curvature = None
         if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
@@ -137,15 +156,9 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
             rot_j, rot_w, entries = prim.joints, prim.weights, []
         n, t = prim.vertex_count, len(twist_joints)
         regions = np.zeros((n, t), dtype=bool)
-        tau = np.zeros((n, t))
-        tau0 = np.zeros((n, t))
         for i, tj in enumerate(twist_joints):
             regions[:, i], _ = twist_region(prim.positions, prim.joints, prim.weights, tj, rest_global,
                                             skin.joints, params.reach, inverse_bind=skin.inverse_bind)
-            below = subtree_skin_indices(asset, skin.joints, tj.joint)
-            tau[:, i] = twist_fraction(rot_j, rot_w, tj, below)
-            tau0[:, i] = tau[:, i] if rot_j is prim.joints and rot_w is prim.weights else twist_fraction(
-                prim.joints, prim.weights, tj, below)
         for i, entry in enumerate(entries):
             total = info.setdefault(i, {"joint": int(twist_joints[i].joint), "name": twist_joints[i].name,
                                         "region_vertices": 0, "changed_vertices": 0})
@@ -153,7 +166,8 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
             total["changed_vertices"] += int(entry.get("changed_vertices", 0))
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
-                                  regions, tau, tau0))
+                                  regions, [(tj, subtree_skin_indices(asset, skin.joints, tj.joint))
+                                            for tj in twist_joints]))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

@@ -331,3 +331,13 @@ def test_weld_kernel_equals_the_numpy_weld(name, v, monkeypatch):
     np.testing.assert_array_equal(inverse, inverse_np)
     np.testing.assert_array_equal(unique, unique_np)
     assert len(unique) < len(v)  # the case has merges to get right
+
+
+def test_curvature_with_the_weld_given_equals_welding_inside():
+    v, f, _ = uv_sphere(1.3, 12, 20, split=True)  # seam and pole copies to merge
+    unique, inverse = weld_vertices(v)
+    assert len(unique) < len(v)
+    k, area = gaussian_curvature(v, f, return_area=True)
+    k2, area2 = gaussian_curvature(v, f, return_area=True, weld_inverse=inverse)
+    np.testing.assert_array_equal(k2, k)
+    np.testing.assert_array_equal(area2, area)
