@@ -265,9 +265,6 @@ class MetricsAccumulator:
                                 np.where(m.single >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(m.single, 0)], -1)
                                 for pr, m in zip(plan.rig.primitives, measures)])
         self.slabs = [_fixed_radii(limb, nodes) for limb in plan.limbs]
-        # vertex indices (into the concatenation) of each twist joint's region
-        self.regions = [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
-                        for i in range(len(plan.limbs))]
         self.rest_volume = float(sum(enclosed_volume_frames(r[None], faces)[0]
                                      for r, faces in zip(plan.rest, self.volume_faces)))
         self.collapse = np.ones((len(plan.limbs), f))
@@ -277,8 +274,9 @@ class MetricsAccumulator:
         self.bend_distance = np.zeros((len(plan.limbs), f))
         self._last: np.ndarray | None = None
 
-    def add(self, frames: slice, positions: np.ndarray, lbs_positions: np.ndarray | None) -> None:
-        """Metrics of the frames ``frames``: positions (fc, V, 3) of all primitives concatenated."""
+    def add(self, frames: slice, positions: np.ndarray, bend_distance: np.ndarray | None = None) -> None:
+        """Metrics of the frames ``frames``: positions (fc, V, 3) of all primitives concatenated;
+        ``bend_distance`` (T, fc) from :func:`bend_distances` for the methods compared with lbs."""
         for i, limb in enumerate(self.plan.limbs):
             self.collapse[i, frames], self.where[i, frames] = collapse_ratio(positions, limb.chain[frames],
                                                                             self.slabs[i])
@@ -300,12 +298,9 @@ class MetricsAccumulator:
                 steps = np.maximum(steps, split_steps(points, positions[:, a:b], last, mats))
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
         self.steps[frames] = steps
-        self._last = positions[-1]
-        if lbs_positions is not None:
-            for i, region in enumerate(self.regions):
-                if region.size:
-                    d = np.linalg.norm(positions[:, region].astype(np.float64) - lbs_positions[:, region], axis=-1)
-                    self.bend_distance[i, frames] = d.max(axis=1)
+        self._last = positions[-1].copy()  # the chunk's buffer is filled again before the next add
+        if bend_distance is not None:
+            self.bend_distance[:, frames] = bend_distance
 
     def summary(self, method: str) -> dict:
         plan = self.plan
@@ -330,6 +325,23 @@ class MetricsAccumulator:
             out["bend_fidelity"] = {"max": max(per_joint.values(), default=0.0), "per_joint": per_joint,
                                     "bend_frames": int(bends.any(axis=1).sum())}
         return out
+
+
+def region_vertices(plan: Plan) -> list[np.ndarray]:
+    """Per twist joint, the indices (into all primitives' vertices side by side) of its region."""
+    return [np.flatnonzero(np.concatenate([pr.regions[:, i] for pr in plan.rig.primitives]))
+            for i in range(len(plan.rig.twist_joints))]
+
+
+def bend_distances(positions: np.ndarray, lbs_positions: np.ndarray, regions: list[np.ndarray]) -> np.ndarray:
+    """(T, fc) per twist joint and frame the largest distance between ``positions`` and
+    ``lbs_positions`` (fc, V, 3) over the joint's region (bend fidelity, SPEC §4)."""
+    out = np.zeros((len(regions), len(positions)))
+    for i, region in enumerate(regions):
+        if region.size:
+            d = np.linalg.norm(positions[:, region].astype(np.float64) - lbs_positions[:, region], axis=-1)
+            out[i] = d.max(axis=1)
+    return out
 
 
 def _r(x: float) -> float:
@@ -535,8 +547,15 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             rest_normals=plan.rest_normals if normals_for_baked else None,
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
-    # with positions.npy, chunk k is written on a thread while chunk k + 1 is skinned into the
-    # other set of buffers and chunk k is measured here, on one kernel thread
+    # with two sets of buffers (positions.npy written on a thread), chunk k is written while
+    # chunk k + 1 is skinned into the other set, and measured after that (its metrics may still
+    # be being prepared); with one set, each chunk is measured before the next is skinned
+    regions = region_vertices(plan) if need_lbs else None
+    waiting: tuple | None = None  # (frames, positions, bend distances) of the chunk not yet measured
+
+    def measure(chunk):
+        metrics.result().add(*chunk)
+
     try:
         for i, frames in enumerate(chunk_frames(f, asset.vertex_count)):
             start, fc = frames.start, frames.stop - frames.start
@@ -551,8 +570,13 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
                 positions.write(everything)
-            acc = metrics.result()
-            acc.add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
+            bend = None if lbs_chunk is None else bend_distances(everything, concatenated(lbs_chunk), regions)
+            if waiting is not None:
+                measure(waiting)
+            waiting = (frames, everything, bend)
+            if len(sets) == 1:
+                measure(waiting)
+                waiting = None
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]
                 nk = [None if n is None else n[k] for _, n in chunk]
@@ -564,6 +588,8 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             counter["done"] += frames.stop - frames.start
             if progress is not None:
                 progress(counter["done"], counter["total"])
+        if waiting is not None:
+            measure(waiting)
         if baked is not None:
             baked.close()
     except BaseException:
