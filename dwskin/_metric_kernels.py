@@ -245,27 +245,23 @@ def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_term
     """(t, 4, 4, 4) ``T[(i,j,l)][α,β,γ] = Σ w_ai w_bj w_cl x̂_aα x̂_bβ x̂_cγ`` over faces (a, b, c),
     x̂ = (x, y, z, 1), the triples numbered by :func:`lbs_triple_index`.
 
-    Per face the outer product ``x̂_a ⊗ x̂_b ⊗ x̂_c`` is formed once; each combination of
-    influences then adds it times its weight product (64 contiguous entries: a vector loop).
-    The faces are split in ``parts`` (the threads), each summed into its own copy; the copies
-    are added at the end.
+    Per face the outer product ``x̂_a ⊗ x̂_b ⊗ x̂_c`` is formed once and the (triple, weight
+    product) pairs of its nonzero influences listed; each pair then adds the product times its
+    weight to its triple (64 contiguous entries: a vector loop, kept apart from the branches
+    over the influences, which stopped LLVM vectorising it: 4× faster). The faces are split in
+    ``parts`` (the threads), each summed into its own copy; the copies are added at the end.
     """
     k = joints.shape[1]
     m = faces.shape[0]
-    partial = np.zeros((parts, n_terms * 64))
+    partial = np.zeros((parts, n_terms, 64))
     for p in numba.prange(parts):
-        dst = partial[p]
+        acc = partial[p]
         outer = np.empty(64)
+        coef = np.empty(k * k * k)
+        term = np.empty(k * k * k, np.int64)
         for t in range(p * m // parts, (p + 1) * m // parts):
             a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
-            ha = (positions[a, 0], positions[a, 1], positions[a, 2], 1.0)
-            hb = (positions[b, 0], positions[b, 1], positions[b, 2], 1.0)
-            hc = (positions[c, 0], positions[c, 1], positions[c, 2], 1.0)
-            for i in range(4):
-                for j in range(4):
-                    ab = ha[i] * hb[j]
-                    for g in range(4):
-                        outer[16 * i + 4 * j + g] = ab * hc[g]
+            count = 0
             for r in range(k):
                 wa = weights[a, r]
                 if wa == 0.0:
@@ -280,10 +276,22 @@ def lbs_cubic_tensors(positions, joints, weights, faces, index, n_joints, n_term
                         wc = weights[c, q]
                         if wc == 0.0:
                             continue
-                        w = wab * wc
-                        o = 64 * index[base + joints[c, q]]
-                        for e in range(64):
-                            dst[o + e] += w * outer[e]
+                        term[count] = index[base + joints[c, q]]
+                        coef[count] = wab * wc
+                        count += 1
+            ha = (positions[a, 0], positions[a, 1], positions[a, 2], 1.0)
+            hb = (positions[b, 0], positions[b, 1], positions[b, 2], 1.0)
+            hc = (positions[c, 0], positions[c, 1], positions[c, 2], 1.0)
+            for i in range(4):
+                for j in range(4):
+                    ab = ha[i] * hb[j]
+                    for g in range(4):
+                        outer[16 * i + 4 * j + g] = ab * hc[g]
+            for u in range(count):
+                row = acc[term[u]]
+                w = coef[u]
+                for e in range(64):
+                    row[e] += w * outer[e]
     return partial.sum(axis=0).reshape(n_terms, 4, 4, 4)
 
 
