@@ -8,9 +8,8 @@ BIN chunk), so memory does not grow with the number of frames.
 
 from __future__ import annotations
 
-from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -392,7 +391,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
                      for m in methods if m not in ROTATION_METHODS}
             plan = plan_bake(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
             with_normals, _ = _normals_wanted(plan, outputs)
-            buffers = ChunkBuffers.sets(asset, len(plan.times), with_normals, need_lbs, 2 if "positions" in outputs else 1)
+            buffers = ChunkBuffers.allocated(asset, len(plan.times), with_normals, need_lbs)
             metrics = {m: prepare.submit(_one_kernel_thread, _metrics_for, plan, m, early.get(m)) for m in methods}
             return _bake_planned(plan, input_path, clip, methods, fps, outdir, outputs, duration, keys, force,
                                  progress, need_lbs, buffers, metrics)
@@ -413,9 +412,9 @@ def _metrics_for(plan: Plan, method: str, measures: Future | None) -> "MetricsAc
 
 def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], fps: float, outdir: Path,
                   outputs: list[str], duration: float, keys: int, force: bool, progress, need_lbs: bool,
-                  buffers: list[ChunkBuffers], metrics: dict[str, Future]) -> dict:
-    """:func:`bake` once the clip is planned, into the sets of ``buffers``; ``metrics`` gives each
-    method's :class:`MetricsAccumulator`."""
+                  buffers: ChunkBuffers, metrics: dict[str, Future]) -> dict:
+    """:func:`bake` once the clip is planned, into ``buffers``; ``metrics`` gives each method's
+    :class:`MetricsAccumulator`."""
     asset = plan.asset
     source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
@@ -453,32 +452,33 @@ class PositionsWriter:
     """``positions.npy`` written as it is computed: the .npy header, then each chunk appended.
 
     Appending to a plain file keeps resident memory flat (a memmap's written pages count as
-    the process's own until they are evicted). The chunks are written in order on a thread of
-    their own (the copy into the page cache releases the GIL), so the caller skins and measures
-    the next chunk meanwhile; a chunk's buffer may be filled again once :meth:`wait` says so.
+    the process's own until they are evicted). Each chunk is written on a thread of its own
+    (the copy into the page cache releases the GIL), so the caller measures the chunk while it
+    is written; :meth:`wait` before its buffer is filled again.
     """
 
     def __init__(self, path: Path, shape: tuple[int, int, int]):
         self.file = open(path, "wb")
         np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-positions")
-        self._pending: deque[Future] = deque()
+        self._pending: Future | None = None
 
     def write(self, chunk: np.ndarray) -> None:
-        """Queue ``chunk`` (fc, V, 3) to be appended; it must stay unchanged until it is written."""
-        self._pending.append(self._thread.submit(np.ascontiguousarray(chunk, dtype="<f4").tofile, self.file))
+        """Start appending ``chunk`` (fc, V, 3); it must stay unchanged until :meth:`wait` returns."""
+        self.wait()
+        self._pending = self._thread.submit(np.ascontiguousarray(chunk, dtype="<f4").tofile, self.file)
 
-    def wait(self, pending: int = 0) -> None:
-        """Block until at most ``pending`` of the queued chunks are not yet in the file (the
-        oldest first; a write's error is raised here)."""
-        while len(self._pending) > pending:
-            self._pending.popleft().result()
+    def wait(self) -> None:
+        """Block until the last chunk is in the file (a write's error is raised here)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
 
     def close(self) -> None:
         try:
             self.wait()
         finally:
-            self._thread.shutdown(wait=True, cancel_futures=True)
+            self._thread.shutdown(wait=True)
             self.file.close()
 
 
@@ -497,14 +497,13 @@ class ChunkBuffers:
     lbs: list[np.ndarray] | None
 
     @classmethod
-    def sets(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool, count: int) -> list["ChunkBuffers"]:
-        """``count`` sets of buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`),
-        which chunks take in turn while the one before is written on a thread.
+    def allocated(cls, asset: Asset, frames: int, with_normals: bool, with_lbs: bool) -> "ChunkBuffers":
+        """Buffers for the largest chunk of ``frames`` frames (:func:`chunk_frames`).
 
-        Only what that thread reads differs from set to set (the positions of a single
-        primitive, else the joined array); the rest is read before the next chunk is skinned.
-        The buffers are not touched beforehand: the first chunks' skinning faults their pages in
-        on both cores (a helper thread touching them measured slower, the cores being busy).
+        Not touched beforehand: the first chunk's skinning faults their pages in on both cores
+        (a helper thread touching them measured slower, the cores being busy then). One set:
+        a second one, skinned while the first is written, measured no faster (its pages cost
+        what the overlap gains; both passes stream memory).
         """
         rows = chunk_frames(max(1, frames), asset.vertex_count)[0].stop
         prims = asset.primitives
@@ -512,13 +511,10 @@ class ChunkBuffers:
         def block(n):
             return np.empty((rows, n, 3), np.float32)
 
-        first = cls([block(p.vertex_count) for p in prims],
-                    [block(p.vertex_count) if with_normals and p.normals is not None else None for p in prims],
-                    block(asset.vertex_count) if len(prims) > 1 else None,
-                    [block(p.vertex_count) for p in prims] if with_lbs else None)
-        if len(prims) > 1:
-            return [first] + [replace(first, joined=block(asset.vertex_count)) for _ in range(count - 1)]
-        return [first] + [replace(first, positions=[block(asset.vertex_count)]) for _ in range(count - 1)]
+        return cls([block(p.vertex_count) for p in prims],
+                   [block(p.vertex_count) if with_normals and p.normals is not None else None for p in prims],
+                   block(asset.vertex_count) if len(prims) > 1 else None,
+                   [block(p.vertex_count) for p in prims] if with_lbs else None)
 
 
 def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
@@ -529,10 +525,10 @@ def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
 
 
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, need_lbs: bool,
-                 counter: dict, progress, sets: list[ChunkBuffers], metrics: Future) -> MetricsAccumulator:
+                 counter: dict, progress, buffers: ChunkBuffers, metrics: Future) -> MetricsAccumulator:
     """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics.
 
-    Chunks take the ``sets`` of buffers in turn; ``metrics`` gives the method's empty
+    Every chunk is skinned into ``buffers``; ``metrics`` gives the method's empty
     :class:`MetricsAccumulator` (made on a helper thread while the first chunk is skinned).
     """
     asset = plan.asset
@@ -547,23 +543,15 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             rest_normals=plan.rest_normals if normals_for_baked else None,
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})")
              if "baked" in outputs else None)
-    # with two sets of buffers (positions.npy written on a thread), chunk k is written while
-    # chunk k + 1 is skinned into the other set, and measured after that (its metrics may still
-    # be being prepared); with one set, each chunk is measured before the next is skinned
+    # each chunk is written on a thread (positions.npy) while it is measured here
     regions = region_vertices(plan) if need_lbs else None
-    waiting: tuple | None = None  # (frames, positions, bend distances) of the chunk not yet measured
-
-    def measure(chunk):
-        metrics.result().add(*chunk)
-
     try:
-        for i, frames in enumerate(chunk_frames(f, asset.vertex_count)):
+        for frames in chunk_frames(f, asset.vertex_count):
             start, fc = frames.start, frames.stop - frames.start
-            buffers = sets[i % len(sets)]
             into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
                     for p, n in zip(buffers.positions, buffers.normals)]
             if positions is not None:
-                positions.wait(len(sets) - 1)  # the write that read these buffers is done
+                positions.wait()  # the write that read these buffers is done
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
                                     out=[(p[:fc], None) for p in buffers.lbs]) if need_lbs else None)
@@ -571,12 +559,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             if positions is not None:
                 positions.write(everything)
             bend = None if lbs_chunk is None else bend_distances(everything, concatenated(lbs_chunk), regions)
-            if waiting is not None:
-                measure(waiting)
-            waiting = (frames, everything, bend)
-            if len(sets) == 1:
-                measure(waiting)
-                waiting = None
+            metrics.result().add(frames, everything, bend)
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]
                 nk = [None if n is None else n[k] for _, n in chunk]
@@ -588,8 +571,6 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             counter["done"] += frames.stop - frames.start
             if progress is not None:
                 progress(counter["done"], counter["total"])
-        if waiting is not None:
-            measure(waiting)
         if baked is not None:
             baked.close()
     except BaseException:

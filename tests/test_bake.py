@@ -273,3 +273,24 @@ def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
     direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
     np.testing.assert_allclose(early.volume, direct, rtol=1e-5)
     np.testing.assert_allclose(early.steps, frame_steps(frames), rtol=1e-5, atol=1e-7)
+
+
+def test_metrics_do_not_depend_on_the_chunking(tmp_path, monkeypatch):
+    """A bake skinned in chunks of 5 frames (one set of buffers, filled again chunk after chunk)
+    reports the same metrics as one chunk: the step into a chunk's first frame needs the frame
+    before it, which the next chunk's skinning overwrites."""
+    import dwskin.bake as bake_module
+
+    whole = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "whole", outputs=["positions"])
+    monkeypatch.setattr(bake_module, "CHUNK_FRAMES", 5)
+    chunked = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "chunked", outputs=["positions"])
+    assert whole["clip"]["frames"] > 10
+    np.testing.assert_array_equal(np.load(tmp_path / "whole" / "lbs" / "positions.npy"),
+                                  np.load(tmp_path / "chunked" / "lbs" / "positions.npy"))
+    for method in ("lbs", "dw"):
+        a, b = whole["metrics"][method], chunked["metrics"][method]
+        np.testing.assert_allclose(b["pop"]["per_frame"], a["pop"]["per_frame"], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(b["volume_ratio"]["per_frame"], a["volume_ratio"]["per_frame"], rtol=1e-6)
+        for joint in a["collapse"]:
+            np.testing.assert_allclose(b["collapse"][joint]["per_frame"], a["collapse"][joint]["per_frame"], rtol=1e-6)
+        assert b.get("bend_fidelity") == a.get("bend_fidelity")
