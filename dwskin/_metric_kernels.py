@@ -317,3 +317,24 @@ def lbs_cubic_volume(tensors, triples, mats):  # pragma: no cover - compiled
                         total += tensors[t, a, b, g] * (x * cross[b, g, 0] + y * cross[b, g, 1] + z * cross[b, g, 2])
         out[k] = total
     return out
+
+
+@numba.njit(parallel=True, nogil=True, cache=True)
+def largest_differences(a, b, frames, vertices):  # pragma: no cover - compiled
+    """(len(frames),) per frame k of ``frames`` the largest ``|a[k, v] − b[k, v]|`` over ``vertices``.
+
+    a, b (f, n, 3) float32; the differences in float64 (a float32 difference would round it).
+    """
+    out = np.zeros(frames.shape[0])
+    for i in numba.prange(frames.shape[0]):
+        pa = a[frames[i]].reshape(-1)
+        pb = b[frames[i]].reshape(-1)
+        best = 0.0
+        for j in range(vertices.shape[0]):
+            v = 3 * vertices[j]
+            dx = np.float64(pa[v]) - np.float64(pb[v])
+            dy = np.float64(pa[v + 1]) - np.float64(pb[v + 1])
+            dz = np.float64(pa[v + 2]) - np.float64(pb[v + 2])
+            best = max(best, dx * dx + dy * dy + dz * dz)
+        out[i] = np.sqrt(best)
+    return out

@@ -27,8 +27,8 @@ from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.jsonio import readable_json
 from dwskin.kernel_switch import one_kernel_thread
-from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, limb_slabs,
-                            lbs_volume_form, pop, rigid_faces, rigid_points, split_steps, split_volume,
+from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, largest_differences,
+                            limb_slabs, lbs_volume_form, pop, rigid_faces, rigid_points, split_steps, split_volume,
                             with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
@@ -332,14 +332,15 @@ def region_vertices(plan: Plan) -> list[np.ndarray]:
             for i in range(len(plan.rig.twist_joints))]
 
 
-def bend_distances(positions: np.ndarray, lbs_positions: np.ndarray, regions: list[np.ndarray]) -> np.ndarray:
+def bend_distances(positions: np.ndarray, lbs_positions: np.ndarray, regions: list[np.ndarray],
+                   bends: np.ndarray) -> np.ndarray:
     """(T, fc) per twist joint and frame the largest distance between ``positions`` and
-    ``lbs_positions`` (fc, V, 3) over the joint's region (bend fidelity, SPEC §4)."""
+    ``lbs_positions`` (fc, V, 3) over the joint's region, in the frames where ``bends`` (fc, T)
+    classifies that joint's motion as a bend (bend fidelity, SPEC §4); 0 in the others."""
     out = np.zeros((len(regions), len(positions)))
     for i, region in enumerate(regions):
-        if region.size:
-            d = np.linalg.norm(positions[:, region].astype(np.float64) - lbs_positions[:, region], axis=-1)
-            out[i] = d.max(axis=1)
+        frames = np.flatnonzero(bends[:, i])
+        out[i, frames] = largest_differences(positions, lbs_positions, frames, region)
     return out
 
 
@@ -553,12 +554,14 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             if positions is not None:
                 positions.wait()  # the write that read these buffers is done
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
+            # bend fidelity compares with lbs in the frames classified as bends, only there
+            bends = plan.motion.classes[frames] == "bend"
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
-                                    out=[(p[:fc], None) for p in buffers.lbs]) if need_lbs else None)
+                                    out=[(p[:fc], None) for p in buffers.lbs]) if need_lbs and bends.any() else None)
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
                 positions.write(everything)
-            bend = None if lbs_chunk is None else bend_distances(everything, concatenated(lbs_chunk), regions)
+            bend = None if lbs_chunk is None else bend_distances(everything, concatenated(lbs_chunk), regions, bends)
             metrics.result().add(frames, everything, bend)
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]

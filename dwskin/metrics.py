@@ -434,6 +434,20 @@ def pop(steps: np.ndarray) -> tuple[float, np.ndarray]:
     return float(ratios.max()), ratios
 
 
+def largest_differences(a: np.ndarray, b: np.ndarray, frames: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(len(frames),) per frame k of ``frames`` the largest distance ``|a[k, v] − b[k, v]|`` over
+    ``vertices``, for positions a, b (f, n, 3) (the bend-fidelity distance, frame by frame)."""
+    frames = np.asarray(frames, dtype=np.int64)
+    vertices = np.asarray(vertices, dtype=np.int64)
+    if not len(frames) or not len(vertices):
+        return np.zeros(len(frames))
+    if _fast():
+        return _metric_kernels.largest_differences(np.ascontiguousarray(a, dtype=np.float32),
+                                                   np.ascontiguousarray(b, dtype=np.float32), frames, vertices)
+    d = np.asarray(a)[frames][:, vertices].astype(np.float64) - np.asarray(b)[frames][:, vertices]
+    return np.linalg.norm(d, axis=-1).max(axis=1)
+
+
 def bend_fidelity(frames_dw: np.ndarray, frames_lbs: np.ndarray, bend_frames: np.ndarray) -> float:
     """Largest distance between ``dw`` and ``lbs`` over the frames classified as bends (must be 0)."""
     sel = np.flatnonzero(bend_frames)

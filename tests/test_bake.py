@@ -294,3 +294,24 @@ def test_metrics_do_not_depend_on_the_chunking(tmp_path, monkeypatch):
         for joint in a["collapse"]:
             np.testing.assert_allclose(b["collapse"][joint]["per_frame"], a["collapse"][joint]["per_frame"], rtol=1e-6)
         assert b.get("bend_fidelity") == a.get("bend_fidelity")
+
+
+def test_bend_fidelity_equals_the_distance_to_lbs_over_the_bend_frames(tmp_path):
+    """Bend fidelity (SPEC §4) read back from the two positions.npy: the largest distance between
+    the method and lbs over each twist joint's region, in the frames classified as bends."""
+    from dwskin.bake import plan_bake, region_vertices
+    from dwskin.gltf_io import load_asset
+    from tests.paths import ASSET_FILES
+
+    path = next(p for p in ASSET_FILES if p.name == "CesiumMan.glb")
+    m = bake(path, "anim:0", ["lbs", "dw-blend"], fps=15, outdir=tmp_path / "b", outputs=["positions"])
+    lbs = np.load(tmp_path / "b" / "lbs" / "positions.npy").astype(np.float64)
+    blend = np.load(tmp_path / "b" / "dw-blend" / "positions.npy").astype(np.float64)
+    plan = plan_bake(load_asset(path), "anim:0", fps=15)
+    bends = plan.motion.classes == "bend"
+    assert bends.any()
+    for i, (tj, region) in enumerate(zip(plan.rig.twist_joints, region_vertices(plan))):
+        frames = np.flatnonzero(bends[:, i])
+        want = np.linalg.norm(blend[frames][:, region] - lbs[frames][:, region], axis=-1).max() if frames.size else 0.0
+        assert m["metrics"]["dw-blend"]["bend_fidelity"]["per_joint"][tj.name] == pytest.approx(want, abs=2e-6)
+    assert m["metrics"]["dw-blend"]["bend_fidelity"]["max"] > 0  # dw-blend leaves lbs in some bends here

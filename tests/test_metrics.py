@@ -189,3 +189,19 @@ def test_the_joint_ring_stays_on_the_parent_segment_under_rounding(kernels):
         seg[limb.vertices] = limb.segment
         assert ring.sum() == 32 and np.all(seg[ring] == 0)
         assert np.all(seg[rest[:, 0] < 0.99] == 0) and np.all(seg[rest[:, 0] > 1.01] == 1)
+
+
+def test_largest_differences_over_some_frames_and_vertices(kernels):
+    """Bend fidelity's distance: per listed frame the largest |a − b| over the listed vertices."""
+    from dwskin.metrics import largest_differences
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(6, 50, 3)).astype(np.float32)
+    b = a.copy()
+    b[2, 7] += np.float32([0.0, 3.0, 4.0])  # 5 away, in frame 2 at vertex 7
+    b[4, 9] += np.float32([1.0, 0.0, 0.0])  # outside the vertices asked for
+    frames, vertices = np.array([0, 2, 4]), np.array([1, 7, 8])
+    np.testing.assert_allclose(largest_differences(a, b, frames, vertices), [0.0, 5.0, 0.0], atol=1e-6)
+    b[4, 8] += np.float32([0.0, 0.0, -2.0])
+    np.testing.assert_allclose(largest_differences(a, b, frames, vertices), [0.0, 5.0, 2.0], atol=1e-6)
+    assert largest_differences(a, b, np.array([], int), vertices).shape == (0,)
