@@ -18,7 +18,7 @@ from dwskin.errors import OptionError
 from dwskin.motion import (blend_factor, bone_directions, classify_motion, joint_swing_twist,
                            remove_twist, twist_axis_world)
 from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices
-from dwskin.rig import Rig
+from dwskin.rig import Rig, region_sets
 
 METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
 
@@ -191,7 +191,8 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
     if method == "dw-blend":
         # s[f, v]: the largest blend factor over the twist regions the vertex lies in, one per
         # frame and set of regions (a handful: each region, and where two overlap), never (f, n)
-        region, factors = region_factors(pr.regions, blend)
+        region, sets = pr.region_sets
+        factors = set_factors(sets, blend)
         return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
                                                pr.rot_weights, region, factors, mats, **into))
     if method == "dw-twist":
@@ -209,18 +210,17 @@ def region_factors(regions: np.ndarray, blend: np.ndarray) -> tuple[np.ndarray, 
     regions (−1 for none), and ``factors`` (f, S): for each set, the largest of its regions'
     blend factors in each frame (a vertex in two regions blends by the larger).
     """
-    regions = np.asarray(regions, dtype=bool)
+    region, sets = region_sets(regions)
+    return region, set_factors(sets, blend)
+
+
+def set_factors(sets: np.ndarray, blend: np.ndarray) -> np.ndarray:
+    """(f, S) per frame and set of regions (``sets`` (S, T) bool) the largest of its regions'
+    blend factors (``blend`` (f, T))."""
     blend = np.asarray(blend, dtype=np.float64)
-    if regions.shape[1] == 0:
-        return np.full(regions.shape[0], -1), np.zeros((blend.shape[0], 0))
-    sets, which = np.unique(regions, axis=0, return_inverse=True)
-    which = np.asarray(which).reshape(-1)
-    used = sets.any(axis=1)
-    number = np.cumsum(used) - 1  # the sets with at least one region, in order
-    region = np.where(used[which], number[which], -1)
-    factors = np.stack([np.max(np.where(row, blend, -np.inf), axis=1) for row in sets[used]], axis=1) \
-        if used.any() else np.zeros((blend.shape[0], 0))
-    return region, factors
+    if not len(sets):
+        return np.zeros((blend.shape[0], 0))
+    return np.stack([np.max(np.where(row, blend, -np.inf), axis=1) for row in sets], axis=1)
 
 
 def _pair(result) -> tuple[np.ndarray, np.ndarray | None]:

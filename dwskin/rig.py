@@ -28,6 +28,7 @@ class PrimitiveRig:
     rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
     rot_weights : (n, k) float64      (the very arrays ``prim.joints`` / ``prim.weights`` when unchanged)
     regions : (n, T) bool             vertex in twist joint t's region
+    region_sets : (n,) int, (S, T) bool   the set of regions each vertex lies in, and the sets
     twist_below : list                per twist joint t, (TwistJoint, skin indices of t and its
                                       descendants): what τ sums over
     tau : (n, T) float64              rotation weight on twist joint t and its descendants (made
@@ -43,6 +44,11 @@ class PrimitiveRig:
     rot_weights: np.ndarray
     regions: np.ndarray
     twist_below: list = field(default_factory=list, repr=False)
+
+    @cached_property
+    def region_sets(self) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`region_sets` of ``regions`` (``dw-blend`` reads it every chunk)."""
+        return region_sets(self.regions)
 
     @cached_property
     def tau(self) -> np.ndarray:
@@ -67,6 +73,28 @@ class PrimitiveRig:
     @property
     def welded_faces(self) -> np.ndarray:
         return self.weld_inverse[self.prim.faces]
+
+
+def region_sets(regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sets of twist regions vertices lie in: ``region`` (n,) int, the index of each vertex's
+    set (−1 for none), and ``sets`` (S, T) bool, the sets with at least one region.
+
+    Rows are packed into integers (one bit per region) and the integers made unique: sorting
+    (n, T) rows as rows is ~50× slower.
+    """
+    regions = np.asarray(regions, dtype=bool)
+    t = regions.shape[1]
+    if t == 0:
+        return np.full(regions.shape[0], -1), np.zeros((0, 0), bool)
+    if t <= 62:
+        codes, which = np.unique(regions @ (np.int64(1) << np.arange(t, dtype=np.int64)), return_inverse=True)
+        sets = ((codes[:, None] >> np.arange(t)) & 1).astype(bool)
+    else:
+        sets, which = np.unique(regions, axis=0, return_inverse=True)
+    which = np.asarray(which).reshape(-1)
+    used = sets.any(axis=1)
+    number = np.cumsum(used) - 1  # the sets with at least one region, in order
+    return np.where(used[which], number[which], -1), sets[used]
 
 
 @dataclass

@@ -551,13 +551,14 @@ def test_region_factors_give_dw_blend_the_larger_factor_where_regions_overlap():
     from dwskin.deform import region_factors
 
     rng = np.random.default_rng(21)
-    n, t, f = 500, 3, 7
-    regions = rng.random((n, t)) < 0.3  # some vertices in two or three regions, some in none
-    blend = rng.random((f, t))
-    dense = np.max(blend[:, None, :] * regions[None, :, :], axis=2, initial=0.0)
-    region, factors = region_factors(regions, blend)
-    assert factors.shape[1] == len({tuple(r) for r in regions if r.any()})
-    padded = np.concatenate([np.zeros((f, 1)), factors], axis=1)
-    np.testing.assert_array_equal(padded[:, region + 1], dense)
+    n, f = 500, 7
+    for t in (3, 64):  # rows packed into integers, and (over 62 regions) unique as rows
+        regions = rng.random((n, t)) < (0.3 if t == 3 else 0.02)  # vertices in none, one or several
+        blend = rng.random((f, t))
+        dense = np.max(blend[:, None, :] * regions[None, :, :], axis=2, initial=0.0)
+        region, factors = region_factors(regions, blend)
+        assert factors.shape[1] == len({tuple(r) for r in regions if r.any()})
+        padded = np.concatenate([np.zeros((f, 1)), factors], axis=1)
+        np.testing.assert_array_equal(padded[:, region + 1], dense)
     none, empty = region_factors(np.zeros((n, 0), bool), np.zeros((f, 0)))
     assert (none == -1).all() and empty.shape == (f, 0)
