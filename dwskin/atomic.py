@@ -51,8 +51,8 @@ def check_output(path, force: bool = False, protect: Iterable = ()) -> None:
 
 
 def remove_path(path) -> None:
-    path = Path(path)
     """Delete a file or a folder tree; no error when it is already gone."""
+    path = Path(path)
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)
     else:
