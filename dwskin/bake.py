@@ -27,9 +27,9 @@ from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.jsonio import readable_json
 from dwskin.kernel_switch import one_kernel_thread
-from dwskin.metrics import (LimbSlabs, collapse_ratio, enclosed_volume_frames, frame_steps, largest_differences,
-                            limb_slabs, lbs_volume_form, pop, rigid_faces, rigid_points, split_steps, split_volume,
-                            with_fixed_radii)
+from dwskin.metrics import (LimbSlabs, RigidPoints, RigidSplit, collapse_ratio, enclosed_volume_frames, frame_steps,
+                            largest_differences, limb_slabs, lbs_volume_form, pop, rigid_faces, rigid_points,
+                            split_steps, split_volume, with_fixed_radii)
 from dwskin.poses import Pose, joint_matrices, pose
 from dwskin.rig import Rig, build_rig
 from dwskin.skinning import frame_chunks
@@ -223,8 +223,8 @@ class MeshMeasures:
 
     volume_faces: np.ndarray
     single: np.ndarray | None
-    split: object | None
-    steps: object | None
+    split: RigidSplit | None
+    steps: RigidPoints | None
 
 
 def mesh_measures(prim, method: str, single: np.ndarray | None) -> MeshMeasures:

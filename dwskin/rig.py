@@ -33,7 +33,6 @@ class PrimitiveRig:
                                       descendants): what τ sums over
     tau : (n, T) float64              rotation weight on twist joint t and its descendants (made
                                       when first asked for: only ``dw-twist`` reads it)
-    tau_original : (n, T) float64     the same over the original weights
     weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
     welded_faces : (m, 3) int64       faces over welded vertices
     """
@@ -52,18 +51,9 @@ class PrimitiveRig:
 
     @cached_property
     def tau(self) -> np.ndarray:
-        return self._twist_fractions(self.rot_joints, self.rot_weights)
-
-    @cached_property
-    def tau_original(self) -> np.ndarray:
-        if self.rot_joints is self.prim.joints and self.rot_weights is self.prim.weights:
-            return self.tau
-        return self._twist_fractions(self.prim.joints, self.prim.weights)
-
-    def _twist_fractions(self, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
         out = np.zeros((self.prim.vertex_count, len(self.twist_below)))
         for i, (tj, below) in enumerate(self.twist_below):
-            out[:, i] = twist_fraction(joints, weights, tj, below)
+            out[:, i] = twist_fraction(self.rot_joints, self.rot_weights, tj, below)
         return out
 
     @property
