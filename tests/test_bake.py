@@ -315,3 +315,23 @@ def test_bend_fidelity_equals_the_distance_to_lbs_over_the_bend_frames(tmp_path)
         want = np.linalg.norm(blend[frames][:, region] - lbs[frames][:, region], axis=-1).max() if frames.size else 0.0
         assert m["metrics"]["dw-blend"]["bend_fidelity"]["per_joint"][tj.name] == pytest.approx(want, abs=2e-6)
     assert m["metrics"]["dw-blend"]["bend_fidelity"]["max"] > 0  # dw-blend leaves lbs in some bends here
+
+
+@pytest.mark.parametrize("where", ["asset_measures", "MetricsAccumulator"])
+def test_an_error_on_a_helper_thread_fails_the_bake_and_leaves_the_old_output(tmp_path, monkeypatch, where):
+    """The metrics are prepared on helper threads; their error is the bake's, raised on the
+    main thread, and a bake with --force that fails keeps the output it would have replaced."""
+    import dwskin.bake as bake_module
+
+    out = tmp_path / "arm.bake"
+    bake(ARM, "twist180", ["lbs"], fps=5, outdir=out, outputs=["positions"])
+    before = (out / "lbs" / "positions.npy").read_bytes()
+
+    def broken(*args, **kwargs):
+        raise OutputError("disk on fire")
+
+    monkeypatch.setattr(bake_module, where, broken)
+    with pytest.raises(OutputError, match="disk on fire"):
+        bake(ARM, "twist180", ["lbs"], fps=7, outdir=out, outputs=["positions"], force=True)
+    assert (out / "lbs" / "positions.npy").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.bake"]  # no temporary left
