@@ -238,6 +238,30 @@ def mesh_measures(prim, method: str, single: np.ndarray | None) -> MeshMeasures:
     return MeshMeasures(faces, single, split, rigid_points(prim.positions, single))
 
 
+def pattern_volume_forms(plan: Plan, pr, split: RigidSplit) -> tuple[list, np.ndarray] | None:
+    """``dw``'s volume as cubic forms: ([LbsVolume per weight-set pattern], (f,) the pattern of each frame).
+
+    A ``dw`` frame is LBS with, per vertex, the rotation weights where a twist region that uses
+    them in that frame holds it, else the file's (``motion.use_rotation``, as the skinning
+    chooses them), so each pattern's non-rigid faces have the cubic form of those weights.
+    None when a pattern's form is not worth building (:func:`dwskin.metrics.lbs_volume_form`).
+    """
+    use = plan.motion.use_rotation
+    if use.shape[1] == 0:
+        states, pattern = np.zeros((1, 0), bool), np.zeros(len(use), np.int64)
+    else:
+        states, pattern = np.unique(use, axis=0, return_inverse=True)
+    forms = []
+    for state in states:
+        choose = (pr.regions & state[None, :]).any(axis=1)[:, None]
+        form = lbs_volume_form(pr.prim.positions, np.where(choose, pr.rot_joints, pr.prim.joints),
+                               np.where(choose, pr.rot_weights, pr.prim.weights), split.faces)
+        if form is None:
+            return None
+        forms.append(form)
+    return forms, np.asarray(pattern).reshape(-1)
+
+
 def asset_measures(asset: Asset, method: str) -> list[MeshMeasures]:
     """:func:`mesh_measures` of every primitive from the asset alone: for ``lbs`` and ``dqs``, which
     read no rotation weights (so this runs while the clip is planned)."""
@@ -259,6 +283,8 @@ class MetricsAccumulator:
         self.offsets = plan.asset.vertex_offsets()
         self.splits = [m.split for m in measures]
         self.step_splits = [m.steps for m in measures]
+        self.patterns = [pattern_volume_forms(plan, pr, m.split) if method == "dw" and m.split is not None else None
+                         for pr, m in zip(plan.rig.primitives, measures)]
         # the node each vertex follows alone (−1: none), over all primitives
         nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if m.single is None else
                                 np.where(m.single >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(m.single, 0)], -1)
@@ -285,16 +311,25 @@ class MetricsAccumulator:
         world = self.plan.pose.world[max(frames.start - 1, 0):frames.stop]
         if frames.start == 0:
             world = np.concatenate([world[:1], world])
-        for pr, a, b, faces, split, points in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
-                                                  self.volume_faces, self.splits, self.step_splits):
+        for pr, a, b, faces, split, points, patterns in zip(self.plan.rig.primitives, self.offsets[:-1],
+                                                            self.offsets[1:], self.volume_faces, self.splits,
+                                                            self.step_splits, self.patterns):
             last = None if self._last is None else self._last[a:b]
             if split is None:
                 vol = vol + enclosed_volume_frames(positions[:, a:b], faces)
                 steps = np.maximum(steps, frame_steps(positions[:, a:b], last))
-            else:
-                mats = joint_matrices(world, self.plan.asset.skins[pr.prim.skin])
+                continue
+            mats = joint_matrices(world, self.plan.asset.skins[pr.prim.skin])
+            if patterns is None:
                 vol = vol + split_volume(split, positions[:, a:b], mats[1:])
-                steps = np.maximum(steps, split_steps(points, positions[:, a:b], last, mats))
+            else:
+                forms, pattern = patterns
+                part, here = np.empty(len(steps)), pattern[frames]
+                for q in np.unique(here):
+                    sel = np.flatnonzero(here == q)
+                    part[sel] = split_volume(split, None, mats[1:][sel], lbs=forms[q])
+                vol = vol + part
+            steps = np.maximum(steps, split_steps(points, positions[:, a:b], last, mats))
         self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
         self.steps[frames] = steps
         self._last = positions[-1].copy()  # the chunk's buffer is filled again before the next add

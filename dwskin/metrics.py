@@ -305,17 +305,20 @@ def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -
                       np.ascontiguousarray(faces[~rigid], dtype=np.int32))
 
 
-def split_volume(split: RigidSplit, frames: np.ndarray, joint_mats: np.ndarray) -> np.ndarray:
+def split_volume(split: RigidSplit, frames: np.ndarray | None, joint_mats: np.ndarray,
+                 lbs: LbsVolume | None = None) -> np.ndarray:
     """(f,) enclosed volume: the rigid groups in closed form, plus the other faces evaluated
-    (or, when the split carries it, their LBS cubic form).
+    (or their LBS cubic form: ``lbs``, else the one the split carries).
 
     For a face moved by the affine ``x ↦ A x + t``, ``(Aa + t) · ((Ab + t) × (Ac + t)) =
     det(A) a · (b × c) + t · cof(A) (a × b + b × c + c × a)`` with ``cof(A) = det(A) A⁻ᵀ``, so a
     group costs one matrix per frame however many faces it has.
 
-    frames : (f, n, 3) float   the skinned positions the other faces index (not read when the
-                               split carries their LBS cubic form, ``split.lbs``)
+    frames : (f, n, 3) float   the skinned positions the other faces index (not read, may be
+                               None, with a cubic form)
     joint_mats : (f, J, 4, 4)  the joint matrices of those frames
+    lbs : LbsVolume or None    the cubic form of the other faces under the weights these frames
+                               were skinned with (``dw``: one per weight-set pattern)
     """
     m = np.asarray(joint_mats, dtype=np.float64)
     m, m_all = m[:, split.joints], m
@@ -325,8 +328,9 @@ def split_volume(split: RigidSplit, frames: np.ndarray, joint_mats: np.ndarray) 
     cof = np.stack([np.cross(col[1], col[2]), np.cross(col[2], col[0]), np.cross(col[0], col[1])], axis=-1)
     det = np.einsum("...i,...i->...", col[0], cof[..., :, 0])
     rigid = det @ split.constant + np.einsum("fgi,fgij,gj->f", t, cof, split.normal_sum)
-    if split.lbs is not None:
-        rest = lbs_volume(split.lbs, m_all)
+    form = split.lbs if lbs is None else lbs
+    if form is not None:
+        rest = lbs_volume(form, m_all)
     else:
         rest = enclosed_volume_frames(frames, split.faces) * 6.0 if len(split.faces) else 0.0
     return (rigid + rest) / 6.0

@@ -335,3 +335,23 @@ def test_an_error_on_a_helper_thread_fails_the_bake_and_leaves_the_old_output(tm
         bake(ARM, "twist180", ["lbs"], fps=7, outdir=out, outputs=["positions"], force=True)
     assert (out / "lbs" / "positions.npy").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.bake"]  # no temporary left
+
+
+def test_dw_volume_from_a_cubic_form_per_weight_set_pattern_equals_the_direct_sum():
+    """dw's frames are LBS with the rotation weights in the twist regions that use them: one
+    cubic form per pattern gives the welded mesh's volume, frame by frame, as the faces do."""
+    from dwskin.bake import MetricsAccumulator, plan_bake
+    from dwskin.deform import skin_chunk
+    from dwskin.gltf_io import load_asset
+    from dwskin.metrics import enclosed_volume_frames
+
+    plan = plan_bake(load_asset(ARM), "bend90-twist180", fps=12)
+    frames = skin_chunk(plan.rig, plan.pose, plan.motion, "dw", slice(0, len(plan.times)), with_normals=False)[0][0]
+    acc = MetricsAccumulator(plan, "dw")
+    forms, pattern = acc.patterns[0]
+    assert len(forms) >= 2 and len(np.unique(pattern)) >= 2  # the bend and the twist use different weights
+    for chunk in (slice(0, 9), slice(9, len(plan.times))):
+        acc.add(chunk, frames[chunk])
+    faces = acc.volume_faces[0]
+    direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
+    np.testing.assert_allclose(acc.volume, direct, rtol=1e-5)
