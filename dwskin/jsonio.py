@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 _COMPACT = json.JSONEncoder(ensure_ascii=True, allow_nan=True, separators=(", ", ": "))
 
 
@@ -27,3 +29,9 @@ def _format(obj, depth: int, indent: int) -> str:
     if isinstance(obj, (list, tuple)) and obj and all(isinstance(x, dict) for x in obj):
         return "[\n" + ",\n".join(inner + _COMPACT.encode(x) for x in obj) + "\n" + pad + "]"
     return _COMPACT.encode(obj)
+
+
+def rounded(x: float) -> float:
+    """``x`` to 6 decimals for a manifest (a non-finite value, which JSON lacks, as 0)."""
+    x = float(x)
+    return round(x, 6) if np.isfinite(x) else 0.0

@@ -248,7 +248,8 @@ def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
     """lbs and dqs read the file's weights only, so their mesh measures are made from the asset
     while the clip is planned; with rotation weights in the rig (a dw bake beside them) they
     still give the metrics of the direct sums."""
-    from dwskin.bake import MetricsAccumulator, asset_measures, plan_bake, single_joints
+    from dwskin.bake import plan_bake
+    from dwskin.bake_metrics import MetricsAccumulator, asset_measures, single_joints
     from dwskin.deform import skin_chunk
     from dwskin.gltf_io import load_asset
     from dwskin.metrics import enclosed_volume_frames, frame_steps
@@ -299,7 +300,8 @@ def test_metrics_do_not_depend_on_the_chunking(tmp_path, monkeypatch):
 def test_bend_fidelity_equals_the_distance_to_lbs_over_the_bend_frames(tmp_path):
     """Bend fidelity (SPEC §4) read back from the two positions.npy: the largest distance between
     the method and lbs over each twist joint's region, in the frames classified as bends."""
-    from dwskin.bake import plan_bake, region_vertices
+    from dwskin.bake import plan_bake
+    from dwskin.bake_metrics import region_vertices
     from dwskin.gltf_io import load_asset
     from tests.paths import ASSET_FILES
 
@@ -340,7 +342,8 @@ def test_an_error_on_a_helper_thread_fails_the_bake_and_leaves_the_old_output(tm
 def test_dw_volume_from_a_cubic_form_per_weight_set_pattern_equals_the_direct_sum():
     """dw's frames are LBS with the rotation weights in the twist regions that use them: one
     cubic form per pattern gives the welded mesh's volume, frame by frame, as the faces do."""
-    from dwskin.bake import MetricsAccumulator, plan_bake
+    from dwskin.bake import plan_bake
+    from dwskin.bake_metrics import MetricsAccumulator
     from dwskin.deform import skin_chunk
     from dwskin.gltf_io import load_asset
     from dwskin.metrics import enclosed_volume_frames
