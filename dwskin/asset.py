@@ -128,6 +128,11 @@ class SkinnedPrimitive:
 
         return weld_vertices(self.positions)[1]
 
+    @cached_property
+    def welded_faces(self) -> np.ndarray:
+        """(m, 3) int64 the faces over welded vertices (``weld_inverse[faces]``)."""
+        return self.weld_inverse[self.faces]
+
 
 @dataclass
 class Channel:

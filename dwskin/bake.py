@@ -237,9 +237,8 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     # measures are made while the clip is planned; then each method's metrics are prepared
     # while the first frames are skinned
     prepare = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dwskin-prepare")
-    # every parallel numba kernel of the bake runs on one thread, as on the helper threads: a
-    # parallel region waits for its slowest thread, and one sharing its core with the other
-    # work turns a 6 ms pass into 25-35 ms (the skinning splits its tiles over threads itself)
+    # the bake's parallel numba kernels run on one thread here too (see one_kernel_thread);
+    # the skinning splits its tiles over threads itself
     try:
         with one_kernel_thread():
             for prim in asset.primitives:

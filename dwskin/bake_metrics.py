@@ -50,7 +50,7 @@ class MeshMeasures:
 
 def mesh_measures(prim, method: str, single: np.ndarray | None) -> MeshMeasures:
     """:class:`MeshMeasures` of a primitive under ``method``, ``single`` from :func:`single_joints`."""
-    faces = first_copies(prim.weld_inverse)[prim.weld_inverse[prim.faces]].astype(np.int32)
+    faces = first_copies(prim.weld_inverse)[prim.welded_faces].astype(np.int32)
     if single is None:
         return MeshMeasures(faces, None, None, None)
     split = rigid_faces(prim.positions, faces, single)

@@ -18,7 +18,7 @@ from dwskin.errors import OptionError
 from dwskin.motion import (blend_factor, bone_directions, classify_motion, joint_swing_twist,
                            remove_twist, twist_axis_world)
 from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices
-from dwskin.rig import Rig, region_sets
+from dwskin.rig import Rig
 
 METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
 
@@ -203,20 +203,10 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
     raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
 
 
-def region_factors(regions: np.ndarray, blend: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``dw-blend``'s factor per vertex as one factor per frame and set of regions.
-
-    regions (n, T) bool, blend (f, T) → ``region`` (n,) int: the index of the vertex's set of
-    regions (−1 for none), and ``factors`` (f, S): for each set, the largest of its regions'
-    blend factors in each frame (a vertex in two regions blends by the larger).
-    """
-    region, sets = region_sets(regions)
-    return region, set_factors(sets, blend)
-
-
 def set_factors(sets: np.ndarray, blend: np.ndarray) -> np.ndarray:
-    """(f, S) per frame and set of regions (``sets`` (S, T) bool) the largest of its regions'
-    blend factors (``blend`` (f, T))."""
+    """``dw-blend``'s factor as one factor per frame and set of regions: (f, S) for each set
+    (``sets`` (S, T) bool, :func:`dwskin.rig.region_sets`) the largest of its regions' blend
+    factors (``blend`` (f, T)); a vertex in two regions blends by the larger."""
     blend = np.asarray(blend, dtype=np.float64)
     if not len(sets):
         return np.zeros((blend.shape[0], 0))

@@ -34,7 +34,7 @@ class PrimitiveRig:
     tau : (n, T) float64              rotation weight on twist joint t and its descendants (made
                                       when first asked for: only ``dw-twist`` reads it)
     weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
-    welded_faces : (m, 3) int64       faces over welded vertices
+    welded_faces : (m, 3) int64       faces over welded vertices (``prim.welded_faces``)
     """
 
     prim: SkinnedPrimitive
@@ -62,7 +62,7 @@ class PrimitiveRig:
 
     @property
     def welded_faces(self) -> np.ndarray:
-        return self.weld_inverse[self.prim.faces]
+        return self.prim.welded_faces
 
 
 def region_sets(regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -529,7 +529,7 @@ def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region
 
     ``select[f, v] = factors[f, region[v]]`` (0 where ``region[v] = −1``), without building or
     reading the (f, n) select: a twist joint's factor is one number per frame. A "region" here
-    is a set of twist regions (``dwskin.deform.region_factors``: where two overlap, the set's
+    is a set of twist regions (``dwskin.rig.region_sets`` and ``dwskin.deform.set_factors``: where two overlap, the set's
     factor is the larger).
 
     Parameters

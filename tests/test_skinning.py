@@ -545,10 +545,11 @@ def test_bench_reports_ratios():
     assert r["seconds"]["copy"] > 0
 
 
-def test_region_factors_give_dw_blend_the_larger_factor_where_regions_overlap():
+def test_region_sets_give_dw_blend_the_larger_factor_where_regions_overlap():
     # dw-blend's s[f, v] = max over the vertex's regions of the joint's factor (0 outside all),
     # as one factor per frame and set of regions: the dense formula, exactly
-    from dwskin.deform import region_factors
+    from dwskin.deform import set_factors
+    from dwskin.rig import region_sets
 
     rng = np.random.default_rng(21)
     n, f = 500, 7
@@ -556,9 +557,11 @@ def test_region_factors_give_dw_blend_the_larger_factor_where_regions_overlap():
         regions = rng.random((n, t)) < (0.3 if t == 3 else 0.02)  # vertices in none, one or several
         blend = rng.random((f, t))
         dense = np.max(blend[:, None, :] * regions[None, :, :], axis=2, initial=0.0)
-        region, factors = region_factors(regions, blend)
+        region, sets = region_sets(regions)
+        factors = set_factors(sets, blend)
         assert factors.shape[1] == len({tuple(r) for r in regions if r.any()})
         padded = np.concatenate([np.zeros((f, 1)), factors], axis=1)
         np.testing.assert_array_equal(padded[:, region + 1], dense)
-    none, empty = region_factors(np.zeros((n, 0), bool), np.zeros((f, 0)))
+    none, no_sets = region_sets(np.zeros((n, 0), bool))
+    empty = set_factors(no_sets, np.zeros((f, 0)))
     assert (none == -1).all() and empty.shape == (f, 0)
