@@ -96,6 +96,27 @@ def prepare_influences(joints, weights, n_joints, kp):
     return j32, w32, status
 
 
+@nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def influences_status(joints, weights, n_joints):
+    """:func:`prepare_influences`'s status of influences already in its output form (int32 /
+    float32, padded), without the copy: 0 when usable as they are, 1 when a weight is NaN or
+    infinite or a weighted joint lies outside [0, n_joints), 2 when only an unweighted joint
+    does (the conversion then points it at joint 0)."""
+    n, k = joints.shape
+    status = 0
+    for v in range(n):
+        for i in range(k):
+            j = joints[v, i]
+            w = weights[v, i]
+            if not math.isfinite(w):
+                return 1
+            if j < 0 or j >= n_joints:
+                if w != 0:
+                    return 1
+                status = 2
+    return status
+
+
 def _mask(*m):
     return ir.Constant(ir.VectorType(ir.IntType(32), 8), list(m))
 

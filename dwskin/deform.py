@@ -177,8 +177,21 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
     into = dict(normals=normals, out=out, normals_out=normals_out)
     if method == "dqs":
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **into))
+    if method == "dw-twist":
+        swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
+        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
+                                       motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
+                                       **into))
+    (ja, wa), (jb, wb) = (prim.joints, prim.weights), (pr.rot_joints, pr.rot_weights)
+    if skinning.numba_enabled():
+        # the LBS kernels' forms of the rest mesh and both weight sets, made once per primitive
+        (ja, wa), (jb, wb) = pr.kernel_influences, pr.kernel_rot_influences
+        if positions is prim.positions:
+            positions = pr.kernel_positions
+            if normals is not None and normals is prim.normals:
+                into["normals"] = pr.kernel_normals
     if method == "lbs" or not rig.twist_joints:
-        return _pair(skinning.lbs(positions, prim.joints, prim.weights, mats, **into))
+        return _pair(skinning.lbs(positions, ja, wa, mats, **into))
     blend = motion.blend[fr]
     if method == "dw" or (method == "dw-blend" and np.all((blend == 0) | (blend == 1))):
         # frames grouped by which twist regions use rotation weights: one lbs pass per group
@@ -186,20 +199,14 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
         use = motion.use_rotation[fr] if method == "dw" else blend == 1
         states, group = np.unique(use, axis=0, return_inverse=True)
         choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
-        return _pair(skinning.lbs_chosen(positions, prim.joints, prim.weights, pr.rot_joints, pr.rot_weights,
-                                         choose_b, np.asarray(group).reshape(-1), mats, **into))
+        return _pair(skinning.lbs_chosen(positions, ja, wa, jb, wb, choose_b, np.asarray(group).reshape(-1), mats,
+                                         **into))
     if method == "dw-blend":
         # s[f, v]: the largest blend factor over the twist regions the vertex lies in, one per
         # frame and set of regions (a handful: each region, and where two overlap), never (f, n)
         region, sets = pr.region_sets
         factors = set_factors(sets, blend)
-        return _pair(skinning.lbs_region_blend(positions, prim.joints, prim.weights, pr.rot_joints,
-                                               pr.rot_weights, region, factors, mats, **into))
-    if method == "dw-twist":
-        swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
-        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
-                                       motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
-                                       **into))
+        return _pair(skinning.lbs_region_blend(positions, ja, wa, jb, wb, region, factors, mats, **into))
     raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from dwskin.asset import Asset, SkinnedPrimitive
 from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
+from dwskin.skinning import kernel_influences, kernel_points
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, subtree_skin_indices
 from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region, weight_change
 
@@ -35,6 +36,12 @@ class PrimitiveRig:
                                       when first asked for: only ``dw-twist`` reads it)
     weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
     welded_faces : (m, 3) int64       faces over welded vertices (``prim.welded_faces``)
+    n_joints : int                    joints in the primitive's skin
+    kernel_positions, kernel_normals, kernel_influences, kernel_rot_influences
+                                      the rest positions, normals and both weight sets as the
+                                      skinning kernels take them (float32; int32 / float32 padded
+                                      to 4s), converted when first asked for, once per bake
+                                      instead of once per chunk
     """
 
     prim: SkinnedPrimitive
@@ -43,6 +50,7 @@ class PrimitiveRig:
     rot_weights: np.ndarray
     regions: np.ndarray
     twist_below: list = field(default_factory=list, repr=False)
+    n_joints: int = 0
 
     @cached_property
     def region_sets(self) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +63,24 @@ class PrimitiveRig:
         for i, (tj, below) in enumerate(self.twist_below):
             out[:, i] = twist_fraction(self.rot_joints, self.rot_weights, tj, below)
         return out
+
+    @cached_property
+    def kernel_positions(self) -> np.ndarray:
+        return kernel_points(self.prim.positions)
+
+    @cached_property
+    def kernel_normals(self) -> np.ndarray | None:
+        return None if self.prim.normals is None else kernel_points(self.prim.normals)
+
+    @cached_property
+    def kernel_influences(self) -> tuple[np.ndarray, np.ndarray]:
+        return kernel_influences(self.prim.joints, self.prim.weights, self.n_joints)
+
+    @cached_property
+    def kernel_rot_influences(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.rot_joints is self.prim.joints and self.rot_weights is self.prim.weights:
+            return self.kernel_influences
+        return kernel_influences(self.rot_joints, self.rot_weights, self.n_joints)
 
     @property
     def weld_inverse(self) -> np.ndarray:
@@ -185,7 +211,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
                                   regions, [(tj, subtree_skin_indices(asset, skin.joints, tj.joint))
-                                            for tj in twist_joints]))
+                                            for tj in twist_joints], int(skin.joints.size)))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

@@ -76,11 +76,28 @@ def _all_finite(a: np.ndarray) -> bool:
     return bool(np.isfinite(np.sum(a))) or bool(np.all(np.isfinite(a)))
 
 
+def kernel_influences(joints, weights, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, k) joints and weights as the kernels take them: (n, k padded to 4s) int32 / float32.
+
+    Checked as every skinning function checks them. Given back to those functions, they are
+    only checked again, not copied: a caller that skins one mesh chunk after chunk converts
+    its influences once.
+    """
+    j = np.asarray(joints)
+    return _influences32(j, weights, j.shape[0] if j.ndim == 2 else -1, n_joints)
+
+
+def kernel_points(points) -> np.ndarray:
+    """(n, 3) points as the kernels read them: C-contiguous float32 (not copied when already so)."""
+    return _f32(points)
+
+
 def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") -> tuple[np.ndarray, np.ndarray]:
     """``_pad4(*_as_influences(...))`` for the kernels, in one pass: int32 / float32 (n, k padded to 4s).
 
     The common case (integer joints, finite weights, out-of-range joints only with weight 0)
-    is converted by ``_kernels.prepare_influences``; anything else goes through
+    is converted by ``_kernels.prepare_influences``; influences already in that form
+    (:func:`kernel_influences`) are only checked; anything else goes through
     ``_as_influences`` for its checks and messages.
     """
     j = np.asarray(joints)
@@ -88,6 +105,10 @@ def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") 
     if (j.ndim != 2 or j.shape[0] != n or w.shape != j.shape or not np.issubdtype(j.dtype, np.integer)
             or w.dtype.kind != "f"):
         return _pad4(*_as_influences(joints, weights, n, n_joints, name))
+    if (j.dtype == np.int32 and w.dtype == np.float32 and j.shape[1] % 4 == 0 and j.shape[1]
+            and j.flags.c_contiguous and w.flags.c_contiguous
+            and _kernels.influences_status(j, w, n_joints) == 0):
+        return j, w
     kp = max(4, -(-j.shape[1] // 4) * 4)
     j32, w32, status = _kernels.prepare_influences(j, w, n_joints, kp)
     if status:
@@ -105,6 +126,9 @@ def _as_influences(joints, weights, n: int, n_joints: int, name: str = "joints")
         raise InputError(f"skinning: weights for {name} must have shape {joints.shape}, got {weights.shape}")
     if joints.size and not np.issubdtype(joints.dtype, np.integer):
         raise InputError(f"skinning: {name} must be integer joint indices, got {joints.dtype}")
+    if (joints.dtype == np.int64 and numba_enabled() and joints.flags.c_contiguous and weights.flags.c_contiguous
+            and _kernels.influences_status(joints, weights, n_joints) == 0):
+        return joints, weights  # a loader's influences: one pass of checks, no copies
     if not np.all(np.isfinite(weights)):
         raise InputError(f"skinning: weights for {name} hold NaN or infinite values")
     joints = joints.astype(np.int64)

@@ -535,6 +535,41 @@ def test_kernel_dtypes_and_padding_give_the_same_numbers(backend):
         np.testing.assert_allclose(sk.lbs(pos, j, ww, mats), ref, atol=2e-5)
 
 
+def test_kernel_influences_are_checked_once_and_skin_as_the_originals(backend):
+    # what a chunked caller converts once (kernel_influences, kernel_points) skins bit for bit as
+    # the file's int64 / float64 arrays; given back, the arrays are used as they are, still checked
+    if backend == "numpy":
+        pytest.skip("the kernels' forms are for the numba path")
+    rng = np.random.default_rng(21)
+    n, nj, f = 700, 5, 3
+    pos = rng.normal(size=(n, 3))
+    jnt, w = random_skin(rng, n, nj)
+    jnt[::7, 3], w[::7, 3] = 42, 0.0  # unweighted, past the skin: pointed at joint 0
+    mats = random_rigid(rng, f, nj)
+    j32, w32 = sk.kernel_influences(jnt, w, nj)
+    assert j32.dtype == np.int32 and w32.dtype == np.float32 and j32.shape == (n, 4)
+    assert j32[0, 3] == 0
+    p32 = sk.kernel_points(pos)
+    assert sk.kernel_points(p32) is p32
+    np.testing.assert_array_equal(sk.lbs(p32, j32, w32, mats), sk.lbs(pos, jnt, w, mats))
+    again = sk._influences32(j32, w32, n, nj)
+    assert again[0] is j32 and again[1] is w32
+    wb = w.copy()
+    wb[:, :3] = w[:, [1, 2, 0]]
+    _, wb32 = sk.kernel_influences(jnt, wb, nj)
+    sel = rng.random((f, n))
+    np.testing.assert_array_equal(sk.lbs_switched(p32, j32, w32, j32, wb32, sel, mats),
+                                  sk.lbs_switched(pos, jnt, w, jnt, wb, sel, mats))
+    bad = j32.copy()
+    bad[5, 0] = nj  # a weighted joint past the skin
+    with pytest.raises(InputError, match="uses joint"):
+        sk.lbs(p32, bad, w32, mats)
+    w_nan = w32.copy()
+    w_nan[n - 1, 0] = np.nan
+    with pytest.raises(InputError, match="weights"):
+        sk.lbs(p32, j32, w_nan, mats)
+
+
 def test_bench_reports_ratios():
     from dwskin.bench_skinning import bench_kernels
 
