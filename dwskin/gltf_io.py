@@ -242,7 +242,7 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     )
 
 
-def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, bytes | None]:
+def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, memoryview | None]:
     """(raw JSON dict, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
     if data[:4] == GLB_MAGIC:
         json_bytes, bin_chunk = _parse_glb(data, name)
@@ -267,8 +267,8 @@ def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, bytes | 
     return raw, bin_chunk
 
 
-def _parse_glb(data: bytes, name: str) -> tuple[bytes, bytes | None]:
-    """(JSON chunk, BIN chunk or None) of a GLB container (glTF 2.0 §4.4)."""
+def _parse_glb(data: bytes, name: str) -> tuple[bytes, memoryview | None]:
+    """(JSON chunk, BIN chunk (a view into ``data``) or None) of a GLB container (glTF 2.0 §4.4)."""
     truncated = "re-export or re-download it; the file is cut short"
     if len(data) < 12:
         raise InputError(f"is a truncated GLB ({len(data)} bytes, shorter than its header)", name,
@@ -282,6 +282,7 @@ def _parse_glb(data: bytes, name: str) -> tuple[bytes, bytes | None]:
                          f"{len(data)})", name, hint=truncated)
     chunks = []
     offset = 12
+    view = memoryview(data)  # why: the chunks as views; slicing the bytes copied the BIN chunk
     while offset < length:
         if offset + 8 > length:
             raise InputError(f"is a truncated GLB (chunk header at byte {offset} runs past the "
@@ -291,13 +292,13 @@ def _parse_glb(data: bytes, name: str) -> tuple[bytes, bytes | None]:
         if offset + chunk_length > length:
             raise InputError(f"is a truncated GLB (chunk {len(chunks)} of {chunk_length} bytes "
                              f"at byte {offset} runs past the end, {length})", name, hint=truncated)
-        chunks.append((chunk_type, data[offset:offset + chunk_length]))
+        chunks.append((chunk_type, view[offset:offset + chunk_length]))
         offset += chunk_length
     if not chunks or chunks[0][0] != GLB_CHUNK_JSON:
         raise InputError("is not a valid GLB (its first chunk is not JSON)", name, hint=_VALIDATOR_HINT)
     bins = [chunk for kind, chunk in chunks[1:] if kind == GLB_CHUNK_BIN]
     # why: some exporters pad the JSON chunk with NUL instead of spaces
-    return chunks[0][1].rstrip(b"\x00 "), (bins[0] if bins else None)
+    return bytes(chunks[0][1]).rstrip(b"\x00 "), (bins[0] if bins else None)
 
 
 def _check_version(raw: dict, name: str) -> None:
@@ -378,7 +379,7 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
         bad("an object")
 
 
-def _make_document(raw: dict, path: Path, bin_chunk: bytes | None) -> Any:
+def _make_document(raw: dict, path: Path, bin_chunk: memoryview | None) -> Any:
     """The pygltflib GLTF2 of the parsed JSON (kept on the Asset for writing back), built by
     :func:`gltf_document`."""
     document = gltf_document(raw)
@@ -451,7 +452,7 @@ def _decoder(hint):
     return _keep
 
 
-def _load_buffers(document: Any, folder: Path, bin_chunk: bytes | None, name: str) -> list[np.ndarray]:
+def _load_buffers(document: Any, folder: Path, bin_chunk: memoryview | None, name: str) -> list[np.ndarray]:
     """(byteLength,) uint8 of every buffer: GLB chunk, data URI, or file relative to the .gltf."""
     buffers = []
     for i, buffer in enumerate(document.buffers):
@@ -858,7 +859,7 @@ def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str,
         j = reader.accessor(attrs[jk], f"{jk} of {what}", ("VEC4",), (n, "POSITION"))
         if j.dtype.kind == "f":
             reader.fail(f"{jk} of {what} is not an integer accessor")
-        w = reader.accessor(attrs[wk], f"{wk} of {what}", ("VEC4",), (n, "POSITION")).astype(np.float64)
+        w = reader.accessor(attrs[wk], f"{wk} of {what}", ("VEC4",), (n, "POSITION")).astype(np.float64, copy=False)
         for key, values in ((jk, j), (wk, w)):
             if len(values) != n:
                 reader.fail(f"{key} of {what} has {len(values)} elements, POSITION has {n}")
@@ -923,7 +924,7 @@ def _indices(reader: _Reader, index: Any, n: int, what: str) -> np.ndarray | Non
     if indices.size and (indices.min() < 0 or indices.max() >= n):
         reader.fail(f"the indices of {what} reach vertex {int(indices.max())}, but it has {n} "
                     "vertices")
-    return indices.astype(np.int64)
+    return indices.astype(np.int64, copy=False)
 
 
 def _faces(reader: _Reader, indices: np.ndarray, mode: int, what: str) -> np.ndarray:

@@ -512,6 +512,19 @@ def test_khronos_gltf_and_its_glb_repack_agree(name):
         np.testing.assert_array_equal(ca.values, cb.values)
 
 
+def test_the_document_of_a_loaded_glb_saves_again(tmp_path):
+    # the loader hands pygltflib the GLB's BIN chunk as a view into the file's bytes, not a
+    # copy: the document must still save to a .glb that loads to the same arrays
+    src = ASSETS / "CesiumMan" / "CesiumMan.glb"
+    a = load_asset(src)
+    again = tmp_path / "again.glb"
+    again.write_bytes(b"".join(a.document.save_to_bytes()))
+    b = load_asset(again)
+    for pa, pb in zip(a.primitives, b.primitives, strict=True):
+        for field in ("positions", "normals", "joints", "weights", "faces"):
+            np.testing.assert_array_equal(getattr(pa, field), getattr(pb, field))
+
+
 # --------------------------------------------------------------------------- bad input
 
 
