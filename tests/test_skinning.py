@@ -535,11 +535,13 @@ def test_kernel_dtypes_and_padding_give_the_same_numbers(backend):
         np.testing.assert_allclose(sk.lbs(pos, j, ww, mats), ref, atol=2e-5)
 
 
-def test_kernel_influences_are_checked_once_and_skin_as_the_originals(backend):
+def test_kernel_influences_are_checked_once_and_skin_as_the_originals(monkeypatch):
     # what a chunked caller converts once (kernel_influences, kernel_points) skins bit for bit as
-    # the file's int64 / float64 arrays; given back, the arrays are used as they are, still checked
-    if backend == "numpy":
-        pytest.skip("the kernels' forms are for the numba path")
+    # the file's int64 / float64 arrays; given back, the arrays are used as they are, still
+    # checked (the kernels' forms are for the numba path only)
+    if sk._kernels is None:
+        pytest.skip("numba is not installed")
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
     rng = np.random.default_rng(21)
     n, nj, f = 700, 5, 3
     pos = rng.normal(size=(n, 3))
