@@ -17,15 +17,15 @@ def kernels_allowed() -> bool:
 
 
 @contextmanager
-def one_kernel_thread(active: bool = True) -> Iterator[None]:
+def one_kernel_thread() -> Iterator[None]:
     """Within the block, parallel numba kernels called from this thread run on one thread.
 
     For work beside a thread that keeps a core busy (the bake's file writer): a parallel
     region waits for its slowest thread, and one sharing its core with the writer turns a
     6 ms metric pass into 25-35 ms. numba's thread count is per calling thread, so other
-    threads keep theirs. ``active=False`` makes it a no-op.
+    threads keep theirs.
     """
-    if not (active and kernels_allowed()):
+    if not kernels_allowed():
         yield
         return
     import numba

@@ -215,6 +215,7 @@ class RigidSplit:
     constant : (g,) float64    ``Σ a · (b × c)`` of the group's faces at rest
     normal_sum : (g, 3) float64  ``Σ (a × b + b × c + c × a)`` of the group's faces at rest
     faces : (m', 3) int32      the faces that are not rigid, evaluated per frame
+    lbs : LbsVolume or None    those faces' cubic form under the file's weights (``lbs``), when built
     """
 
     joints: np.ndarray

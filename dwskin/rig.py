@@ -49,8 +49,8 @@ class PrimitiveRig:
     rot_joints: np.ndarray
     rot_weights: np.ndarray
     regions: np.ndarray
+    n_joints: int
     twist_below: list = field(default_factory=list, repr=False)
-    n_joints: int = 0
 
     @cached_property
     def region_sets(self) -> tuple[np.ndarray, np.ndarray]:
@@ -210,8 +210,8 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
             total["changed_vertices"] += int(entry.get("changed_vertices", 0))
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
-                                  regions, [(tj, subtree_skin_indices(asset, skin.joints, tj.joint))
-                                            for tj in twist_joints], int(skin.joints.size)))
+                                  regions, int(skin.joints.size),
+                                  [(tj, subtree_skin_indices(asset, skin.joints, tj.joint)) for tj in twist_joints]))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

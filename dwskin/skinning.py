@@ -578,9 +578,7 @@ def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region
         padded = np.concatenate([np.zeros((mats.shape[0], 1)), factors], axis=1)
         return lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, padded[:, region + 1], mats,
                             normals=normals, out=out, normals_out=normals_out)
-    pos = _as_points(positions, "positions")
-    ja, wa = _influences32(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = _influences32(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    pos, mats, _, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, mats)
     nrm = None if normals is None else _as_points(normals, "normals", n)
     shape = (mats.shape[0], n, 3)
     out = _output(out, shape, "out")
