@@ -46,3 +46,7 @@ class OutputError(DwskinError):
 
 class RenderError(DwskinError):
     """No offscreen GL context could be created, or rendering failed."""
+
+
+class LimitError(DwskinError):
+    """The work an input asks for exceeds a limit of :mod:`dwskin.limits` (refused before it starts)."""
