@@ -242,6 +242,11 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     )
 
 
+def parse_json(data: bytes | bytearray, name: str) -> dict:
+    """The glTF JSON dict of a .glb's or .gltf's bytes (InputError when it is neither)."""
+    return _parse_container(data, Path(name), name)[0]
+
+
 def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, memoryview | None]:
     """(raw JSON dict, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
     if data[:4] == GLB_MAGIC:
