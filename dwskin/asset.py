@@ -185,6 +185,9 @@ class Asset:
     scene_roots : list[int]           root nodes of the default scene
     document : Any                    the pygltflib.GLTF2 it came from (for writing back);
                                       only ``dwskin.gltf_io`` may look inside
+    source_files : list[Path]         realpaths of the input and of every external file it
+                                      uses (buffers read by the load, images the writers
+                                      read): no output may replace one
     """
 
     path: str
@@ -195,6 +198,7 @@ class Asset:
     animations: list[Animation]
     scene_roots: list[int]
     document: Any = None
+    source_files: list = field(default_factory=list)
 
     @property
     def vertex_count(self) -> int:

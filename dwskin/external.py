@@ -138,8 +138,8 @@ def read_regular(target: str, length: int | None, name: str, what: str,
             got += step
         view.release()
     if got < length:
-        raise InputError(f"{shown} is shorter than its declared byteLength ({length} bytes, the "
-                         f"file has {got})", name,
+        raise InputError(f"{shown} is shorter than its declared byteLength ({length} bytes; "
+                         f"the file has {got} bytes)", name,
                          hint="the file is truncated or belongs to another export")
     return data
 
@@ -174,7 +174,7 @@ def data_uri(uri: str, length: int | None, name: str, what: str) -> tuple[str, b
     if length is not None:
         if len(data) < length:
             raise InputError(f"{what}: its data URI is shorter than its declared byteLength "
-                             f"({length} bytes, the data has {len(data)})", name)
+                             f"({length} bytes; the data has {len(data)} bytes)", name)
         data = data[:length]
     return media, data
 

@@ -24,9 +24,11 @@ from typing import Any
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
+from . import external
 from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
-from .errors import InputError
+from .errors import InputError, LimitError
 from .kernel_switch import kernels_allowed
+from .limits import Limits, check_limit, current_limits
 from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
 #: vertices from which the influences are checked by one numba pass (numba's import costs more
@@ -102,7 +104,7 @@ def load_asset(path: str | os.PathLike) -> Asset:
     name = os.fspath(path)
     try:
         return _load(Path(name), name)
-    except InputError:
+    except (InputError, LimitError):
         raise
     except Exception as exc:  # why: a malformed file must give one line, never a traceback
         raise InputError(
@@ -194,11 +196,7 @@ def primitive_attribute(asset: Asset, primitive: SkinnedPrimitive, name: str) ->
 
 
 def _load(path: Path, name: str) -> Asset:
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot be read ({exc.strerror or exc})", name,
-                         hint="check the path and the file's permissions") from exc
+    data = external.read_input(name)  # why: a regular file within the memory limit only
     # the digest is computed on a thread while the file is decoded (hashlib releases the GIL)
     hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-sha256")
     try:
@@ -215,12 +213,21 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     raw, bin_chunk = _parse_container(data, path, name)
     _check_version(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
+    limits = current_limits()
+    # why: before pygltflib builds an object per node
+    check_limit("nodes", len(raw.get("nodes") or []), "the file's node list", limits, name)
     document = _make_document(raw, path, bin_chunk)
-    buffers = _load_buffers(document, path.parent, bin_chunk, name)
+    budget = _Budget(name, limits, len(data))
+    buffers, source_files = _load_buffers(document, raw, name, bin_chunk, budget)
+    # why: images are read by the writers, but a refused image uri fails every command here
+    folder = external.asset_folder(name)
+    for what, uri in external.external_uris(raw):
+        if what.startswith("image"):
+            source_files.append(Path(external.resolve_uri(uri, folder, name, what)))
     # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
     document._dwskin_buffers = buffers
     document._dwskin_json = raw
-    reader = _Reader(name, document, buffers)
+    reader = _Reader(name, document, buffers, budget)
     nodes = _read_nodes(reader, raw.get("nodes") or [])
     skins = _read_skins(reader, nodes)
     primitives = _read_primitives(reader, nodes, skins)
@@ -239,6 +246,7 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
         animations=animations,
         scene_roots=scene_roots,
         document=document,
+        source_files=list(dict.fromkeys([Path(os.path.realpath(name))] + source_files)),
     )
 
 
@@ -457,57 +465,85 @@ def _decoder(hint):
     return _keep
 
 
-def _load_buffers(document: Any, folder: Path, bin_chunk: memoryview | None, name: str) -> list[np.ndarray]:
-    """(byteLength,) uint8 of every buffer: GLB chunk, data URI, or file relative to the .gltf."""
-    buffers = []
+class _Budget:
+    """Bytes of buffers and decoded arrays one load holds, checked before each allocation.
+
+    A file of kilobytes can declare gigabytes (a 2^24-element accessor of zeros, a huge
+    byteLength), so every allocation the file asks for is added here first and refused by
+    `dwskin.limits.check_limit` when the total would pass ``limits.memory``.
+    """
+
+    def __init__(self, name: str, limits: Limits, used: int = 0):
+        self.name = name
+        self.limits = limits
+        self.used = int(used)
+
+    def need(self, nbytes: int, what: str, keep: bool = True) -> None:
+        """Refuse ``what`` when ``nbytes`` more would pass the limit; count them when ``keep``."""
+        check_limit("memory", self.used + nbytes, what, self.limits, self.name,
+                    hint="the file declares more data than it is likely to hold")
+        if keep:
+            self.used += int(nbytes)
+
+
+def _load_buffers(document: Any, raw: dict, name: str, bin_chunk: memoryview | None,
+                  budget: _Budget) -> tuple[list[np.ndarray | None], list[Path]]:
+    """((byteLength,) uint8 of every used buffer, None for the others; external files read).
+
+    A buffer is the GLB chunk, a data URI, or a file inside the .gltf's folder
+    (`dwskin.external`); a buffer no used bufferView lies in is not read at all.
+    """
+    used = external.used_buffers(raw)
+    folder = external.asset_folder(name)
+    buffers: list[np.ndarray | None] = []
+    files: list[Path] = []
     for i, buffer in enumerate(document.buffers):
-        uri = buffer.uri
+        uri, declared = buffer.uri, buffer.byteLength
+        if not isinstance(declared, int) or isinstance(declared, bool) or declared < 0:
+            raise InputError(f"buffer {i} has no valid byteLength", name, hint=_VALIDATOR_HINT)
+        if i not in used:
+            buffers.append(None)  # why: never read, so an unused uri cannot reach any file
+            continue
         if uri is None:
             if i != 0 or bin_chunk is None:
                 raise InputError(f"buffer {i} has no uri and there is no GLB binary chunk for it",
                                  name, hint=_VALIDATOR_HINT)
-            data, what = bin_chunk, "the GLB binary chunk"
-        elif uri.startswith("data:"):
-            head, comma, payload = uri.partition(",")
-            if not comma or not head.endswith(";base64"):
-                raise InputError(f"buffer {i} has a data URI that is not base64", name,
-                                 hint=_VALIDATOR_HINT)
-            try:
-                data = base64.b64decode(payload)
-            except (binascii.Error, ValueError) as exc:
-                raise InputError(f"buffer {i} has a broken base64 data URI ({exc})", name,
-                                 hint=_VALIDATOR_HINT) from exc
-            what = "its data URI"
+            if len(bin_chunk) < declared:
+                raise InputError(f"buffer {i} (the GLB binary chunk) has {len(bin_chunk)} bytes, "
+                                 f"the file declares {declared}", name,
+                                 hint="the file is truncated or belongs to another export")
+            data = bin_chunk[:declared]
         else:
-            file = folder / urllib.parse.unquote(uri)
-            try:
-                data = file.read_bytes()
-            except OSError as exc:
-                raise InputError(f"external buffer {uri!r} (buffer {i}) cannot be read "
-                                 f"({exc.strerror or exc})", name,
-                                 hint=f"keep {uri} next to the .gltf, or export a .glb") from exc
-            what = repr(uri)
-        declared = buffer.byteLength
-        if not isinstance(declared, int) or declared < 0:
-            raise InputError(f"buffer {i} has no valid byteLength", name, hint=_VALIDATOR_HINT)
-        if len(data) < declared:
-            raise InputError(f"buffer {i} ({what}) has {len(data)} bytes, the file declares "
-                             f"{declared}", name,
-                             hint="the buffer file is truncated or belongs to another export")
-        buffers.append(np.frombuffer(data, dtype=np.uint8)[:declared])
-    return buffers
+            what = f"reading buffer {i}"
+            budget.need(declared, what, keep=False)  # why: refused before a byte is read
+            _, data = external.read_uri(uri, folder, name, f"buffer {i}", declared)
+            budget.need(declared, what)
+            if not uri.startswith("data:"):
+                files.append(Path(external.resolve_uri(uri, folder, name, f"buffer {i}")))
+        array = np.frombuffer(data, dtype=np.uint8)
+        array.flags.writeable = False
+        buffers.append(array)
+    return buffers, files
 
 
 # --------------------------------------------------------------------------- accessors
 
 
 class _Reader:
-    """Decodes accessors of one document; knows the file name for error lines."""
+    """Decodes accessors of one document; knows the file name for error lines.
 
-    def __init__(self, name: str, document: Any, buffers: list[np.ndarray]):
+    Each accessor is decoded once (a later use gets the same read-only array: 8 skins or 30
+    channels sharing one accessor cost its memory once), and what each decode allocates is
+    checked against the load's memory `_Budget` before it is allocated.
+    """
+
+    def __init__(self, name: str, document: Any, buffers: list[np.ndarray | None],
+                 budget: _Budget | None = None):
         self.name = name
         self.doc = document
         self.buffers = buffers
+        self.budget = budget or _Budget(name, current_limits())
+        self.decoded: dict[int, np.ndarray] = {}
 
     def fail(self, message: str, hint: str = _VALIDATOR_HINT):
         raise InputError(message, self.name, hint=hint)
@@ -540,8 +576,17 @@ class _Reader:
             # why: before decoding, so a tiny file cannot make us allocate its declared count
             self.fail(f"{what} has {count} elements, {expected[1]} has {expected[0]}")
         cols, rows = TYPE_SHAPES[atype]
+        if index in self.decoded:
+            return self.decoded[index]
         if acc.bufferView is None and count > MAX_ZERO_ELEMENTS:
             self.fail(f"{what} has no bufferView but a count of {count} (more than {MAX_ZERO_ELEMENTS})")
+        components = count * cols * rows
+        stored = components * COMPONENT_DTYPES[ctype].itemsize
+        # the stored components, a copy when sparse values are substituted, and the float64 /
+        # int64 result, counted before any is allocated; only the result is kept
+        self.budget.need(stored * (2 if acc.sparse is not None else 1) + 8 * components,
+                         f"decoding {what} ({count} {atype} elements)", keep=False)
+        self.budget.need(8 * components, f"decoding {what} ({count} {atype} elements)")
         if acc.bufferView is None:
             raw = np.zeros((count, cols, rows), dtype=COMPONENT_DTYPES[ctype])
         else:
@@ -550,11 +595,17 @@ class _Reader:
         if acc.sparse is not None:
             raw = self._apply_sparse(raw, acc.sparse, ctype, atype, what)
         values = decode_components(raw, ctype, bool(acc.normalized))
+        del raw
         if atype == "SCALAR":
-            return values.reshape(count)
-        if cols == 1:
-            return values.reshape(count, rows)
-        return values.transpose(0, 2, 1)  # why: stored column by column; M[row, col]
+            values = values.reshape(count)
+        elif cols == 1:
+            values = values.reshape(count, rows)
+        else:
+            values = values.transpose(0, 2, 1)  # why: stored column by column; M[row, col]
+        # why: shared by every use of the accessor, so no use may change it for the others
+        values.flags.writeable = False
+        self.decoded[index] = values
+        return values
 
     def _elements(self, view_index: int, offset: int, count: int, ctype: int, atype: str,
                   stride: int | None, what: str) -> np.ndarray:
@@ -566,6 +617,8 @@ class _Reader:
         """
         view = self.item(self.doc.bufferViews, view_index, "bufferView", what)
         buffer = self.item(self.buffers, view.buffer, "buffer", f"bufferView {view_index}")
+        if buffer is None:  # pragma: no cover - every bufferView an accessor uses is loaded
+            self.fail(f"bufferView {view_index} lies in buffer {view.buffer}, which was not read")
         dtype = COMPONENT_DTYPES[ctype]
         cols, rows = TYPE_SHAPES[atype]
         column = rows * dtype.itemsize

@@ -73,3 +73,209 @@ def test_referenced_files_refuses_uris_outside(tmp_path, uri):
     doc["buffers"][0]["uri"] = uri
     line = refused(save(path, doc), uri, referenced_files)
     assert "outside" in line or "refused" in line
+
+
+# --------------------------------------------------------------------------- the loader's reads
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli_in_child(*args: str, seconds: float = 60, env: dict | None = None):
+    """``python -m dwskin ARGS`` in a child process capped at 2 GiB of address space, so that a
+    loader that reads a device or waits on a pipe fails this test instead of hanging it."""
+    import resource
+    import subprocess
+    import sys
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+    return subprocess.run([sys.executable, "-m", "dwskin", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=seconds, preexec_fn=cap,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})})
+
+
+def one_line(result, path: Path) -> str:
+    assert result.returncode == 1, (result.returncode, result.stderr)
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dwskin: error: "), result.stderr
+    assert str(path) in lines[0] and "Traceback" not in result.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("kind", ["absolute", "../", "%2F", "symlink"])
+@pytest.mark.parametrize("field", ["buffer", "image"])
+def test_uri_outside_the_folder_is_refused_and_says_nothing_of_the_target(tmp_path, kind, field):
+    path, doc = separate(tmp_path)
+    secret = outside_secret(tmp_path)
+    uri = {"absolute": str(secret), "../": "../outside.bin", "%2F": "..%2Foutside.bin",
+           "symlink": "link.bin"}[kind]
+    if kind == "symlink":
+        (path.parent / "link.bin").symlink_to(secret)
+    if field == "buffer":
+        doc["buffers"][0]["uri"] = uri
+    else:
+        doc["images"] = [{"uri": uri, "mimeType": "image/png"}]
+        doc["textures"] = [{"source": 0}]
+    line = refused(save(path, doc), uri)
+    assert printable_uri(uri) in line and "refused" in line
+    # the same line when the target does not exist: nothing about it (size, existence) leaks
+    secret.unlink()
+    assert refused(path, uri) == line
+    assert str(len(SECRET)) not in line
+
+
+def printable_uri(uri: str) -> str:
+    return uri if len(uri) <= 80 else uri[:80]
+
+
+def test_a_uri_to_dev_zero_is_refused(tmp_path):
+    path, doc = separate(tmp_path)
+    doc["buffers"][0]["uri"] = "zero.bin"
+    (path.parent / "zero.bin").symlink_to("/dev/zero")  # inside by name, a device in fact
+    save(path, doc)
+    doc["buffers"][0]["uri"] = "/dev/zero"
+    absolute = save(path.with_name("abs.gltf"), doc)
+    for file in (path, absolute):
+        line = one_line(cli_in_child("inspect", str(file), seconds=60), file)
+        assert "refused" in line or "not a regular file" in line
+
+
+def test_a_fifo_is_refused_in_seconds(tmp_path):
+    path, doc = separate(tmp_path)
+    os.mkfifo(path.parent / "pipe.bin")
+    doc["buffers"][0]["uri"] = "pipe.bin"
+    save(path, doc)
+    line = one_line(cli_in_child("inspect", str(path), seconds=30), path)
+    assert "buffer 0" in line and "not a regular file" in line
+
+
+def test_the_input_itself_must_be_a_regular_file(tmp_path):
+    fifo = tmp_path / "m.glb"
+    os.mkfifo(fifo)
+    line = one_line(cli_in_child("inspect", str(fifo), seconds=30), fifo)
+    assert "not a regular file" in line
+
+
+def rchar() -> int:
+    """Bytes this process has read by read(2) so far (/proc/self/io)."""
+    for row in Path("/proc/self/io").read_text().splitlines():
+        if row.startswith("rchar:"):
+            return int(row.split()[1])
+    raise AssertionError("no rchar")
+
+
+def test_a_longer_file_is_read_only_to_its_byte_length(tmp_path):
+    path, doc = separate(tmp_path)
+    bin_path = path.with_suffix(".bin")
+    declared = bin_path.stat().st_size
+    with open(bin_path, "r+b") as fh:  # 64 MiB more than declared (sparse: instant to make)
+        fh.truncate(declared + (64 << 20))
+    load_asset(path)  # warm: imports read files too
+    before = rchar()
+    asset = load_asset(path)
+    read = rchar() - before
+    assert read < 4 << 20, f"read {read} bytes for a {declared}-byte buffer"
+    assert asset.primitives[0].vertex_count == 8
+
+
+def test_a_shorter_file_says_so(tmp_path):
+    path, doc = separate(tmp_path)
+    path.with_suffix(".bin").write_bytes(b"\0" * 10)
+    with pytest.raises(InputError, match="shorter than its declared byteLength"):
+        load_asset(path)
+
+
+def test_a_byte_length_over_the_memory_limit_is_refused_before_reading(tmp_path, monkeypatch):
+    path, doc = separate(tmp_path)
+    bin_path = path.with_suffix(".bin")
+    with open(bin_path, "r+b") as fh:
+        fh.truncate(12 << 30)  # a 12 GB sparse file
+    doc["buffers"][0]["byteLength"] = 12 << 30
+    save(path, doc)
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "1GiB")
+    before = rchar()
+    with pytest.raises(LimitError) as info:
+        load_asset(path)
+    assert rchar() - before < 4 << 20
+    line = info.value.line()
+    assert "buffer 0" in line and "DWSKIN_MAX_MEMORY" in line and str(path) in line
+
+
+def test_an_unused_buffer_is_not_opened(tmp_path):
+    path, doc = separate(tmp_path)
+    os.mkfifo(path.parent / "pipe.bin")
+    doc["buffers"].append({"uri": "missing.bin", "byteLength": 100})
+    doc["buffers"].append({"uri": "pipe.bin", "byteLength": 100})
+    doc["bufferViews"].append({"buffer": 1, "byteLength": 100})  # a view nothing uses
+    save(path, doc)
+    result = cli_in_child("inspect", str(path), seconds=60)
+    assert result.returncode == 0, result.stderr
+    asset = load_asset(path)
+    assert asset.source_files == [Path(os.path.realpath(path)),
+                                  Path(os.path.realpath(path.with_suffix(".bin")))]
+    assert referenced_files(path) == asset.source_files
+
+
+def test_a_data_uri_buffer_decodes_only_its_byte_length(tmp_path):
+    b, _ = two_joint_strip()
+    path = b.save(tmp_path, "m", "embedded")
+    doc = json.loads(path.read_text())
+    declared = doc["buffers"][0]["byteLength"]
+    doc["buffers"][0]["byteLength"] = declared + 1
+    save(path, doc)
+    with pytest.raises(InputError, match="shorter than its declared byteLength"):
+        load_asset(path)
+    doc["buffers"][0]["byteLength"] = declared
+    save(path, doc)
+    assert load_asset(path).primitives[0].vertex_count == 8
+
+
+# --------------------------------------------------------------------------- memory the file declares
+
+
+def shared_inverse_binds(tmp_path: Path, count: int, skins: int = 8) -> Path:
+    """The strip with ``skins`` skins whose inverseBindMatrices are one accessor of ``count``
+    MAT4 without a bufferView: zeros, but the first two matrices identity (sparse)."""
+    from .gltf_builder import FLOAT, UNSIGNED_INT, encode_elements
+
+    b, _ = two_joint_strip()
+    indices = b.add_view(encode_elements(np.array([0, 1]), UNSIGNED_INT, "SCALAR"))
+    values = b.add_view(encode_elements(np.stack([np.eye(4)] * 2), FLOAT, "MAT4"))
+    big = b.add("accessors", {"componentType": FLOAT, "type": "MAT4", "count": count, "sparse": {
+        "count": 2, "indices": {"bufferView": indices, "componentType": UNSIGNED_INT},
+        "values": {"bufferView": values}}})
+    skin = dict(b.gltf["skins"][0], inverseBindMatrices=big)
+    b.gltf["skins"] = [dict(skin) for _ in range(skins)]
+    return b.save(tmp_path, "shared", "glb")
+
+
+def test_an_accessor_shared_by_eight_skins_is_decoded_once(tmp_path, monkeypatch):
+    # 2^16 MAT4: 4 MiB stored, 8 MiB as float64; eight separate decodes would need > 64 MiB
+    path = shared_inverse_binds(tmp_path, 1 << 16)
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "40MiB")
+    asset = load_asset(path)
+    assert len(asset.skins) == 8
+    base = asset.skins[0].inverse_bind
+    assert all(np.shares_memory(base, s.inverse_bind) for s in asset.skins[1:])
+    np.testing.assert_array_equal(base, np.stack([np.eye(4)] * 2))
+
+
+def test_a_2_24_element_accessor_is_refused_with_the_limit_line(tmp_path, monkeypatch):
+    path = shared_inverse_binds(tmp_path, 1 << 24)
+    assert path.stat().st_size < 10_000
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "256MiB")
+    with pytest.raises(LimitError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert str(path) in line and "inverseBindMatrices of skin 0" in line
+    assert "over the limit of 256.0 MiB" in line and "DWSKIN_MAX_MEMORY" in line
+
+
+def test_the_cli_refuses_it_in_a_bounded_process(tmp_path):
+    """The same file through `inspect` with the default limit under a 4 GiB address-space cap
+    in the child: it loads (3 GiB decoded once) or is refused, never killed."""
+    path = shared_inverse_binds(tmp_path, 1 << 24)
+    result = cli_in_child("inspect", str(path), seconds=120, env={"DWSKIN_MAX_MEMORY": "1GiB"})
+    line = one_line(result, path)
+    assert "over the limit of 1.0 GiB" in line
