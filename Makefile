@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 NODE_STAMP := node_modules/.installed
 
-.PHONY: demo test samples bench clean install validator
+.PHONY: demo test fuzz samples bench clean install validator
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,6 +36,19 @@ demo: $(STAMP)
 ## test: the whole suite (installs .venv and the Khronos glTF-Validator first)
 test: $(STAMP) $(NODE_STAMP)
 	$(PY) -m pytest -q
+
+## fuzz: the mutation properties on random examples (not the suite's fixed ones) for about ten
+## minutes: FUZZ_SECONDS of hypothesis time shared by the properties, FUZZ_EXAMPLES at most per
+## property, FUZZ_SEED to replay a run (printed first)
+FUZZ_SECONDS ?= 480
+FUZZ_EXAMPLES ?= 5000
+ifndef FUZZ_SEED
+FUZZ_SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
+endif
+fuzz: $(STAMP)
+	@echo "fuzz seed $(FUZZ_SEED) (replay: make fuzz FUZZ_SEED=$(FUZZ_SEED))"
+	DWSKIN_FUZZ=1 FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q \
+		-p no:cacheprovider --hypothesis-seed=$(FUZZ_SEED) tests/test_mutation.py tests/test_fuzz_e2e.py
 
 ## samples: regenerate samples/arm.glb and samples/leg.glb
 samples: $(STAMP)

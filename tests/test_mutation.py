@@ -9,8 +9,26 @@ into a GLB with the original BIN chunk.
 
 Property: ``load_asset`` returns an Asset or raises InputError — any other exception fails —
 within 5 s and under a memory cap; a loaded Asset then goes through ``dwskin.rig.build_rig``
-(when that module exists), which must return or raise a DwskinError. Deterministic
-(``derandomize=True``) and bounded so the file runs in well under a minute.
+(when that module exists), which must return or raise a DwskinError.
+
+Then the threats of issue 12, each its own test:
+
+* URIs of every kind (tests/fuzz_strategies.py: absolute, ``../``, percent-encoded, ``file://``,
+  symlinks out of the folder, broken or long data URIs, short / long / 8 GiB sparse files, a
+  folder, a missing file) as buffer 0, as a buffer nothing references, and as a texture
+  image declared ``image/png``. Property: a secret file beside the asset's folder is never
+  read (the kernel's inotify says so, for any path to it), its marker reaches neither the
+  error line nor the ``weights`` copy, its size is not disclosed; a buffer that is not the
+  asset's own bytes in a regular file inside the folder is refused with one line naming the
+  file. ``/dev/zero``, ``/dev/urandom`` and a FIFO go through ``dwskin weights`` in a
+  subprocess with a timeout and an address-space cap: one line or success, never a hang.
+* Structure: deep chains, 10^4–10^5 joints, cycles, one 2^24-element zero accessor shared by
+  8 skins or 30 channels, huge key counts, degenerate numbers. Property: an Asset (through
+  the rig and inspect's description) or one DwskinError line naming the file, within 5 s and
+  under the memory cap, with ``DWSKIN_MAX_MEMORY=512MiB`` so a refusal comes before the cap.
+
+Deterministic (``derandomize=True``) and bounded in the suite; ``make fuzz`` (``DWSKIN_FUZZ=1``)
+runs the same properties on random examples for ``FUZZ_SECONDS``.
 """
 
 from __future__ import annotations
@@ -25,14 +43,16 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from dwskin.asset import Asset
-from dwskin.errors import DwskinError, InputError
+from dwskin.errors import DwskinError, InputError, LimitError
 from dwskin.gltf_io import load_asset
 
+from tests import fuzz_strategies as fs
 from tests import make_corpus
+from tests.fuzz_strategies import budgeted, fuzz_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 from tests.paths import ASSETS  # noqa: E402
@@ -42,8 +62,7 @@ SOURCES = {p.stem: p.read_bytes() for p in SOURCE_PATHS if p.is_file()}
 SECONDS = 5.0
 HAS_RIG = importlib.util.find_spec("dwskin.rig") is not None
 
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = fuzz_settings(150)
 
 pytestmark = pytest.mark.skipif("arm" not in SOURCES, reason="samples/arm.glb is missing")
 
@@ -191,24 +210,28 @@ def test_sources_load_cleanly(scratch):
 
 @SETTINGS
 @given(data=st.one_of(flipped_bytes("json"), flipped_bytes("bin")))
+@budgeted
 def test_flipped_bytes(scratch, data):
     check_outcome(scratch, data)
 
 
 @SETTINGS
 @given(data=truncated())
+@budgeted
 def test_truncated(scratch, data):
     assert check_outcome(scratch, data) == "error"
 
 
 @SETTINGS
 @given(data=relengthed())
+@budgeted
 def test_chunk_lengths(scratch, data):
     check_outcome(scratch, data)
 
 
 @SETTINGS
 @given(data=json_edited())
+@budgeted
 def test_json_values(scratch, data):
     check_outcome(scratch, data)
 
@@ -222,3 +245,143 @@ def corpus(tmp_path_factory) -> dict:
 def test_corpus_glb_through_loader_and_rig(scratch, corpus, name):
     """The hand-made corruptions (tests/make_corpus.py) satisfy the same property."""
     check_outcome(scratch, corpus[name][0].read_bytes())
+
+
+# --------------------------------------------------------------------------- URIs of every kind
+
+
+def _uri_outcome(case: fs.UriCase) -> str:
+    """Load ``case`` in-process; when it loads, write its ``weights`` copy and read what a
+    bake's frames would embed. 'asset' or 'error'; anything else fails the test."""
+    from dwskin.annotate import write_rotation_weights
+    from dwskin.gltf_write import read_frame_source
+
+    with fs.capped(fs.Caps(seconds=10), f"{case.kind} as {case.target}"):
+        try:
+            load_asset(case.path)
+        except (InputError, LimitError) as exc:
+            fs.assert_one_line(exc.line(), case.path, case.secret)
+            return "error"
+        finally:
+            _no_reads(case, "load_asset")
+        steps = {"weights (write_rotation_weights)": lambda: write_rotation_weights(case.path, case.out / "model.dw.glb"),
+                 "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path)}
+        for what, step in steps.items():
+            try:
+                got = step()
+            except DwskinError as exc:
+                fs.assert_one_line(exc.line(), case.path, case.secret)
+                continue
+            finally:
+                _no_reads(case, what)
+            for _, data, _ in getattr(got, "images", []):
+                assert not case.secret.leaked_into(data), f"{what} would embed the secret in every frame"
+    return "asset"
+
+
+def _no_reads(case: fs.UriCase, what: str) -> None:
+    reads = case.secret.reads()
+    assert reads == 0, (f"uri {case.uri!r} ({case.target}): {what} read the secret outside the folder "
+                        f"({reads} reads)")
+
+
+@pytest.mark.parametrize("target", fs.TARGETS)
+@pytest.mark.parametrize("kind", fs.OUTSIDE_KINDS + fs.LOCAL_KINDS)
+def test_uri_kinds(tmp_path, monkeypatch, kind, target):
+    """Nothing outside the asset's folder is read; a buffer not held inside it is refused."""
+    monkeypatch.chdir(tmp_path)
+    case = fs.write_uri_case(tmp_path, kind, target)
+    try:
+        outcome = _uri_outcome(case)
+        leaks = fs.leaks_in_tree(case.secret, case.out)
+        assert not leaks, f"uri {case.uri!r} ({target}): the secret's marker is in {leaks}"
+        if case.must_fail:
+            assert outcome == "error", f"buffer uri {case.uri!r} ({kind}) was loaded instead of refused"
+    finally:
+        case.secret.close()
+
+
+#: a buffer of each kind, and a FIFO or a device where nothing needs it (unreferenced, an image)
+SPECIAL_CASES = [(kind, "buffer") for kind in fs.SPECIAL_KINDS] + [
+    ("fifo", "extra_buffer"), ("dev_zero", "extra_buffer"), ("fifo", "image"), ("dev_urandom", "image")]
+
+
+@pytest.mark.parametrize("kind,target", SPECIAL_CASES, ids=[f"{k}-{t}" for k, t in SPECIAL_CASES])
+def test_uri_special_files(tmp_path, kind, target):
+    """/dev/zero, /dev/urandom and a FIFO: ``dwskin weights`` ends within seconds, under an
+    address-space cap, with the copy written or one line naming the file; never a hang."""
+    case = fs.write_uri_case(tmp_path, kind, target)
+    try:
+        ran = fs.run_cli(["weights", case.path, "-o", case.out / "model.dw.glb", "-q"], cwd=tmp_path,
+                         timeout=8, memory=5 << 29)
+        outcome = fs.assert_cli_outcome(ran, case.path, case.secret)
+        if target == "buffer":
+            assert outcome == "error", f"buffer uri {case.uri!r} was read as the asset's data"
+        assert case.secret.reads() == 0
+    finally:
+        case.secret.close()
+
+
+# --------------------------------------------------------------------------- structure
+
+
+def _structure_outcome(path: Path, data: bytes, seconds: float = 5.0) -> str:
+    """Load, rig and describe (what ``inspect`` prints) ``data``: 'asset' or 'error'."""
+    from dwskin.describe import describe_asset
+    from dwskin.rig import build_rig
+
+    path.write_bytes(data)
+    with fs.capped(fs.Caps(seconds=seconds), path.name):
+        try:
+            asset = load_asset(path)
+            build_rig(asset)
+            describe_asset(asset)
+        except (InputError, LimitError) as exc:
+            fs.assert_one_line(exc.line(), path)
+            return "error"
+        except DwskinError as exc:  # an OptionError of the rig (no twist joint): still one line
+            assert "\n" not in exc.line(), exc.line()
+            return "error"
+    return "asset"
+
+
+NAMED_STRUCTURES = {
+    "ibm_2^24_shared_by_8_skins": [("shared_huge_accessor", 2**24, 8, 0)],
+    "keys_2^24_shared_by_30_channels": [("shared_huge_accessor", 2**24, 0, 30)],
+    "keys_2^24": [("huge_keys", 2**24)],
+    "chain_495_joints": [("deep_chain", 495, True)],
+    "chain_5000_nodes": [("deep_chain", 5000, False)],
+    "joints_10^4": [("many_joints", 10_000)],
+    "joints_10^5": [("many_joints", 100_000)],
+    "cycle_of_300": [("cycle", 300)],
+    "self_parent": [("cycle", 1)],
+    **{f"numbers_{k}": [("numbers", k)] for k in fs.NUMBER_KINDS},
+}
+
+
+@pytest.fixture
+def small_memory_limit(monkeypatch):
+    # why: the default limit fits a 24 GiB machine; under this test's 2 GiB cap a refusal
+    # must come from dwskin's estimate, not from a MemoryError
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "512MiB")
+
+
+@pytest.mark.parametrize("name", sorted(NAMED_STRUCTURES))
+def test_structure_named(scratch, small_memory_limit, name):
+    """The sizes and shapes issue 12 names: an Asset or one line, in 5 s, under the cap."""
+    data, _, _ = fs.apply_edits(NAMED_STRUCTURES[name])
+    _structure_outcome(scratch, data)
+
+
+@fs.fuzz_settings(30)
+@given(edits=fs.structure_edits())
+@budgeted
+def test_structure_random(scratch, edits):
+    import os
+
+    os.environ["DWSKIN_MAX_MEMORY"] = "512MiB"  # see small_memory_limit (a fixture would be per test)
+    try:
+        data, _, _ = fs.apply_edits(edits)
+        _structure_outcome(scratch, data)
+    finally:
+        os.environ.pop("DWSKIN_MAX_MEMORY", None)
