@@ -30,7 +30,7 @@ import re
 import stat
 import urllib.parse
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from dwskin.errors import InputError
 from dwskin.limits import check_limit
@@ -93,7 +93,7 @@ def resolve_uri(uri: Any, folder: str, name: str, what: str) -> str:
 
 
 def read_regular(target: str, length: int | None, name: str, what: str,
-                 shown: str | None = None) -> bytearray:
+                 shown: str | None = None, head: Callable[[bytes], Any] | None = None) -> bytearray:
     """Exactly ``length`` bytes from the start of the regular file ``target`` (all when None).
 
     Opened without following a final symlink and without blocking (a FIFO or a device is
@@ -107,6 +107,9 @@ def read_regular(target: str, length: int | None, name: str, what: str,
     length : bytes the document declares (``byteLength``), or None for the whole file
     name : the input file, for the error line
     what : e.g. ``"buffer 1 (uri 'data.bin')"``, or ``"the file"`` for the input itself
+    shown : how the error lines name it (default ``what``)
+    head : called with the file's first 32 bytes before the rest is read (an image's magic
+        is checked before a huge file is read whole)
     """
     shown = shown or what
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
@@ -117,15 +120,22 @@ def read_regular(target: str, length: int | None, name: str, what: str,
     except OSError as exc:
         raise InputError(f"{shown} cannot be read ({exc.strerror or exc})", name,
                          hint="check the path and the file's permissions") from exc
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise InputError(f"{shown} is not a regular file", name,
+                         hint="dwskin reads only regular files, not devices, pipes or folders")
     with io.FileIO(fd, "rb", closefd=True) as handle:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise InputError(f"{shown} is not a regular file", name,
-                             hint="dwskin reads only regular files, not devices, pipes or folders")
+        if head is not None:
+            head(os.pread(fd, 32, 0))
         if length is None:
             length = info.st_size
         check_limit("memory", length, f"reading {what}", path=name)
-        data = bytearray(length)
+        try:
+            data = bytearray(length)
+        except MemoryError:
+            raise InputError(f"{shown} needs {length} bytes, more memory than this process "
+                             "can have", name) from None
         view = memoryview(data)
         got = 0
         while got < length:
@@ -179,8 +189,8 @@ def data_uri(uri: str, length: int | None, name: str, what: str) -> tuple[str, b
     return media, data
 
 
-def read_uri(uri: Any, folder: str, name: str, what: str,
-             length: int | None = None) -> tuple[str | None, bytes | bytearray]:
+def read_uri(uri: Any, folder: str, name: str, what: str, length: int | None = None,
+             head: Callable[[bytes], Any] | None = None) -> tuple[str | None, bytes | bytearray]:
     """(media type or None, bytes) of a buffer's or image's URI under the module's rules.
 
     Parameters
@@ -190,12 +200,13 @@ def read_uri(uri: Any, folder: str, name: str, what: str,
     name : the input file, for error lines
     what : e.g. ``"buffer 1"``
     length : the declared byteLength (buffers); None reads a whole file (images)
+    head : for a file, called with its first bytes before it is read (`read_regular`)
     """
     if isinstance(uri, str) and uri.startswith("data:"):
         return data_uri(uri, length, name, what)
     target = resolve_uri(uri, folder, name, what)
     shown = f"{what} (uri {printable(uri)})"
-    return None, read_regular(target, length, name, shown, shown)
+    return None, read_regular(target, length, name, shown, shown, head)
 
 
 def read_input(path: str | os.PathLike) -> bytearray:

@@ -29,10 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dwskin import __version__
+from dwskin import __version__, external
 from dwskin.asset import SkinnedPrimitive
 from dwskin.atomic import atomic_output, check_output, cleanup_on_failure, remove_path, temporary_sibling
 from dwskin.errors import InputError, OutputError
+from dwskin.limits import check_limit
 
 GENERATOR = f"dwskin {__version__}"
 
@@ -78,16 +79,19 @@ class RawGltf:
 
     path : Path
     doc : dict                 the parsed glTF JSON, untouched
-    buffers : list[bytes]      ``doc["buffers"][i]`` resolved (GLB BIN chunk, data URI, file)
+    buffers : list[bytes | None]   ``doc["buffers"][i]`` resolved (GLB BIN chunk, data URI,
+                               file inside the folder), exactly byteLength long; None for a
+                               buffer no used bufferView lies in (never read)
     """
 
     path: Path
     doc: dict
-    buffers: list[bytes]
+    buffers: list[bytes | bytearray | memoryview | None]
 
     @property
-    def folder(self) -> Path:
-        return self.path.parent
+    def folder(self) -> str:
+        """The realpath of the input's folder, the only one its URIs may reach."""
+        return external.asset_folder(self.path)
 
 
 def _parse_glb(data: bytes, path: Path) -> tuple[dict, bytes | None]:
@@ -121,55 +125,38 @@ def _parse_json(text: bytes, path: Path) -> dict:
     return doc
 
 
-def _data_uri(uri: str) -> tuple[str, bytes]:
-    """(media type, bytes) of a ``data:`` URI (base64 or percent-encoded)."""
-    head, _, payload = uri[5:].partition(",")
-    media = head.split(";")[0]
-    if head.endswith(";base64"):
-        return media, base64.b64decode(payload)
-    return media, urllib.parse.unquote_to_bytes(payload)
-
-
-def read_uri(uri: str, folder: Path, path: Path) -> tuple[str | None, bytes]:
-    """(media type or None, bytes) of a buffer or image URI: data URI or relative file."""
-    if uri.startswith("data:"):
-        try:
-            return _data_uri(uri)
-        except ValueError as exc:
-            raise InputError(f"a data URI cannot be decoded ({exc})", path=str(path)) from exc
-    if re.match(r"^[A-Za-z][A-Za-z0-9+.-]*:", uri):
-        raise InputError(
-            f"refers to {uri!r}, which is not a relative file", path=str(path),
-            hint="download it and refer to it by a relative path",
-        )
-    target = folder / urllib.parse.unquote(uri)
-    try:
-        return None, target.read_bytes()
-    except OSError as exc:
-        raise InputError(
-            f"cannot read the external file {uri!r} ({exc.strerror})", path=str(path)
-        ) from exc
+def read_uri(uri: str, folder, path: Path, what: str = "a uri",
+             length: int | None = None) -> tuple[str | None, bytes | bytearray]:
+    """(media type or None, bytes) of a buffer or image URI: a data URI or a file inside
+    ``folder`` (``RawGltf.folder``), read under the rules of `dwskin.external`."""
+    return external.read_uri(uri, os.fspath(folder), str(path), what, length)
 
 
 def read_raw(path) -> RawGltf:
     """Read a .glb, an embedded .gltf or a .gltf with external files as JSON + buffer bytes.
 
-    Raises InputError when the file cannot be read or a buffer is missing or short.
+    Only the buffers a used bufferView lies in are read (`dwskin.external.used_buffers`),
+    each exactly its byteLength. Raises InputError when the file cannot be read or a buffer
+    is missing, short or refused.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read ({exc.strerror})", path=str(path)) from exc
+    data = external.read_input(path)
     if data[:4] == b"glTF":
         doc, binary = _parse_glb(data, path)
     else:
         doc, binary = _parse_json(data, path), None
+    used = external.used_buffers(doc)
+    folder = external.asset_folder(path)
     buffers = []
     for i, buf in enumerate(doc.get("buffers", [])):
-        length = int(buf.get("byteLength", 0))
+        length = buf.get("byteLength") if isinstance(buf, dict) else None
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise InputError(f"buffer {i} has no valid byteLength", path=str(path))
+        if i not in used:
+            buffers.append(None)  # why: never read, never copied
+            continue
         if "uri" in buf:
-            blob = read_uri(buf["uri"], path.parent, path)[1]
+            blob = read_uri(buf["uri"], folder, path, f"buffer {i}", length)[1]
         elif i == 0 and binary is not None:
             blob = binary
         else:
@@ -179,8 +166,58 @@ def read_raw(path) -> RawGltf:
                 f"buffer {i} holds {len(blob)} bytes, less than its byteLength {length}",
                 path=str(path),
             )
-        buffers.append(bytes(blob[:length]))
+        buffers.append(blob[:length])
     return RawGltf(path=path, doc=doc, buffers=buffers)
+
+
+def used_document(doc: dict) -> tuple[dict, list[int]]:
+    """A copy of ``doc`` without what nothing uses, and the input index of each image kept.
+
+    Images no texture uses are dropped (texture sources renumbered), and so are the
+    bufferViews of buffers nothing uses (every ``bufferView`` field renumbered), so a copy
+    built from it neither reads nor carries them.
+    """
+    doc = copy.deepcopy(doc)
+    used_images = external.used_images(doc)
+    images = doc.get("images") or []
+    kept = [i for i in range(len(images)) if i in used_images]
+    if "images" in doc:
+        new_image = {old: new for new, old in enumerate(kept)}
+        doc["images"] = [images[i] for i in kept]
+        for texture in doc.get("textures") or []:
+            if not isinstance(texture, dict):
+                continue
+            holders = [texture] + [e for e in (texture.get("extensions") or {}).values()
+                                   if isinstance(e, dict)]
+            for holder in holders:
+                if holder.get("source") in new_image:
+                    holder["source"] = new_image[holder["source"]]
+        if not doc["images"]:
+            del doc["images"]
+    used_buffers = external.used_buffers(doc)
+    views = doc.get("bufferViews") or []
+    buffer_count = len(doc.get("buffers") or [])
+    new_view, kept_views = {}, []
+    for v, view in enumerate(views):
+        buffer = view.get("buffer") if isinstance(view, dict) else None
+        if buffer in used_buffers:
+            if not isinstance(buffer, int) or buffer >= buffer_count:
+                raise InputError(f"bufferView {v} refers to buffer {buffer!r}, but the file has "
+                                 f"{buffer_count} buffers")
+            new_view[v] = len(kept_views)
+            kept_views.append(view)
+    if len(kept_views) != len(views):
+        doc["bufferViews"] = kept_views
+        stack = [value for key, value in doc.items() if key not in ("bufferViews", "buffers")]
+        while stack:  # why: iterative; extensions may nest bufferView fields anywhere
+            item = stack.pop()
+            if isinstance(item, dict):
+                if item.get("bufferView") in new_view and not isinstance(item.get("bufferView"), bool):
+                    item["bufferView"] = new_view[item["bufferView"]]
+                stack.extend(item.values())
+            elif isinstance(item, list):
+                stack.extend(item)
+    return doc, kept
 
 
 def decode_accessor(raw: RawGltf, index: int) -> np.ndarray:
@@ -189,9 +226,14 @@ def decode_accessor(raw: RawGltf, index: int) -> np.ndarray:
     Follows byteStride and sparse substitution; an accessor without a bufferView is zeros.
     Matrix accessors' column padding is not handled (only vertex attributes are read here).
     """
-    acc = raw.doc["accessors"][index]
-    dtype = COMPONENT_DTYPES[acc["componentType"]]
-    width, count = TYPE_WIDTHS[acc["type"]], int(acc["count"])
+    try:
+        acc = raw.doc["accessors"][index]
+        dtype = COMPONENT_DTYPES[acc["componentType"]]
+        width, count = TYPE_WIDTHS[acc["type"]], int(acc["count"])
+    except (KeyError, IndexError, TypeError, ValueError):
+        raise InputError(f"accessor {index} is not a valid accessor", path=str(raw.path)) from None
+    check_limit("memory", count * width * dtype.itemsize, f"decoding accessor {index}",
+                path=str(raw.path))
     out = np.zeros((count, width), dtype=dtype)
     if "bufferView" in acc:
         out[:] = _read_elements(raw, acc["bufferView"], acc.get("byteOffset", 0), count,
@@ -203,6 +245,9 @@ def decode_accessor(raw: RawGltf, index: int) -> np.ndarray:
         where = _read_elements(raw, idx["bufferView"], idx.get("byteOffset", 0), n,
                                COMPONENT_DTYPES[idx["componentType"]], 1)[:, 0]
         val = sparse["values"]
+        if n and not 0 <= int(where.max()) < count:
+            raise InputError(f"accessor {index} has sparse index {int(where.max())} past its "
+                             f"{count} elements", path=str(raw.path))
         out[where.astype(np.int64)] = _read_elements(
             raw, val["bufferView"], val.get("byteOffset", 0), n, dtype, width)
     return out
@@ -213,6 +258,9 @@ def _read_elements(raw: RawGltf, view_index: int, offset: int, count: int, dtype
     """(count, width) elements of a bufferView, following its byteStride."""
     view = raw.doc["bufferViews"][view_index]
     blob = raw.buffers[view["buffer"]]
+    if blob is None:  # pragma: no cover - an accessor's view makes its buffer used
+        raise InputError(f"bufferView {view_index} lies in a buffer that was not read",
+                         path=str(raw.path))
     element = dtype.itemsize * width
     stride = view.get("byteStride") or element
     start = view.get("byteOffset", 0) + offset
@@ -353,15 +401,30 @@ def write_container(out, doc: dict, bin_length: int, bin_source=None, buffer: di
         out.write(b"\0" * bin_pad)
 
 
-def _image_mime(data: bytes, declared: str | None, uri: str | None) -> str:
+def _image_mime(data, declared: str | None, what: str, path=None, media: str | None = None) -> str:
+    """The mime type of an image's bytes, by their magic: PNG, JPEG, WebP or KTX2.
+
+    An image's bytes must be the kind it claims: its ``mimeType`` (or its data URI's
+    ``image/…`` media type) must be the kind found, and bytes of no image kind (text, an
+    archive, someone's ``/etc/passwd``) are refused, so no output embeds them.
+    """
+    found = None
     for magic, mime in IMAGE_MAGIC:
-        if data.startswith(magic):
-            return mime
-    if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
-        return "image/webp"
-    if declared:
-        return declared
-    raise InputError(f"image {uri or ''} is of an unknown kind (not PNG, JPEG, WebP, KTX2)")
+        if bytes(data[: len(magic)]) == magic:
+            found = mime
+    if bytes(data[:4]) == b"RIFF" and bytes(data[8:12]) == b"WEBP":
+        found = "image/webp"
+    if declared is None and media and media.startswith("image/"):
+        declared = media
+    name = None if path is None else str(path)
+    if found is None:
+        raise InputError(f"{what} is not a PNG, JPEG, WebP or KTX2 image"
+                         f"{f' (it is declared {declared})' if declared else ''}", name,
+                         hint="re-export its texture as PNG or JPEG")
+    if declared and declared != found:
+        raise InputError(f"{what} is declared {external.printable(declared, 40)} but holds "
+                         f"{found}", name, hint="fix its mimeType or re-export the texture")
+    return found
 
 
 def _extension_names(tree) -> set[str]:
@@ -407,21 +470,13 @@ class FrameSource:
 def read_frame_source(path) -> FrameSource:
     """Materials (with textures, samplers, images) and static attributes of an input file."""
     raw = read_raw(path)
-    doc = raw.doc
+    doc, kept = used_document(raw.doc)  # why: images no texture uses are neither read nor copied
     images = []
-    for image in doc.get("images", []):
+    for image, original in zip(doc.get("images", []), kept):
         entry = {k: v for k, v in image.items() if k not in ("uri", "bufferView", "mimeType")}
-        if "bufferView" in image:
-            view = doc["bufferViews"][image["bufferView"]]
-            start = view.get("byteOffset", 0)
-            data = raw.buffers[view["buffer"]][start : start + view["byteLength"]]
-            media = None
-        elif "uri" in image:
-            media, data = read_uri(image["uri"], raw.folder, raw.path)
-        else:
-            raise InputError("an image has neither uri nor bufferView", path=str(raw.path))
-        images.append((entry, data, _image_mime(data, image.get("mimeType") or media,
-                                                image.get("uri"))))
+        what = f"image {original}"
+        data, media = _image_bytes(raw, doc, image, what)
+        images.append((entry, data, _image_mime(data, image.get("mimeType"), what, raw.path, media)))
     attributes = {}
     for m, mesh in enumerate(doc.get("meshes", [])):
         for p, prim in enumerate(mesh.get("primitives", [])):
@@ -434,7 +489,7 @@ def read_frame_source(path) -> FrameSource:
             attributes[(m, p)] = found
     return FrameSource(
         materials=copy.deepcopy(doc.get("materials", [])),
-        textures=copy.deepcopy(doc.get("textures", [])),
+        textures=doc.get("textures", []),
         samplers=copy.deepcopy(doc.get("samplers", [])),
         images=images,
         attributes=attributes,
@@ -442,6 +497,27 @@ def read_frame_source(path) -> FrameSource:
         extensions_used=list(doc.get("extensionsUsed", [])),
         extensions_required=list(doc.get("extensionsRequired", [])),
     )
+
+
+def _image_bytes(raw: RawGltf, doc: dict, image: dict, what: str) -> tuple[bytes, str | None]:
+    """(bytes, data URI media type or None) of a used image of ``doc`` (`used_document`)."""
+    if "bufferView" in image:
+        try:
+            view = doc["bufferViews"][image["bufferView"]]
+            start = view.get("byteOffset", 0)
+            blob = raw.buffers[view["buffer"]]
+            data = blob[start : start + view["byteLength"]]
+        except (KeyError, IndexError, TypeError):
+            raise InputError(f"{what} refers to a bufferView that is not there",
+                             path=str(raw.path)) from None
+        return data, None
+    if "uri" in image:
+        def magic(head: bytes) -> None:  # why: refused before a huge non-image file is read
+            _image_mime(head, image.get("mimeType"), what, raw.path)
+
+        media, data = external.read_uri(image["uri"], raw.folder, str(raw.path), what, head=magic)
+        return data, media
+    raise InputError(f"{what} has neither uri nor bufferView", path=str(raw.path))
 
 
 def _as_source(materials_source) -> FrameSource | None:
@@ -882,7 +958,8 @@ def write_weights_copy(input_path, output_path,
     Path
     """
     raw = read_raw(input_path)
-    doc = copy.deepcopy(raw.doc)
+    # why: a buffer or image nothing uses is neither read nor copied into the output
+    doc, kept_images = used_document(raw.doc)
     for name in ("EXT_meshopt_compression", "KHR_meshopt_compression"):
         if name in doc.get("extensionsUsed", []):
             raise InputError(f"{name} buffers cannot be repacked", path=str(raw.path),
@@ -904,15 +981,19 @@ def write_weights_copy(input_path, output_path,
     with atomic_output(output_path, force=force, protect=[raw.path]) as tmp:
         chunk = BinChunk(io.BytesIO(), views=doc.get("bufferViews", []),
                          accessors=doc.get("accessors", []))
-        starts = [chunk.raw(blob) for blob in raw.buffers]
+        starts = {i: chunk.raw(blob) for i, blob in enumerate(raw.buffers) if blob is not None}
+        # images checked before the views are rebased (an embedded one is read from its buffer)
+        found = [_image_bytes(raw, doc, image, f"image {original}")
+                 for image, original in zip(doc.get("images", []), kept_images)]
         for view in chunk.views:
             view["byteOffset"] = starts[view["buffer"]] + view.get("byteOffset", 0)
             view["buffer"] = 0
-        for image in doc.get("images", []):
+        for image, original, (data, media) in zip(doc.get("images", []), kept_images, found):
+            mime = _image_mime(data, image.get("mimeType"), f"image {original}", raw.path, media)
             if "uri" in image:
-                media, data = read_uri(image.pop("uri"), raw.folder, raw.path)
+                del image["uri"]
                 image["bufferView"] = chunk.view(data)
-                image["mimeType"] = _image_mime(data, image.get("mimeType") or media, None)
+                image["mimeType"] = mime
         for prim, name, values in plan:
             prim["attributes"][name] = chunk.accessor(values)
         asset = doc.setdefault("asset", {"version": "2.0"})

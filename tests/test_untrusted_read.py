@@ -279,3 +279,107 @@ def test_the_cli_refuses_it_in_a_bounded_process(tmp_path):
     result = cli_in_child("inspect", str(path), seconds=120, env={"DWSKIN_MAX_MEMORY": "1GiB"})
     line = one_line(result, path)
     assert "over the limit of 1.0 GiB" in line
+
+
+# --------------------------------------------------------------------------- what the writers copy
+
+ARM = ROOT / "samples" / "arm.glb"
+PASSWD = b"root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1:SECRET-LINE-dwskin-test:/usr/sbin\n"
+
+
+def tiny_png() -> bytes:
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    header = struct.pack(">IIBBBBB", 1, 1, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+            + chunk(b"IDAT", zlib.compress(b"\x00\xff\x80\x00")) + chunk(b"IEND", b""))
+
+
+def arm_gltf(folder: Path, image: bytes | None = None, mime: str = "image/png") -> tuple[Path, dict]:
+    """samples/arm.glb as ``folder/arm.gltf`` + ``arm.bin``, textured by ``image`` (``tex.png``)."""
+    import struct
+
+    data = ARM.read_bytes()
+    json_length = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + json_length])
+    bin_length = struct.unpack_from("<I", data, 20 + json_length)[0]
+    blob = data[28 + json_length:28 + json_length + bin_length]
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "arm.bin").write_bytes(blob)
+    doc["buffers"][0]["uri"] = "arm.bin"
+    if image is not None:
+        (folder / "tex.png").write_bytes(image)
+        doc["images"] = [{"uri": "tex.png", "mimeType": mime}]
+        doc["textures"] = [{"source": 0}]
+        doc["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]
+        for mesh in doc["meshes"]:
+            for primitive in mesh["primitives"]:
+                primitive["material"] = 0
+    return save(folder / "arm.gltf", doc), doc
+
+
+def run_cli(*args: str):
+    from click.testing import CliRunner
+
+    from dwskin.cli.main import cli
+
+    return CliRunner().invoke(cli, [str(a) for a in args], prog_name="dwskin")
+
+
+def files_holding(folder: Path, needle: bytes) -> list[str]:
+    return [str(p) for p in folder.rglob("*") if p.is_file() and needle in p.read_bytes()]
+
+
+def test_weights_copies_no_unused_buffer_or_image(tmp_path):
+    secret = outside_secret(tmp_path)
+    path, doc = arm_gltf(tmp_path / "asset")
+    doc["buffers"].append({"uri": str(secret), "byteLength": len(SECRET)})
+    doc["bufferViews"].append({"buffer": 1, "byteLength": len(SECRET)})  # used by nothing
+    doc["images"] = [{"uri": str(secret), "mimeType": "image/png"}]  # used by no texture
+    save(path, doc)
+    out = tmp_path / "out"
+    out.mkdir()
+    result = run_cli("weights", path, "-o", out / "arm.dw.glb", "-q")
+    assert result.exit_code == 0, result.output
+    assert files_holding(out, b"SECRET-LINE") == []
+    after = load_asset(out / "arm.dw.glb")
+    assert after.document._dwskin_json.get("images") is None
+
+
+@pytest.mark.parametrize("command", ["weights", "bake"])
+def test_text_declared_as_png_is_refused_and_copied_nowhere(tmp_path, command):
+    path, _ = arm_gltf(tmp_path / "asset", image=PASSWD)
+    out = tmp_path / "out"
+    out.mkdir()
+    args = (["weights", path, "-o", out / "arm.dw.glb"] if command == "weights" else
+            ["bake", path, "--clip", "twist90", "--fps", "2", "--duration", "1", "--outputs",
+             "frames,baked", "-o", out / "arm.bake"])
+    result = run_cli(*args)
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and str(path) in lines[0], result.stderr
+    assert "image 0 is not a PNG, JPEG, WebP or KTX2 image" in lines[0]
+    assert files_holding(out, b"SECRET-LINE") == []
+
+
+def test_a_jpeg_declared_png_is_refused(tmp_path):
+    path, _ = arm_gltf(tmp_path / "asset", image=b"\xff\xd8\xff\xe0" + b"\0" * 64)
+    result = run_cli("weights", path, "-o", tmp_path / "arm.dw.glb")
+    assert result.exit_code == 1
+    assert "image 0 is declared 'image/png' but holds image/jpeg" in result.stderr
+
+
+def test_a_valid_png_is_carried_into_frames_and_baked(tmp_path):
+    path, _ = arm_gltf(tmp_path / "asset", image=tiny_png())
+    out = tmp_path / "arm.bake"
+    result = run_cli("bake", path, "--clip", "twist90", "--fps", "2", "--duration", "1",
+                     "--outputs", "frames,baked", "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    frames = sorted((out / "lbs" / "frames").glob("*.glb"))
+    assert frames and all(tiny_png() in f.read_bytes() for f in frames)
+    assert tiny_png() in (out / "lbs" / "baked.glb").read_bytes()
+    result = run_cli("weights", path, "-o", tmp_path / "arm.dw.glb", "-q")
+    assert result.exit_code == 0 and tiny_png() in (tmp_path / "arm.dw.glb").read_bytes()
