@@ -15,6 +15,7 @@ import numpy as np
 
 from dwskin.asset import Animation, Asset, Channel
 from dwskin.errors import InputError, OptionError
+from dwskin.limits import check_limit
 from dwskin.transforms import quat_normalize, quat_slerp
 
 #: glTF sampler interpolations
@@ -165,13 +166,21 @@ def sample_local_trs(
     return T, R, S, weights
 
 
+def frame_count(start: float, end: float, fps: float) -> float:
+    """Frames :func:`frame_times` makes, ``⌊(end − start)·fps⌋ + 1``, as a float (it may be
+    astronomically large: checked against the frame limit before anything is allocated)."""
+    span = (float(end) - float(start)) * float(fps)
+    return float(math.floor(span + 1e-9) + 1) if math.isfinite(span) else math.inf
+
+
 def frame_times(start: float, end: float, fps: float) -> np.ndarray:
     """(f,) float64 frame times ``start + k / fps`` for ``k = 0 … ⌊(end − start)·fps⌋``.
 
     Both ends are included when the duration is a whole number of frames; a 1e-9 slack
     in the floor keeps e.g. 2.0 s × 30 fps at 61 frames despite rounding, and a last
     time within 1e-9 s of ``end`` is snapped to ``end`` exactly (so it samples the last
-    keyframe, not a hair before it). ``start == end`` gives one frame.
+    keyframe, not a hair before it). ``start == end`` gives one frame. More frames than the
+    frame limit (:mod:`dwskin.limits`) is a LimitError, before the times are made.
     """
     start = float(start)
     end = float(end)
@@ -181,7 +190,9 @@ def frame_times(start: float, end: float, fps: float) -> np.ndarray:
     if not (math.isfinite(start) and math.isfinite(end)) or end < start:
         raise OptionError(f"clip range {start:g}..{end:g} s is not a valid time range",
                           hint="the end must not come before the start")
-    count = int(math.floor((end - start) * fps + 1e-9)) + 1
+    count = frame_count(start, end, fps)
+    check_limit("frames", count, f"the clip ({end - start:g} s at {fps:g} fps)", hint="lower --fps or --duration")
+    count = int(count)
     t = start + np.arange(count, dtype=np.float64) / fps
     if abs(t[-1] - end) <= 1e-9:
         t[-1] = end

@@ -24,6 +24,7 @@ from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
 from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, rest_frame, skin_chunk
 from dwskin.errors import OptionError
+from dwskin.estimate import check_bake
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
 from dwskin.jsonio import readable_json, rounded
@@ -231,6 +232,8 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
 
     check_output(outdir, force, protect=[input_path])
     asset = load_asset(input_path)
+    # the clip's keys, frames and memory, refused over a limit before any of it is made
+    check_bake(asset, clip, fps, methods, outputs, joints, duration, keys)
     need_lbs = any(m in ROTATION_METHODS for m in methods)
     # two helper threads beside the main one: the welds (the volume metric's mesh, and the
     # rotation weights') and, for the methods that read no rotation weights, the metrics' mesh

@@ -34,6 +34,7 @@ import numpy as np
 
 from dwskin.asset import Animation, Asset, Channel
 from dwskin.errors import OptionError
+from dwskin.limits import check_limit
 from dwskin.transforms import quat_from_axis_angle, quat_multiply, quat_normalize
 
 #: built-in procedural clips: name -> (bend degrees, twist degrees)
@@ -119,6 +120,16 @@ def _phase_keys(angle: float, keys: int) -> int:
     return max(int(keys), int(math.ceil(angle / MAX_SEGMENT_DEG - 1e-9)) + 1, 2)
 
 
+def procedural_key_count(name: str, keys: int) -> int:
+    """Keys per channel :func:`procedural_schedule` makes for ``keys``, counted without making them."""
+    bend, twist = PROCEDURAL[name]
+    keys = int(keys)
+    if bend and twist:
+        n_twist = max(_phase_keys(twist, 2), (keys + 2) // 2)
+        return max(_phase_keys(bend, 2), keys + 1 - n_twist) + n_twist - 1
+    return _phase_keys(max(bend, twist), keys)
+
+
 def procedural_schedule(name: str, duration: float, keys: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Key times (k,) s, bend φ (k,) degrees and twist θ (k,) degrees of a procedural clip.
 
@@ -178,6 +189,8 @@ def procedural_clip(
     if not joints:
         raise OptionError(f"clip {name} needs at least one twist joint",
                           hint="name one with --joint")
+    check_limit("keys", procedural_key_count(name, keys) * len(joints),
+                f"clip {name} (--keys {keys} on {len(joints)} joint(s))", path=asset.path, hint="lower --keys")
     t, phi, theta = procedural_schedule(name, float(duration), int(keys))
     channels, bone_axes, bend_axes = [], {}, {}
     for j in joints:
@@ -256,6 +269,63 @@ def _find_node(asset: Asset, key: str, path: str) -> int:
                       hint=f"use a node name or index: {names}")
 
 
+_KEY_FIELDS = frozenset({"time", "rotation", "euler", "translation", "scale"})
+
+
+def _collect_keys(key, frames: list, path: str) -> dict[str, tuple[list, list, list]]:
+    """Per channel path, the keys' (times, raw values, key index) of one clip joint, checked field
+    by field; ``euler`` keys join ``rotation`` (their raw value is tagged to be converted)."""
+    per_path: dict[str, tuple[list, list, list]] = {}
+    for i, frame in enumerate(frames):
+        if not isinstance(frame, dict):
+            raise OptionError(f"clip joint {key!r} key {i} must be an object", path=path)
+        t = frame.get("time")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+            raise OptionError(f'clip joint {key!r} key {i} needs a "time" in seconds', path=path)
+        if "rotation" in frame and "euler" in frame:
+            raise OptionError(f'clip joint {key!r} key {i} gives both "rotation" and "euler"', path=path)
+        if not frame.keys() <= _KEY_FIELDS:
+            unknown = ", ".join(sorted(set(frame) - _KEY_FIELDS))
+            raise OptionError(f"clip joint {key!r} key {i} has unknown field(s) {unknown}", path=path)
+        for field_name in ("rotation", "euler", "translation", "scale"):
+            if field_name in frame:
+                entry = per_path.setdefault("rotation" if field_name == "euler" else field_name, ([], [], []))
+                entry[0].append(float(t))
+                entry[1].append((field_name, frame[field_name]))
+                entry[2].append(i)
+    return per_path
+
+
+def _key_values(key, p: str, raw: list, rows: list, path: str) -> np.ndarray:
+    """(k, 4) unit quaternions or (k, 3) vectors of one channel's raw key values, converted in bulk
+    (a per-key numpy call made a 10^6-key clip take minutes); the first bad key is named."""
+    kinds = [kind for kind, _ in raw]
+    values = [value for _, value in raw]
+    out = np.empty((len(values), 4 if p == "rotation" else 3))
+    for kind, size in ((("rotation", 4), ("euler", 3)) if p == "rotation" else ((p, 3),)):
+        sel = [n for n, k in enumerate(kinds) if k == kind]
+        if not sel:
+            continue
+        try:
+            arr = np.asarray([values[n] for n in sel], dtype=np.float64)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != (len(sel), size) or not np.all(np.isfinite(arr)):
+            for n in sel:  # the first bad key, in the message it always had
+                _number_list(values[n], size, f"clip joint {key!r} key {rows[n]} {kind}", path)
+            raise OptionError(f"clip joint {key!r} {kind} values must be lists of {size} numbers", path=path)
+        if kind == "rotation":
+            norm = np.linalg.norm(arr, axis=1)
+            if np.any(norm < 1e-12):
+                n = sel[int(np.flatnonzero(norm < 1e-12)[0])]
+                raise OptionError(f"clip joint {key!r} key {rows[n]} rotation is the zero quaternion", path=path)
+            arr = arr / norm[:, None]
+        elif kind == "euler":
+            arr = euler_xyz_to_quat(arr)
+        out[list(sel)] = arr
+    return out
+
+
 def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
     """A Clip from a parsed JSON clip document (``path`` is only used in messages).
 
@@ -290,7 +360,11 @@ def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0:
             raise OptionError(f"clip duration must be a positive number of seconds, got {d!r}", path=path)
         span = (0.0, float(d))
-    channels = []
+    # a cheap bound first (every key gives at least one keyframe), so a huge file is refused
+    # before any per-key work; the exact count once the keys are collected
+    check_limit("keys", sum(len(v) for v in data["joints"].values() if isinstance(v, list)),
+                "the clip's keys", path=path)
+    collected = []
     for key, frames in data["joints"].items():
         j = _find_node(asset, str(key), path)
         node = asset.nodes[j]
@@ -298,36 +372,20 @@ def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
             raise OptionError(f"clip animates {node.name!r}, which is given by a matrix and cannot be animated", path=path)
         if not isinstance(frames, list) or not frames:
             raise OptionError(f"clip joint {key!r} needs a list of keys", path=path)
-        per_path: dict[str, list[tuple[float, np.ndarray]]] = {}
-        for i, frame in enumerate(frames):
-            where = f"clip joint {key!r} key {i}"
-            if not isinstance(frame, dict):
-                raise OptionError(f"{where} must be an object", path=path)
-            t = frame.get("time")
-            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
-                raise OptionError(f'{where} needs a "time" in seconds', path=path)
-            if "rotation" in frame and "euler" in frame:
-                raise OptionError(f'{where} gives both "rotation" and "euler"', path=path)
-            unknown = set(frame) - {"time", "rotation", "euler", "translation", "scale"}
-            if unknown:
-                raise OptionError(f"{where} has unknown field(s) {', '.join(sorted(unknown))}", path=path)
-            if "rotation" in frame:
-                q = _number_list(frame["rotation"], 4, f"{where} rotation", path)
-                if np.linalg.norm(q) < 1e-12:
-                    raise OptionError(f"{where} rotation is the zero quaternion", path=path)
-                per_path.setdefault("rotation", []).append((float(t), q / np.linalg.norm(q)))
-            if "euler" in frame:
-                e = _number_list(frame["euler"], 3, f"{where} euler", path)
-                per_path.setdefault("rotation", []).append((float(t), euler_xyz_to_quat(e)))
-            for p in ("translation", "scale"):
-                if p in frame:
-                    per_path.setdefault(p, []).append((float(t), _number_list(frame[p], 3, f"{where} {p}", path)))
+        per_path = _collect_keys(key, frames, path)
         if not per_path:
             raise OptionError(f"clip joint {key!r} gives no rotation, euler, translation or scale", path=path)
-        for p, items in per_path.items():
-            items.sort(key=lambda item: item[0])
-            times = np.array([t for t, _ in items])
-            values = np.stack([v for _, v in items])
+        collected.append((key, node, per_path))
+    check_limit("keys", sum(len(t) for _, _, per_path in collected for t, _, _ in per_path.values()),
+                "the clip's keyframes, all channels together,", path=path)
+    channels = []
+    for key, node, per_path in collected:
+        j = node.index
+        for p, (times, values, rows) in per_path.items():
+            values = _key_values(key, p, values, rows, path)
+            # stable: keys with equal times keep the file's order, as a list sort by time did
+            order = np.argsort(np.asarray(times, dtype=np.float64), kind="stable")
+            times, values = np.asarray(times, dtype=np.float64)[order], values[order]
             if relative:
                 if p == "rotation":
                     values = quat_multiply(quat_normalize(node.rotation)[None], values)
@@ -383,6 +441,42 @@ def resolve_clip(
     if spec.lower().endswith(".json") or os.path.isfile(spec):
         return load_clip_file(spec, asset)
     raise OptionError(f"unknown clip {spec!r}", hint=_available(asset))
+
+
+def clip_extent(asset: Asset, spec: str, joints: int, duration: float = DEFAULTS["duration"],
+                keys: int = DEFAULTS["keys"]) -> tuple[float, float, int]:
+    """(start s, end s, keyframes of all channels) of the clip ``--clip spec`` names, counted
+    without building it (:func:`resolve_clip`'s order; ``joints``: twist joints a procedural clip
+    turns), so the work it asks for is checked first. A JSON clip file is read for its times;
+    what it holds is checked when it is parsed, and an unreadable one gives (0, 0, 0) here."""
+    spec = str(spec)
+    if spec in PROCEDURAL:
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise OptionError(f"--duration must be a positive number of seconds, got {duration}")
+        if int(keys) != keys or keys < 2:
+            raise OptionError(f"--keys must be a whole number of at least 2, got {keys}")
+        return 0.0, float(duration), procedural_key_count(spec, keys) * max(int(joints), 1)
+    m = re.fullmatch(r"anim:(\d+)", spec.strip())
+    for anim in asset.animations:
+        if anim.name == spec or (m and anim.index == int(m.group(1))):
+            count = sum(int(np.asarray(c.times).size) for c in anim.channels)
+            return (anim.start, anim.end, count) if anim.channels else (0.0, 0.0, 0)
+    if not (spec.lower().endswith(".json") or os.path.isfile(spec)):
+        return 0.0, 0.0, 0
+    try:
+        with open(spec, encoding="utf-8") as fh:
+            data = json.load(fh)
+        lists = [v for v in data["joints"].values() if isinstance(v, list)]
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return 0.0, 0.0, 0
+    times = [k["time"] for v in lists for k in v if isinstance(k, dict) and isinstance(k.get("time"), (int, float))
+             and math.isfinite(k["time"])]
+    count = sum(("rotation" in k or "euler" in k) + ("translation" in k) + ("scale" in k)
+                for v in lists for k in v if isinstance(k, dict))
+    d = data.get("duration")
+    if isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and d > 0:
+        return 0.0, float(d), count
+    return (min(times), max(times), count) if times else (0.0, 0.0, count)
 
 
 def _available(asset: Asset) -> str:

@@ -19,6 +19,7 @@ from dwskin.bake import DEFAULT_FPS, Plan, chunk_frames, plan_bake
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
+from dwskin.estimate import check_compare
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
 from dwskin.weights import WeightParams, weight_change
@@ -186,6 +187,8 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
                           hint=f"OpenImageIO writes {' '.join(writable_extensions())}")
     check_output(output, force, protect=[input_path])
     asset = load_asset(input_path)
+    # the clip's keys, frames and memory, refused over a limit before any of it is made
+    check_compare(asset, clip, fps, methods, joints, duration, keys, size)
     plan = plan_bake(asset, clip, fps, joints, params, duration, keys)
     chosen = choose_frames(frames, plan)
     cells = skin_selected(plan, methods, chosen)

@@ -45,22 +45,30 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
 
 def _tree(asset: Asset, joints: set[int], twist: dict) -> list[dict]:
     """Joints as a forest (roots: joints whose parent is not a joint), twist joints marked."""
-    def node(i: int) -> dict:
-        kids = [node(c) for c in asset.nodes[i].children if c in joints]
-        entry = {"node": i, "name": asset.nodes[i].name, "children": kids}
+    def entry(i: int) -> dict:
+        made = {"node": i, "name": asset.nodes[i].name, "children": []}
         if i in twist:
-            entry["twist"] = twist[i].reason
-        return entry
+            made["twist"] = twist[i].reason
+        return made
 
-    return [node(j) for j in sorted(joints) if asset.nodes[j].parent not in joints]
+    forest = [entry(j) for j in sorted(joints) if asset.nodes[j].parent not in joints]
+    stack = list(forest)
+    while stack:  # why: iterative; a joint chain can be deeper than Python's recursion limit
+        parent = stack.pop()
+        parent["children"] = [entry(c) for c in asset.nodes[parent["node"]].children if c in joints]
+        stack.extend(parent["children"])
+    return forest
 
 
 def tree_lines(forest: list[dict], indent: str = "") -> list[str]:
     """Text lines of the joint tree, twist joints marked with ``*`` and the reason."""
     lines = []
-    for i, entry in enumerate(forest):
-        last = i == len(forest) - 1
+    stack = [(entry, i == len(forest) - 1, indent) for i, entry in reversed(list(enumerate(forest)))]
+    while stack:  # why: iterative, as `_tree`
+        entry, last, pad = stack.pop()
         mark = f"  * twist ({entry['twist']})" if "twist" in entry else ""
-        lines.append(f"{indent}{'└─ ' if last else '├─ '}{entry['name']} [{entry['node']}]{mark}")
-        lines.extend(tree_lines(entry["children"], indent + ("   " if last else "│  ")))
+        lines.append(f"{pad}{'└─ ' if last else '├─ '}{entry['name']} [{entry['node']}]{mark}")
+        kids = entry["children"]
+        inner = pad + ("   " if last else "│  ")
+        stack.extend((kid, k == len(kids) - 1, inner) for k, kid in reversed(list(enumerate(kids))))
     return lines

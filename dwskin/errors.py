@@ -2,6 +2,35 @@
 
 from __future__ import annotations
 
+import re
+
+#: characters a terminal may act on: C0 controls, DEL, C1 controls (ESC, CSI, OSC … start
+#: escape sequences), and the bidi embeddings/overrides/isolates that reorder what is shown
+_UNSAFE = re.compile("[\x00-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+
+
+def _escape(match: re.Match) -> str:
+    code = ord(match.group())
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}"
+
+
+def printable(text, newlines: bool = False) -> str:
+    """``text`` safe to print on a terminal: every control character and bidi override escaped.
+
+    Node, mesh, skin and animation names and URIs come from the file, and an escape sequence
+    in one would reach the user's terminal (retitle it, recolour it, reorder the line). Each
+    C0 control, DEL, C1 control and U+202A–U+202E / U+2066–U+2069 is written as ``\\x1b`` or
+    ``\\u202e``; everything else is kept. ``newlines=True`` keeps ``"\\n"`` (for several lines
+    of the program's own layout). JSON output needs none of this (it is JSON-escaped).
+
+    >>> printable("a\\x1b[31mb\\u202e")
+    'a\\\\x1b[31mb\\\\u202e'
+    """
+    text = str(text)
+    if newlines:
+        return "\n".join(_UNSAFE.sub(_escape, line) for line in text.split("\n"))
+    return _UNSAFE.sub(_escape, text)
+
 
 class DwskinError(Exception):
     """A failure the user can act on.
@@ -23,13 +52,15 @@ class DwskinError(Exception):
         super().__init__(self.line())
 
     def line(self) -> str:
-        """The single line shown to the user."""
+        """The single line shown to the user, safe for a terminal (:func:`printable`): names from
+        the file are escaped, runs of spaces become one."""
         text = self.message
         if self.path:
             text = f"{self.path}: {text}"
         if self.hint:
             text = f"{text} ({self.hint})"
-        return " ".join(text.split())
+        # escaped before spaces are squeezed: a newline in a name shows as \x0a, not a break
+        return re.sub(" {2,}", " ", printable(text)).strip()
 
 
 class InputError(DwskinError):

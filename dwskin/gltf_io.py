@@ -686,11 +686,30 @@ def _read_nodes(reader: _Reader, raw_nodes: list) -> list[Node]:
     cyclic = _nodes_in_cycles(parent)
     if cyclic.size:
         reader.fail(f"the node graph has a cycle (through node {int(cyclic[0])})")
+    depth = _node_depths(parent, [node.children or [] for node in gltf_nodes])
+    if depth.size:
+        deepest = int(depth.argmax())
+        check_limit("depth", int(depth[deepest]), f"the node tree (down to node {deepest})", reader.budget.limits, reader.name)
     nodes = []
     for i, node in enumerate(gltf_nodes):
         raw = raw_nodes[i] if i < len(raw_nodes) and isinstance(raw_nodes[i], dict) else {}
         nodes.append(_read_node(reader, i, node, int(parent[i]), raw.get("weights")))
     return nodes
+
+
+def _node_depths(parent: np.ndarray, children: list[list[int]]) -> np.ndarray:
+    """(nodes,) depth of each node of a forest, a root being 1 (an iterative walk: no chain is
+    too deep for it)."""
+    depth = np.zeros(parent.size, dtype=np.int64)
+    stack = [int(i) for i in np.flatnonzero(parent < 0)]
+    for i in stack:
+        depth[i] = 1
+    while stack:
+        i = stack.pop()
+        for c in children[i]:
+            depth[c] = depth[i] + 1
+            stack.append(c)
+    return depth
 
 
 def _nodes_in_cycles(parent: np.ndarray) -> np.ndarray:

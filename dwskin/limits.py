@@ -118,10 +118,14 @@ def current_limits() -> Limits:
 def format_amount(name: str, value: float) -> str:
     """``"3.2 GiB"`` for memory, ``"2,000,000 frames"`` for counts."""
     if name == "memory":
+        if not value < 2**60:
+            return f"{value / 2**40:.3g} TiB"
         for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
             if value >= size:
                 return f"{value / size:.1f} {unit}"
         return f"{int(value)} bytes"
+    if not value < 1e15:  # astronomically many (or infinitely many, from --fps 1e308): no 300-digit number
+        return f"{value:.3g} {LIMIT_OPTIONS[name][2]}"
     return f"{int(value):,} {LIMIT_OPTIONS[name][2]}"
 
 

@@ -383,3 +383,51 @@ def test_a_valid_png_is_carried_into_frames_and_baked(tmp_path):
     assert tiny_png() in (out / "lbs" / "baked.glb").read_bytes()
     result = run_cli("weights", path, "-o", tmp_path / "arm.dw.glb", "-q")
     assert result.exit_code == 0 and tiny_png() in (tmp_path / "arm.dw.glb").read_bytes()
+
+
+# --------------------------------------------------------------------------- nodes and depth
+
+
+def chain(folder: Path, depth: int) -> Path:
+    """The strip with its child joint continued by a chain of joints ``depth`` nodes deep."""
+    b, _ = two_joint_strip()
+    skin = b.gltf["skins"][0]
+    skin.pop("inverseBindMatrices")  # identity for every joint
+    last = 1
+    for k in range(depth - 2):
+        b.gltf["nodes"].append({"name": f"c{k}", "translation": [0, 0.01, 0]})
+        b.gltf["nodes"][last].setdefault("children", []).append(len(b.gltf["nodes"]) - 1)
+        last = len(b.gltf["nodes"]) - 1
+        skin["joints"].append(last)
+    return b.save(folder, f"chain{depth}", "glb")
+
+
+def test_a_600_deep_chain_loads_and_inspect_prints_it(tmp_path):
+    path = chain(tmp_path, 600)
+    asset = load_asset(path)
+    assert len(asset.nodes) == 601 and asset.nodes[600].parent == 599
+    result = run_cli("inspect", path)
+    assert result.exit_code == 0, result.output
+    assert "c597 [600]" in result.stdout and "RecursionError" not in result.output
+
+
+def test_a_chain_deeper_than_the_limit_is_refused(tmp_path, monkeypatch):
+    path = chain(tmp_path, 600)
+    monkeypatch.setenv("DWSKIN_MAX_DEPTH", "599")
+    with pytest.raises(LimitError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert str(path) in line and "600 levels of node nesting" in line and "DWSKIN_MAX_DEPTH" in line
+    monkeypatch.setenv("DWSKIN_MAX_DEPTH", "600")
+    assert len(load_asset(path).nodes) == 601
+
+
+def test_more_nodes_than_the_limit_are_refused(tmp_path, monkeypatch):
+    path = chain(tmp_path, 100)
+    monkeypatch.setenv("DWSKIN_MAX_NODES", "100")
+    with pytest.raises(LimitError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert str(path) in line and "101 nodes" in line and "DWSKIN_MAX_NODES" in line
+    monkeypatch.setenv("DWSKIN_MAX_NODES", "101")
+    assert len(load_asset(path).nodes) == 101

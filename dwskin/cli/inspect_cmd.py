@@ -22,6 +22,7 @@ def inspect_command(input, joints, as_json, quiet):
       dwskin inspect model.glb --quiet && echo usable
     """
     from dwskin.describe import describe_asset, tree_lines
+    from dwskin.errors import printable
     from dwskin.gltf_io import load_asset
 
     info = describe_asset(load_asset(input), list(joints) or None)
@@ -50,4 +51,5 @@ def inspect_command(input, joints, as_json, quiet):
                    f"{'/'.join(a['interpolation'])}")
     if not info["animations"]:
         out.append("  (none; procedural clips still work)")
-    click.echo("\n".join(out))
+    # names, reasons and paths come from the file: escaped at print time (--json stays exact)
+    click.echo("\n".join(printable(line) for line in out))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import click
 
 from dwskin import __version__
-from dwskin.errors import DwskinError
+from dwskin.errors import DwskinError, printable
+from dwskin.limits import LIMIT_OPTIONS, Limits, format_amount, parse_count, parse_size
 
 
 class DwskinGroup(click.Group):
@@ -29,8 +31,8 @@ class DwskinGroup(click.Group):
         except Exception as exc:  # noqa: BLE001 - the one place a bug becomes a clean line
             if ctx.obj and ctx.obj.get("debug"):
                 raise
-            click.echo(f"dwskin: internal error: {type(exc).__name__}: {exc} (rerun with --debug for a traceback "
-                       "and report it)", err=True)
+            click.echo(f"dwskin: internal error: {type(exc).__name__}: {printable(exc)} (rerun with --debug for "
+                       "a traceback and report it)", err=True)
             ctx.exit(1)
 
 
@@ -58,9 +60,34 @@ class LazyGroup(DwskinGroup):
         return getattr(importlib.import_module(module), attr)
 
 
+def _set_limit(ctx: click.Context, param: click.Parameter, value: str | None) -> None:
+    """Check a limit option and put it in its environment variable, which batch workers inherit."""
+    if value is None:
+        return
+    name = param.name.removeprefix("max_")
+    try:
+        number = parse_size(value) if name == "memory" else parse_count(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+    os.environ[LIMIT_OPTIONS[name][1]] = str(number)
+
+
+def _limit_option(name: str, metavar: str, what: str):
+    """A group option raising (or lowering) one limit of :mod:`dwskin.limits`; work over it is refused."""
+    option, variable, _ = LIMIT_OPTIONS[name]
+    default = format_amount(name, getattr(Limits, name))
+    return click.option(option, metavar=metavar, default=None, expose_value=False, is_eager=True,
+                        callback=_set_limit, help=f"{what} (default {default}; or ${variable}).")
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="dwskin")
 @click.option("--debug", is_flag=True, help="Show Python tracebacks instead of one-line errors.")
+@_limit_option("memory", "SIZE", "Most memory one input's arrays may take, e.g. 16GiB, 512M")
+@_limit_option("frames", "N", "Most frames of one clip")
+@_limit_option("nodes", "N", "Most nodes of one file")
+@_limit_option("keys", "N", "Most keyframes of one clip or animation, all channels together")
+@_limit_option("depth", "N", "Deepest node nesting")
 @click.pass_context
 def cli(ctx: click.Context, debug: bool) -> None:
     """Double-weight skinning for skinned glTF 2.0 assets (Li et al. 2013).

@@ -6,6 +6,7 @@ default lives in one place.
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import replace
 
@@ -43,6 +44,48 @@ batch_opts = _stack(
 )
 
 
+class PositiveNumber(click.ParamType):
+    """A finite number above 0 (``--fps``, ``--duration``): nan, inf, 0 and negatives are usage errors."""
+
+    name = "number"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float) and math.isfinite(value) and value > 0:
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        if not (math.isfinite(number) and number > 0):
+            self.fail(f"{value!r} is not a positive finite number", param, ctx)
+        return number
+
+
+class KeyCount(click.ParamType):
+    """A whole number of at least 2 (``--keys``), also written ``1e3``; how many the keyframe
+    limit allows is checked with the clip (:mod:`dwskin.limits`)."""
+
+    name = "integer"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 2:
+            return value
+        text = str(value).strip()
+        try:
+            number = int(text)
+        except ValueError:
+            try:
+                real = float(text)
+            except ValueError:
+                self.fail(f"{value!r} is not a whole number", param, ctx)
+            if not (math.isfinite(real) and real == int(real)):
+                self.fail(f"{value!r} is not a whole number", param, ctx)
+            number = int(real)
+        if number < 2:
+            self.fail(f"{value!r} is fewer than 2 keys", param, ctx)
+        return number
+
+
 def _complete_clip(ctx, param, incomplete: str) -> list[str]:
     """Shell completion of --clip: the procedural clips (animation names need the asset)."""
     return [name for name in CLIP_NAMES if name.startswith(incomplete)]
@@ -67,10 +110,10 @@ clip_opts = _stack(
     click.option("--clip", required=True, metavar="CLIP", shell_complete=_complete_clip,
                  help="twist90|twist150|twist180|bend45|bend90|bend135|bend90-twist180, an animation "
                       "name, anim:INDEX, or a clip .json file."),
-    click.option("--fps", type=float, default=30.0, show_default=True, help="Frames per second."),
-    click.option("--duration", type=float, default=CLIP_DEFAULTS["duration"], show_default=True,
+    click.option("--fps", type=PositiveNumber(), default=30.0, show_default=True, help="Frames per second."),
+    click.option("--duration", type=PositiveNumber(), default=CLIP_DEFAULTS["duration"], show_default=True,
                  help="Seconds, for procedural clips."),
-    click.option("--keys", type=int, default=CLIP_DEFAULTS["keys"], show_default=True,
+    click.option("--keys", type=KeyCount(), default=CLIP_DEFAULTS["keys"], show_default=True,
                  help="Keyframes, for procedural clips (raised so no segment exceeds 90°)."),
 )
 
