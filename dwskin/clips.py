@@ -204,7 +204,9 @@ def procedural_clip(
             raise ValueError(f"no bone axis given for joint {j}")
         # The delta rotation acts after the joint's scale (T·R·Δ·S), where the child sits
         # at S·t_child: turning about S·a keeps the bone on its axis under any scale.
-        a = _unit(np.asarray(node.scale, dtype=np.float64) * _unit(axes[j]))
+        scaled = np.asarray(node.scale, dtype=np.float64) * _unit(axes[j])
+        # a zero-scale joint (legal glTF: it hides what it carries) turns about its own axis
+        a = _unit(scaled if np.linalg.norm(scaled) > 1e-12 else axes[j])
         b = bend_axis(a)
         q_bend = quat_from_axis_angle(np.broadcast_to(b, (t.size, 3)), np.radians(phi))
         q_twist = quat_from_axis_angle(np.broadcast_to(a, (t.size, 3)), np.radians(theta))

@@ -27,6 +27,7 @@ from numpy.lib.stride_tricks import as_strided
 from . import external
 from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
 from .errors import InputError, LimitError
+from .external import printable
 from .kernel_switch import kernels_allowed
 from .limits import Limits, check_limit, current_limits
 from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
@@ -69,6 +70,10 @@ INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 TWIST_JOINTS = "_JOINTS_TWIST_"
 TWIST_WEIGHTS = "_WEIGHTS_TWIST_"
 CURVATURE = "_CURVATURE"
+
+#: shortest quaternion taken as a rotation (a zero one has no direction; the smallest step of
+#: a normalized 16-bit component is 3e-5)
+MIN_QUATERNION = 1e-6
 
 #: most elements of an accessor without a bufferView (all zeros but sparse ones): 16.7 M
 MAX_ZERO_ELEMENTS = 1 << 24
@@ -730,8 +735,14 @@ def _read_node(reader: _Reader, index: int, node: Any, parent: int, weights: Any
     else:
         t = _finite_array(reader, node.translation if node.translation is not None else [0, 0, 0],
                           (3,), f"the translation of {what}")
-        r = quat_normalize(_finite_array(reader, node.rotation if node.rotation is not None
-                                         else [0, 0, 0, 1], (4,), f"the rotation of {what}"))
+        r = _finite_array(reader, node.rotation if node.rotation is not None else [0, 0, 0, 1],
+                          (4,), f"the rotation of {what}")
+        if not np.linalg.norm(r) > MIN_QUATERNION:
+            # why: normalizing it would silently make it the identity
+            reader.fail(f"the rotation of {what} ({printable(node.name or '')}) is "
+                        f"{r.tolist()}, a zero quaternion, not a rotation",
+                        "re-export the node's rotation (the identity is [0, 0, 0, 1])")
+        r = quat_normalize(r)
         s = _finite_array(reader, node.scale if node.scale is not None else [1, 1, 1], (3,),
                           f"the scale of {what}")
         matrix = trs_to_matrix(t, r, s)
@@ -870,6 +881,10 @@ def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: A
         bad = int(np.flatnonzero(~np.all(np.isfinite(positions), axis=1))[0])
         reader.fail(f"{what} has NaN or infinite positions (first at vertex {bad})")
     normals = _vertex_attribute(reader, attrs, "NORMAL", what, ("VEC3",), n)
+    if normals is not None and not np.all(np.isfinite(normals)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(normals), axis=1))[0])
+        reader.fail(f"{what} has NaN or infinite normals (first at vertex {bad})",
+                    "re-export the mesh with its normals, or without them")
     if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs:
         reader.fail(f"{what} is drawn by skinned node {node.index} but has no JOINTS_0/WEIGHTS_0",
                     "export the mesh with its vertex groups / skin weights")
@@ -1086,4 +1101,11 @@ def _read_channel(reader: _Reader, node: Node, path: str, sampler: Any, what: st
     values = values.reshape(shape)
     if not np.all(np.isfinite(values)):
         reader.fail(f"the keyframe values of {what} contain NaN or infinity", "re-export the animation")
+    if path == "rotation":
+        keys = values[:, 1] if interpolation == "CUBICSPLINE" else values  # not the tangents
+        zero = np.flatnonzero(~(np.linalg.norm(keys, axis=-1) > MIN_QUATERNION))
+        if zero.size:
+            reader.fail(f"{what} (rotation of node {node.index}) has a zero quaternion at key "
+                        f"{int(zero[0])} ({keys[zero[0]].tolist()}), not a rotation",
+                        "re-export the animation")
     return Channel(node=node.index, path=path, interpolation=interpolation, times=times, values=values)

@@ -154,6 +154,9 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """Split (..., 4, 4) affine ``T·R·S`` into translation (..., 3), rotation (..., 4), scale (..., 3).
 
     Scale is the column norms; a negative determinant flips the x scale so R stays a rotation.
+    A singular matrix (a zero scale, legal glTF for hiding a part) keeps its zero scales, and
+    R is the rotation nearest to what is left of it (its polar factor), so R is always a
+    rotation and never NaN.
     """
     m = np.asarray(m, dtype=np.float64)
     t = m[..., :3, 3].copy()
@@ -162,6 +165,14 @@ def decompose_matrix(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     det = np.linalg.det(a)
     s[..., 0] = np.where(det < 0, -s[..., 0], s[..., 0])
     r3 = a / np.where(np.abs(s) > _EPS, s, 1.0)[..., None, :]
+    degenerate = np.any(np.abs(s) <= _EPS, axis=-1)
+    if np.any(degenerate):
+        # why: a zero column leaves r3 no rotation, and Shepperd's method then gives garbage
+        u, _, vt = np.linalg.svd(r3[degenerate])
+        flip = np.ones(u.shape[:-1])
+        flip[..., -1] = np.sign(np.linalg.det(u @ vt)) + (np.linalg.det(u @ vt) == 0)
+        r3 = r3.copy()
+        r3[degenerate] = (u * flip[..., None, :]) @ vt
     return t, matrix3_to_quat(r3), s
 
 

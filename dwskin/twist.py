@@ -193,7 +193,13 @@ def bone_axis(asset: Asset, joint: int, rest_global: np.ndarray,
         out = np.stack([rest_global[c][:3, 3] - origin for c in kids])
         cos = out @ incoming / np.maximum(np.linalg.norm(out, axis=1) * np.linalg.norm(incoming), 1e-30)
         child = kids[int(np.argmax(cos))]
-    local = np.linalg.solve(g, np.append(rest_global[child][:3, 3], 1.0))[:3]
+    # why: lstsq where solve fails: a zero-scale joint (legal glTF, it hides what it carries) has a
+    # singular rest matrix; its least-norm answer is no direction, and the joint takes +Y
+    target = np.append(rest_global[child][:3, 3], 1.0)
+    try:
+        local = np.linalg.solve(g, target)[:3]
+    except np.linalg.LinAlgError:
+        local = np.linalg.lstsq(g, target, rcond=None)[0][:3]
     n = np.linalg.norm(local)
     if n < 1e-12:
         return child, np.array([0.0, 1.0, 0.0])

@@ -431,3 +431,84 @@ def test_more_nodes_than_the_limit_are_refused(tmp_path, monkeypatch):
     assert str(path) in line and "101 nodes" in line and "DWSKIN_MAX_NODES" in line
     monkeypatch.setenv("DWSKIN_MAX_NODES", "101")
     assert len(load_asset(path).nodes) == 101
+
+
+# --------------------------------------------------------------------------- numbers in the loader
+
+
+def test_a_zero_scale_twist_joint_is_carried_through_a_bake(tmp_path):
+    """Zero scale is legal glTF (it hides a part): the forearm's vertices collapse onto the
+    joint, as the file says; no LinAlgError."""
+    path, doc = arm_gltf(tmp_path / "asset")
+    doc["nodes"][1]["scale"] = [0.0, 0.0, 0.0]
+    save(path, doc)
+    out = tmp_path / "arm.bake"
+    result = run_cli("bake", path, "--clip", "twist90", "--fps", "4", "--duration", "1",
+                     "--method", "lbs", "--outputs", "positions", "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    positions = np.load(out / "lbs" / "positions.npy")
+    assert positions.shape[0] == 5 and np.isfinite(positions).all()
+    hand = load_asset(path).primitives[0].weights[:, 2] == 1.0  # only on the Hand, below it
+    assert np.allclose(positions[:, hand], [1.0, 0.0, 0.0], atol=1e-6)  # collapsed to the elbow
+
+
+@pytest.mark.parametrize("matrix", [[1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 1, 0, 0, 1],
+                                    [0] * 12 + [1, 0, 0, 1]])
+def test_a_singular_node_matrix_loads_and_inspects(tmp_path, matrix):
+    path, doc = arm_gltf(tmp_path / "asset")
+    doc["nodes"][1].pop("translation", None)
+    doc["nodes"][1]["matrix"] = matrix
+    save(path, doc)
+    node = load_asset(path).nodes[1]
+    assert np.isfinite(node.rotation).all() and np.isclose(np.linalg.norm(node.rotation), 1.0)
+    np.testing.assert_allclose(node.matrix, np.array(matrix, float).reshape(4, 4).T)
+    result = run_cli("inspect", path)
+    assert result.exit_code == 0 and "ForeArm [1]  * twist" in result.stdout, result.output
+    result = run_cli("weights", path, "-o", tmp_path / "w.glb", "-q")
+    assert result.exit_code == 0, result.output
+
+
+def test_a_zero_quaternion_node_rotation_is_refused(tmp_path):
+    path, doc = arm_gltf(tmp_path / "asset")
+    doc["nodes"][1]["rotation"] = [0, 0, 0, 0]
+    save(path, doc)
+    result = run_cli("bake", path, "--clip", "twist90", "--method", "lbs", "--outputs",
+                     "positions", "-o", tmp_path / "out")
+    assert result.exit_code == 1
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and str(path) in lines[0]
+    assert "the rotation of node 1 ('ForeArm') is [0.0, 0.0, 0.0, 0.0], a zero quaternion" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("interpolation", ["LINEAR", "CUBICSPLINE"])
+def test_a_zero_quaternion_key_is_refused(tmp_path, interpolation):
+    b, _ = two_joint_strip()
+    keys = np.array([[0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0.7071068, 0.7071068]])
+    if interpolation == "CUBICSPLINE":  # tangents may be zero; a value may not
+        keys = np.stack([np.zeros_like(keys), keys, np.zeros_like(keys)], axis=1).reshape(-1, 4)
+    b.add_animation([{"node": 1, "path": "rotation", "times": [0, 1, 2], "values": keys,
+                      "interpolation": interpolation}])
+    path = b.save(tmp_path, "anim", "glb")
+    with pytest.raises(InputError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert str(path) in line
+    assert "animation 0 channel 0 (rotation of node 1) has a zero quaternion at key 1" in line
+
+
+def test_nan_normals_name_the_file_mesh_primitive_and_vertex(tmp_path):
+    b, truth = two_joint_strip()
+    doc = b.gltf
+    normals = np.tile([0.0, 0.0, 1.0], (8, 1))
+    normals[3] = [np.nan, 0, 1]
+    normals[5] = [np.inf, 0, 1]
+    from .gltf_builder import FLOAT
+
+    doc["meshes"][0]["primitives"][0]["attributes"]["NORMAL"] = b.add_accessor(normals, FLOAT)
+    path = b.save(tmp_path, "nan", "glb")
+    with pytest.raises(InputError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert line.startswith(str(path)) and "mesh 0 primitive 0 has NaN or infinite normals " \
+                                          "(first at vertex 3)" in line
