@@ -20,7 +20,7 @@ from dwskin.metrics import (LimbSlabs, RigidPoints, RigidSplit, collapse_ratio, 
                             largest_differences, lbs_volume_form, pop, rigid_faces, rigid_points, split_steps,
                             split_volume, with_fixed_radii)
 from dwskin.poses import joint_matrices
-from dwskin.twist import descendants
+from dwskin.twist import nested_in
 from dwskin.weights import single_influence
 from dwskin.weld import first_copies
 
@@ -222,8 +222,7 @@ def single_joints(prim, method: str, rot: tuple[np.ndarray, np.ndarray] | None =
 
 def _single_joints(plan: Plan, pr, method: str) -> np.ndarray | None:
     """:func:`single_joints` of a rigged primitive."""
-    joints = [tj.joint for tj in plan.rig.twist_joints]
-    nested = any(j != k and k in descendants(plan.asset, j) for j in joints for k in joints)
+    nested = nested_in(plan.asset, [tj.joint for tj in plan.rig.twist_joints])
     return single_joints(pr.prim, method, (pr.rot_joints, pr.rot_weights), nested)
 
 

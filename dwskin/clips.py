@@ -260,10 +260,12 @@ def _number_list(value, size: int, what: str, path: str) -> np.ndarray:
     return arr
 
 
-def _find_node(asset: Asset, key: str, path: str) -> int:
-    for node in asset.nodes:
-        if node.name == key:
-            return node.index
+def _find_node(asset: Asset, key: str, path: str, by_name: dict[str, int] | None = None) -> int:
+    """The node a clip's joint key names: a node name (the first node of that name), else an index.
+    ``by_name`` (:func:`_node_names`) when several keys are looked up."""
+    by_name = _node_names(asset) if by_name is None else by_name
+    if key in by_name:
+        return by_name[key]
     if re.fullmatch(r"\d+", key.strip()) and int(key) < len(asset.nodes):
         return int(key)
     names = ", ".join(n.name for n in asset.nodes[:12]) + (", ..." if len(asset.nodes) > 12 else "")
@@ -328,6 +330,15 @@ def _key_values(key, p: str, raw: list, rows: list, path: str) -> np.ndarray:
     return out
 
 
+def _node_names(asset: Asset) -> dict[str, int]:
+    """Node name -> the first node of that name (one pass, so a clip of many joints is not
+    a pass over every node per joint)."""
+    out: dict[str, int] = {}
+    for node in reversed(asset.nodes):
+        out[node.name] = node.index
+    return out
+
+
 def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
     """A Clip from a parsed JSON clip document (``path`` is only used in messages).
 
@@ -367,8 +378,9 @@ def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
     check_limit("keys", sum(len(v) for v in data["joints"].values() if isinstance(v, list)),
                 "the clip's keys", path=path)
     collected = []
+    by_name = _node_names(asset)
     for key, frames in data["joints"].items():
-        j = _find_node(asset, str(key), path)
+        j = _find_node(asset, str(key), path, by_name)
         node = asset.nodes[j]
         if node.has_matrix:
             raise OptionError(f"clip animates {node.name!r}, which is given by a matrix and cannot be animated", path=path)

@@ -60,15 +60,25 @@ def _tree(asset: Asset, joints: set[int], twist: dict) -> list[dict]:
     return forest
 
 
+#: levels of the joint tree drawn as indentation; deeper joints are drawn at this indent with
+#: their depth written out (a 10^4-deep chain indented in full is 150 MB of spaces)
+TREE_INDENT_LEVELS = 32
+
+
 def tree_lines(forest: list[dict], indent: str = "") -> list[str]:
-    """Text lines of the joint tree, twist joints marked with ``*`` and the reason."""
+    """Text lines of the joint tree, twist joints marked with ``*`` and the reason.
+
+    Below :data:`TREE_INDENT_LEVELS` levels the indent stops growing and each line says its
+    depth (``(depth 40)``), so the text stays linear in the number of joints.
+    """
     lines = []
-    stack = [(entry, i == len(forest) - 1, indent) for i, entry in reversed(list(enumerate(forest)))]
+    stack = [(entry, i == len(forest) - 1, indent, 1) for i, entry in reversed(list(enumerate(forest)))]
     while stack:  # why: iterative, as `_tree`
-        entry, last, pad = stack.pop()
+        entry, last, pad, depth = stack.pop()
         mark = f"  * twist ({entry['twist']})" if "twist" in entry else ""
-        lines.append(f"{pad}{'└─ ' if last else '├─ '}{entry['name']} [{entry['node']}]{mark}")
+        deep = f"(depth {depth}) " if depth > TREE_INDENT_LEVELS else ""
+        lines.append(f"{pad}{'└─ ' if last else '├─ '}{deep}{entry['name']} [{entry['node']}]{mark}")
         kids = entry["children"]
-        inner = pad + ("   " if last else "│  ")
-        stack.extend((kid, k == len(kids) - 1, inner) for k, kid in reversed(list(enumerate(kids))))
+        inner = pad + ("   " if last else "│  ") if depth < TREE_INDENT_LEVELS else pad
+        stack.extend((kid, k == len(kids) - 1, inner, depth + 1) for k, kid in reversed(list(enumerate(kids))))
     return lines

@@ -27,8 +27,49 @@ def _format(obj, depth: int, indent: int) -> str:
         items = [f"{inner}{_COMPACT.encode(str(k))}: {_format(v, depth + 1, indent)}" for k, v in obj.items()]
         return "{\n" + ",\n".join(items) + "\n" + pad + "}"
     if isinstance(obj, (list, tuple)) and obj and all(isinstance(x, dict) for x in obj):
-        return "[\n" + ",\n".join(inner + _COMPACT.encode(x) for x in obj) + "\n" + pad + "]"
-    return _COMPACT.encode(obj)
+        return "[\n" + ",\n".join(inner + _compact(x) for x in obj) + "\n" + pad + "]"
+    return _compact(obj)
+
+
+def _compact(obj) -> str:
+    """``obj`` on one line: the C encoder, or for nesting deeper than it recurses (a joint tree
+    of a 2000-deep chain) :func:`_compact_iterative`, which writes the same text."""
+    try:
+        return _COMPACT.encode(obj)
+    except RecursionError:
+        return _compact_iterative(obj)
+
+
+def _compact_iterative(obj) -> str:
+    """:data:`_COMPACT`'s text of ``obj`` with an explicit stack instead of recursion."""
+    out: list[str] = []
+    stack: list = [obj]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, _Token):
+            out.append(item.text)
+        elif isinstance(item, dict) and item:
+            parts: list = [_Token("{")]
+            for n, (k, v) in enumerate(item.items()):
+                parts += [_Token((", " if n else "") + _COMPACT.encode(str(k)) + ": "), v]
+            stack.extend(reversed(parts + [_Token("}")]))
+        elif isinstance(item, (list, tuple)) and item:
+            parts = [_Token("[")]
+            for n, v in enumerate(item):
+                parts += ([_Token(", ")] if n else []) + [v]
+            stack.extend(reversed(parts + [_Token("]")]))
+        else:
+            out.append(_COMPACT.encode(item))
+    return "".join(out)
+
+
+class _Token:
+    """Literal text on :func:`_compact_iterative`'s stack (a str would be encoded as a value)."""
+
+    __slots__ = ("text",)
+
+    def __init__(self, text: str):
+        self.text = text
 
 
 def rounded(x: float) -> float:

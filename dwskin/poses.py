@@ -29,29 +29,52 @@ def local_matrices(asset: Asset, T: np.ndarray, R: np.ndarray, S: np.ndarray) ->
     return local
 
 
-def topological_order(parents: np.ndarray) -> np.ndarray:
-    """(N,) int64 node indices with every parent before its children.
+def node_levels(parents: np.ndarray) -> list[np.ndarray]:
+    """Node indices level by level from the roots: ``levels[d]`` (k,) int64 are the nodes at depth d.
 
-    ``parents`` (N,) int, -1 for roots. A cycle or an out-of-range parent is an InputError.
+    ``parents`` (N,) int, -1 for roots. Breadth-first over a children table made with one
+    argsort, so the cost is O(N) and one numpy step per level, whatever the tree's shape (the
+    sweeps over all N nodes per level it replaces were O(N · depth): seconds for a 10^4-deep
+    chain). A node no root reaches (a cycle) or an out-of-range parent is an InputError.
     """
     parents = np.asarray(parents, dtype=np.int64)
     n = parents.shape[0]
     if np.any((parents < -1) | (parents >= n)):
         raise InputError("node hierarchy has a parent index outside the node list")
-    depth = np.full(n, -1, dtype=np.int64)
-    depth[parents == -1] = 0
-    # Each sweep settles the next level; more than N sweeps means a cycle.
-    for _ in range(n):
-        todo = depth < 0
-        if not np.any(todo):
+    by_parent = np.argsort(parents, kind="stable")  # children grouped by parent, roots (-1) first
+    first = np.searchsorted(parents[by_parent], np.arange(n), side="left")
+    last = np.searchsorted(parents[by_parent], np.arange(n), side="right")
+    level = by_parent[: int(np.count_nonzero(parents < 0))]
+    levels, seen = [], 0
+    while level.size:
+        levels.append(level)
+        seen += level.size
+        if seen > n:  # pragma: no cover - a node reached twice would need two parents
             break
-        ready = todo & (depth[np.maximum(parents, 0)] >= 0) & (parents >= 0)
-        if not np.any(ready):
+        counts = last[level] - first[level]
+        if not counts.any():
             break
-        depth[ready] = depth[parents[ready]] + 1
-    if np.any(depth < 0):
-        bad = int(np.flatnonzero(depth < 0)[0])
+        # the children of every node of this level, in parent order then file order
+        starts = np.repeat(first[level], counts)
+        offsets = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+        level = by_parent[starts + offsets]
+    if seen < n:
+        reached = np.zeros(n, dtype=bool)
+        reached[np.concatenate(levels)] = True
+        bad = int(np.flatnonzero(~reached)[0])
         raise InputError(f"node hierarchy has a cycle through node {bad}")
+    return levels
+
+
+def topological_order(parents: np.ndarray) -> np.ndarray:
+    """(N,) int64 node indices with every parent before its children: by depth, then by index.
+
+    ``parents`` (N,) int, -1 for roots. A cycle or an out-of-range parent is an InputError.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    depth = np.empty(parents.shape[0], dtype=np.int64)
+    for d, level in enumerate(node_levels(parents)):
+        depth[level] = d
     return np.argsort(depth, kind="stable").astype(np.int64)
 
 
@@ -63,16 +86,19 @@ def global_matrices(parents: np.ndarray, local: np.ndarray) -> np.ndarray:
     parents : (N,) int    parent node index, -1 for a root
     local : (f, N, 4, 4) float
 
-    Vectorised over frames; one matrix product per node, parents first.
+    Vectorised over frames and over the nodes of one depth: one matrix product per level of
+    the tree (not per node: a wide rig of 10^4 joints has a few levels).
     """
     local = np.asarray(local, dtype=np.float64)
     parents = np.asarray(parents, dtype=np.int64)
     if local.ndim != 4 or local.shape[1] != parents.shape[0] or local.shape[2:] != (4, 4):
         raise ValueError(f"local must be (f, {parents.shape[0]}, 4, 4), got {local.shape}")
     out = np.empty_like(local)
-    for n in topological_order(parents):
-        p = parents[n]
-        out[:, n] = local[:, n] if p < 0 else out[:, p] @ local[:, n]
+    levels = node_levels(parents)
+    if levels:
+        out[:, levels[0]] = local[:, levels[0]]
+    for level in levels[1:]:
+        out[:, level] = out[:, parents[level]] @ local[:, level]
     return out
 
 

@@ -16,7 +16,7 @@ from dwskin.asset import Asset, SkinnedPrimitive
 from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
 from dwskin.skinning import kernel_influences, kernel_points
-from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, subtree_skin_indices
+from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, skin_joint_set, subtree_skin_indices
 from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region, weight_change
 
 
@@ -182,6 +182,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
 
     prims: list[PrimitiveRig] = []
     info: dict[int, dict] = {}
+    all_joints = skin_joint_set(asset)
     for prim in asset.primitives:
         skin = asset.skins[prim.skin]
         if prim.curvature is not None and not recompute:
@@ -211,7 +212,8 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
                                   regions, int(skin.joints.size),
-                                  [(tj, subtree_skin_indices(asset, skin.joints, tj.joint)) for tj in twist_joints]))
+                                  [(tj, subtree_skin_indices(asset, skin.joints, tj.joint, all_joints))
+                                   for tj in twist_joints]))
     if not info:
         for i, tj in enumerate(twist_joints):
             region = int(sum(p.regions[:, i].sum() for p in prims))

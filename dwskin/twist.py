@@ -85,23 +85,15 @@ class TwistJoint:
 
 
 def rest_global_matrices(asset: Asset) -> np.ndarray:
-    """(N, 4, 4) float64 rest global transforms ``G_i = G_parent(i) · L_i`` from ``node.matrix``."""
-    local = asset.rest_local_matrices()
-    parents = asset.parents()
-    out = np.full_like(local, np.nan)
-    done = np.zeros(len(parents), dtype=bool)
-    # a loop over nodes (tens), not vertices: resolve each node after its parent
-    for i in range(len(parents)):
-        path = []
-        j = i
-        while j >= 0 and not done[j]:
-            path.append(j)
-            j = int(parents[j])
-        for k in reversed(path):
-            p = int(parents[k])
-            out[k] = local[k] if p < 0 else out[p] @ local[k]
-            done[k] = True
-    return out
+    """(N, 4, 4) float64 rest global transforms ``G_i = G_parent(i) · L_i`` from ``node.matrix``.
+
+    One matrix product per level of the tree (:func:`dwskin.poses.global_matrices`), not a
+    Python step per node.
+    """
+    from dwskin.poses import global_matrices
+
+    local = np.asarray(asset.rest_local_matrices(), dtype=np.float64).reshape(-1, 4, 4)
+    return global_matrices(asset.parents(), local[None])[0]
 
 
 def skin_joint_set(asset: Asset) -> set[int]:
@@ -116,20 +108,50 @@ def joint_children(asset: Asset, joints: set[int] | None = None) -> dict[int, li
 
 
 def descendants(asset: Asset, node: int, joints: set[int] | None = None) -> list[int]:
-    """``node`` and all its descendant joints (node indices, depth-first)."""
-    kids = joint_children(asset, joints)
+    """``node`` and all its descendant joints (node indices, depth-first, children in file order).
+
+    Walks down from ``node`` only (its subtree), so asking for every twist joint's subtree does
+    not cost a pass over all the joints each time.
+    """
+    joints = skin_joint_set(asset) if joints is None else joints
     out, stack = [], [node]
     while stack:
         j = stack.pop()
         out.append(j)
-        stack.extend(reversed(kids.get(j, [])))
+        stack.extend(reversed([c for c in asset.nodes[j].children if c in joints]))
     return out
 
 
-def subtree_skin_indices(asset: Asset, skin_joints: np.ndarray, node: int) -> np.ndarray:
-    """(d,) int64 skin-local indices of ``node`` and its descendant joints that are in ``skin_joints``."""
-    where = {int(j): i for i, j in enumerate(np.asarray(skin_joints))}
-    return np.array([where[j] for j in descendants(asset, node) if j in where], dtype=np.int64)
+def subtree_skin_indices(asset: Asset, skin_joints: np.ndarray, node: int,
+                         joints: set[int] | None = None) -> np.ndarray:
+    """(d,) int64 skin-local indices of ``node`` and its descendant joints that are in ``skin_joints``.
+
+    ``joints``: :func:`skin_joint_set` when the caller has it (asked once per twist joint).
+    """
+    skin_joints = np.asarray(skin_joints, dtype=np.int64)
+    local = np.full(len(asset.nodes), -1, dtype=np.int64)
+    local[skin_joints[::-1]] = np.arange(len(skin_joints), dtype=np.int64)[::-1]  # a repeated joint: its first index
+    found = local[np.asarray(descendants(asset, node, joints), dtype=np.int64)]
+    return found[found >= 0]
+
+
+def nested_in(asset: Asset, nodes: list[int]) -> bool:
+    """Whether one of ``nodes`` lies below another (through any nodes). Each path up is walked
+    only until a node already seen, so O(N) in all, not one subtree per pair of nodes."""
+    wanted = {int(n) for n in nodes}
+    marked: dict[int, bool] = {}  # node -> it or one of its ancestors is in `wanted`
+    for start in wanted:
+        path, j = [], asset.nodes[start].parent
+        while j >= 0 and j not in marked:
+            path.append(j)
+            j = asset.nodes[j].parent
+        known = marked[j] if j >= 0 else False
+        for k in reversed(path):
+            known = known or k in wanted
+            marked[k] = known
+        if known:
+            return True
+    return False
 
 
 def _compact(name: str) -> str:
@@ -216,7 +238,9 @@ def _match_names(asset: Asset, names: list[str], joints: set[int]) -> list[int]:
         if not hits:
             hits = [j for n, js in by_name.items() if n.lower() == want.lower() for j in js]
         if not hits:
-            known = ", ".join(asset.nodes[j].name for j in sorted(joints))
+            names = [asset.nodes[j].name for j in sorted(joints)]
+            # a whole humanoid is listed; a 10^4-joint rig is not put on one line
+            known = ", ".join(names[:100]) + (f", … ({len(names)} joints)" if len(names) > 100 else "")
             raise OptionError(f"--joint {want!r}: no skin joint has that name",
                               hint=f"joints: {known}")
         if len(hits) > 1:
@@ -224,6 +248,18 @@ def _match_names(asset: Asset, names: list[str], joints: set[int]) -> list[int]:
                               hint="give the exact, case-sensitive name")
         out.append(hits[0])
     return out
+
+
+#: joints of a chain named in a reason: a longer chain is shown by its ends and its length
+CHAIN_LABEL_JOINTS = 8
+
+
+def _chain_label(asset: Asset, chain: list[int]) -> str:
+    """``A > B > C``, or ``A > B > C > … > Z (1000 joints)`` for a long chain."""
+    names = [asset.nodes[j].name for j in chain]
+    if len(names) <= CHAIN_LABEL_JOINTS:
+        return " > ".join(names)
+    return " > ".join(names[:3]) + f" > … > {names[-1]} ({len(names)} joints)"
 
 
 def _detect(asset: Asset, joints: set[int]) -> list[tuple[int, str]]:
@@ -252,8 +288,7 @@ def _detect(asset: Asset, joints: set[int]) -> list[tuple[int, str]]:
         if hits:
             taken.update({j: named[j] for j in hits})
         elif len(chain) >= 3 and not any(_tokens(asset.nodes[j].name) & _NOT_LIMB for j in chain[:2]):
-            label = " > ".join(asset.nodes[j].name for j in chain)
-            taken[chain[1]] = f"limb chain {label}"
+            taken[chain[1]] = f"limb chain {_chain_label(asset, chain)}"
     taken.update({j: r for j, r in named.items() if j not in in_chain})
     return sorted(taken.items())
 

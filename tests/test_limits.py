@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -23,7 +24,7 @@ from dwskin.clips import parse_clip
 from dwskin.errors import LimitError
 from dwskin.estimate import estimate_bake
 from dwskin.limits import LIMIT_OPTIONS
-from tests.gltf_builder import two_joint_strip
+from tests.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_SHORT, GltfBuilder, two_joint_strip
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "samples" / "arm.glb"
@@ -213,3 +214,155 @@ def test_json_clip_of_many_keys_parses_in_bulk():
     assert fore.values.shape == (n, 4) and hand_r.values.shape == (n, 4) and hand_s.values.shape == (n, 3)
     np.testing.assert_allclose(hand_r.values[-1], [0, 0, 0, 1])
     np.testing.assert_allclose(np.linalg.norm(fore.values, axis=1), 1.0)
+
+
+# --------------------------------------------------------------------------- big rigs
+
+
+def many_joints(folder: Path, chains: int, chain_length: int, fan: int, name: str = "rig",
+                mesh_at: int = 0) -> Path:
+    """A skin of ``1 + chains · chain_length + fan`` joints: a root, ``chains`` chains of
+    ``chain_length`` joints 0.01 apart along +Y (children of the root, 0.1 apart in X), and a fan
+    of ``fan`` leaf joints on the root; a 21-row strip skinned rigidly to 21 consecutive joints of
+    the first chain from its joint ``mesh_at``. The skin lists every joint, with exact inverse
+    binds, so the rest pose skins to the strip as stored."""
+    b = GltfBuilder()
+    nodes: list[dict] = [{"name": "root", "children": []}]
+    world = [(0.0, 0.0, 0.0)]
+    for c in range(chains):
+        nodes[0]["children"].append(len(nodes))
+        for k in range(chain_length):
+            node = {"name": f"chain{c}_{k}", "translation": [0.0, 0.01, 0.0] if k else [0.1 * c, 0.0, 0.0]}
+            if k < chain_length - 1:
+                node["children"] = [len(nodes) + 1]
+            nodes.append(node)
+            world.append((0.1 * c, 0.01 * k, 0.0))
+    for f in range(fan):
+        nodes[0]["children"].append(len(nodes))
+        nodes.append({"name": f"fan{f}", "translation": [0.0, 0.0, 0.001 * f]})
+        world.append((0.0, 0.0, 0.001 * f))
+    rows = 21
+    y = np.repeat((mesh_at + np.arange(rows)) * 0.01, 2)
+    positions = np.stack([np.tile([-0.02, 0.02], rows), y, np.zeros_like(y)], 1)
+    joints = np.zeros((2 * rows, 4), np.int64)
+    joints[:, 0] = 1 + np.minimum(mesh_at + np.arange(2 * rows) // 2, chain_length - 1)
+    weights = np.zeros((2 * rows, 4))
+    weights[:, 0] = 1.0
+    q = np.arange(rows - 1) * 2
+    indices = np.stack([q, q + 1, q + 2, q + 2, q + 1, q + 3], 1).reshape(-1)
+    attributes = {"POSITION": b.add_accessor(positions, FLOAT, min_max=True, target=ARRAY_BUFFER),
+                  "JOINTS_0": b.add_accessor(joints, UNSIGNED_SHORT, target=ARRAY_BUFFER),
+                  "WEIGHTS_0": b.add_accessor(weights, FLOAT, target=ARRAY_BUFFER)}
+    b.add("meshes", {"primitives": [{"attributes": attributes, "indices": b.add_accessor(
+        indices, UNSIGNED_SHORT, target=ELEMENT_ARRAY_BUFFER)}]})
+    inverse_bind = np.tile(np.eye(4), (len(nodes), 1, 1))
+    inverse_bind[:, :3, 3] = -np.asarray(world)
+    for node in nodes:
+        b.add("nodes", node)
+    mesh_node = b.add("nodes", {"name": "mesh", "mesh": 0, "skin": 0})
+    b.add("skins", {"joints": list(range(len(nodes))), "inverseBindMatrices": b.add_accessor(inverse_bind, FLOAT)})
+    b.gltf["scenes"] = [{"nodes": [0, mesh_node]}]
+    b.gltf["scene"] = 0
+    return b.save(folder, name)
+
+
+@pytest.fixture(scope="module")
+def wide_rig(tmp_path_factory):
+    """9,999 joints and the mesh node: the node limit's 10^4 (4 chains of 1,000, a fan of 5,998)."""
+    return many_joints(tmp_path_factory.mktemp("wide"), chains=4, chain_length=1000, fan=5998)
+
+
+def timed(args) -> tuple[float, object]:
+    start = time.perf_counter()
+    result = run(args)
+    return time.perf_counter() - start, result
+
+
+def test_ten_thousand_joints_inspect_and_bake_in_seconds(wide_rig, tmp_path):
+    """Before: inspect crashed (RecursionError on the 1000-deep chains) after 15 s and a 2-frame
+    bake took 59 s (a sweep over every node per tree level, every twist joint's subtree from a
+    table of all joints); now both are mostly the loader's reading of 10^4 nodes."""
+    seconds, result = timed(["inspect", wide_rig])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert sum("[" in line and "]" in line for line in lines) >= 9999
+    assert max(map(len, lines)) < 400  # the 1000-deep chains are not indented 1000 times
+    assert "limb chain chain0_0 > chain0_1 > chain0_2 > … > chain0_999 (1000 joints)" in result.stdout
+    assert seconds < 20, f"inspect took {seconds:.1f} s"
+    seconds, result = timed(["bake", wide_rig, "--clip", "twist90", "--fps", "0.5", "--method", "lbs,dw",
+                             "--outputs", "positions", "-o", tmp_path / "rig.bake", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["frames"] == 2 and len(summary["twist_joints"]) == 4
+    positions = np.load(tmp_path / "rig.bake" / "lbs" / "positions.npy")
+    assert positions.shape == (2, 42, 3) and np.isfinite(positions).all()
+    assert seconds < 30, f"bake took {seconds:.1f} s"
+
+
+@pytest.fixture(scope="module")
+def deep_chain(tmp_path_factory):
+    """One chain 2,000 joints deep, the strip on its joints 1,490–1,510."""
+    return many_joints(tmp_path_factory.mktemp("deep"), chains=1, chain_length=2000, fan=0, name="deep",
+                       mesh_at=1490)
+
+
+def test_a_2000_deep_chain_through_inspect(deep_chain):
+    result = run(["inspect", deep_chain])
+    assert result.exit_code == 0, result.output
+    assert "(depth 2001) chain0_1999 [2000]" in result.stdout and "RecursionError" not in result.output
+    result = run(["inspect", "--json", deep_chain])
+    assert result.exit_code == 0, result.output
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(20000)  # json.loads recurses once per level; the test reads it back
+    try:
+        tree = json.loads(result.stdout)["joint_tree"]
+    finally:
+        sys.setrecursionlimit(limit)
+    depth, entry = 1, tree[0]
+    while entry["children"]:
+        depth, entry = depth + 1, entry["children"][0]
+    assert depth == 2001 and entry["name"] == "chain0_1999"
+
+
+def test_a_2000_deep_chain_through_weights_and_bake(deep_chain, tmp_path):
+    result = run(["weights", deep_chain, "--joint", "chain0_1500", "-o", tmp_path / "deep.dw.glb", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["twist_joints"][0]["name"] == "chain0_1500"
+    result = run(["bake", deep_chain, "--joint", "chain0_1500", "--clip", "twist90", "--fps", "1",
+                  "--method", "lbs,dw,dw-twist,dqs", "--outputs", "positions", "-o", tmp_path / "deep.bake", "--json"])
+    assert result.exit_code == 0, result.output
+    positions = np.load(tmp_path / "deep.bake" / "dw-twist" / "positions.npy")
+    assert positions.shape == (3, 42, 3) and np.isfinite(positions).all()
+    # frame 0 is the rest pose: the strip as stored (float32 keys and matrices)
+    rest = np.stack([np.tile([-0.02, 0.02], 21), np.repeat((1490 + np.arange(21)) * 0.01, 2), np.zeros(42)], 1)
+    np.testing.assert_allclose(positions[0], rest, atol=1e-5)
+
+
+def test_levels_and_order_of_random_forests():
+    """node_levels / topological_order against depths counted by walking up each node."""
+    from dwskin.poses import node_levels, topological_order
+
+    rng = np.random.default_rng(12)
+    for _ in range(200):
+        n = int(rng.integers(1, 60))
+        parents = np.array([-1 if i == 0 or rng.random() < 0.1 else int(rng.integers(0, i)) for i in range(n)])
+        perm = rng.permutation(n)
+        inv = np.argsort(perm)
+        parents = np.array([-1 if parents[perm[i]] < 0 else inv[parents[perm[i]]] for i in range(n)])
+        depth = np.zeros(n, np.int64)
+        for i in range(n):
+            j = i
+            while parents[j] >= 0:
+                depth[i], j = depth[i] + 1, parents[j]
+        levels = node_levels(parents)
+        assert [sorted(level.tolist()) for level in levels] == [np.flatnonzero(depth == d).tolist()
+                                                                for d in range(depth.max() + 1)]
+        np.testing.assert_array_equal(topological_order(parents), np.argsort(depth, kind="stable"))
+
+
+def test_a_cycle_is_named():
+    from dwskin.errors import InputError
+    from dwskin.poses import topological_order
+
+    with pytest.raises(InputError, match="cycle through node 1"):
+        topological_order(np.array([-1, 2, 1, 0]))
