@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from dwskin import __version__
-from dwskin.atomic import check_output
+from dwskin.atomic import check_output, protected_files
 from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import write_weights_copy
 from dwskin.errors import OptionError
@@ -31,7 +31,10 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
     """
     input_path = Path(input_path)
     output_path = Path(output_path) if output_path is not None else default_output(input_path)
-    check_output(output_path, force, protect=[input_path])
+    # refused before any work: an output that is, holds or replaces a file the input reads, or
+    # an existing file that is not a GLB
+    protect = protected_files([input_path])
+    check_output(output_path, force, protect=protect, kind="glb")
     asset = load_asset(input_path)
     rig = build_rig(asset, joints, params, recompute=True)
     if not rig.twist_joints:
@@ -58,5 +61,5 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
         "twist_joints": [{**tj.to_json(), **info} for tj, info in zip(rig.twist_joints, rig.info)],
         "parameters": rig.params.to_json(),
     }
-    write_weights_copy(input_path, output_path, attributes, extras, force=force)
+    write_weights_copy(input_path, output_path, attributes, extras, force=force, protect=protect)
     return {"input": str(input_path), "output": str(output_path), **extras}

@@ -18,7 +18,7 @@ import numpy as np
 from dwskin import __version__
 from dwskin.animation import frame_times
 from dwskin.asset import Animation, Asset
-from dwskin.atomic import atomic_directory
+from dwskin.atomic import atomic_directory, check_output, protected_files
 from dwskin.bake_metrics import MetricsAccumulator, asset_measures, bend_distances, region_vertices
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
@@ -219,7 +219,9 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     clip : procedural name (``twist180``…), an animation name, ``anim:INDEX`` or a clip .json
     methods : subset of :data:`dwskin.deform.METHODS`
     fps : frames per second; frames at ``start + k / fps``, both ends included
-    outdir : the output folder (default :func:`default_outdir`); replaced only with ``force``
+    outdir : the output folder (default :func:`default_outdir`); an existing one is replaced only
+        with ``force`` and only if it is a bake dwskin wrote (:func:`dwskin.atomic.is_bake_folder`);
+        it may not hold a file the input reads
     outputs : subset of ``frames``, ``baked``, ``positions``
     progress : called as ``progress(done, total)`` with frames finished over all methods, per chunk
     """
@@ -228,9 +230,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     input_path = Path(input_path)
     outdir = Path(outdir) if outdir is not None else default_outdir(input_path)
     # refuse an existing output before any work is done
-    from dwskin.atomic import check_output
-
-    check_output(outdir, force, protect=[input_path])
+    check_output(outdir, force, protect=protected_files([input_path]), kind="bake")
     asset = load_asset(input_path)
     # the clip's keys, frames and memory, refused over a limit before any of it is made
     check_bake(asset, clip, fps, methods, outputs, joints, duration, keys)
@@ -298,7 +298,7 @@ def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], f
         "metrics": {},
     }
     counter = {"done": 0, "total": f * len(methods)}
-    with atomic_directory(outdir, force, protect=[input_path]) as tmp:
+    with atomic_directory(outdir, force, protect=protected_files([input_path]), kind="bake") as tmp:
         for method in methods:
             acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
                                counter, progress, buffers, metrics[method])
@@ -313,11 +313,13 @@ class PositionsWriter:
     Appending to a plain file keeps resident memory flat (a memmap's written pages count as
     the process's own until they are evicted). Each chunk is written on a thread of its own
     (the copy into the page cache releases the GIL), so the caller measures the chunk while it
-    is written; :meth:`wait` before its buffer is filled again.
+    is written; :meth:`wait` before its buffer is filled again. ``path`` lies in the bake's
+    temporary folder (private, made by :func:`dwskin.atomic.atomic_directory`, which syncs it);
+    it is created exclusively, and every write is checked (a short write raises OSError).
     """
 
     def __init__(self, path: Path, shape: tuple[int, int, int]):
-        self.file = open(path, "wb")
+        self.file = open(path, "xb")
         np.lib.format.write_array_header_1_0(self.file, {"descr": "<f4", "fortran_order": False, "shape": shape})
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dwskin-positions")
         self._pending: Future | None = None
@@ -325,7 +327,8 @@ class PositionsWriter:
     def write(self, chunk: np.ndarray) -> None:
         """Start appending ``chunk`` (fc, V, 3); it must stay unchanged until :meth:`wait` returns."""
         self.wait()
-        self._pending = self._thread.submit(np.ascontiguousarray(chunk, dtype="<f4").tofile, self.file)
+        data = memoryview(np.ascontiguousarray(chunk, dtype="<f4")).cast("B")
+        self._pending = self._thread.submit(self.file.write, data)
 
     def wait(self) -> None:
         """Block until the last chunk is in the file (a write's error is raised here)."""
@@ -400,7 +403,8 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                  if "positions" in outputs else None)
     baked = (BakedGlbWriter(folder / "baked.glb", asset.primitives, plan.rest, f, plan.fps,
                             rest_normals=plan.rest_normals if normals_for_baked else None,
-                            materials_source=source, animation_name=f"{plan.clip_name} ({method})")
+                            materials_source=source, animation_name=f"{plan.clip_name} ({method})",
+                            sync=False)
              if "baked" in outputs else None)
     # each chunk is written on a thread (positions.npy) while it is measured here
     regions = region_vertices(plan) if need_lbs else None
@@ -426,7 +430,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                 nk = [None if n is None else n[k] for _, n in chunk]
                 if "frames" in outputs:
                     write_frame_glb(folder / "frames" / f"frame_{start + k:04d}.glb", asset.primitives, pk, nk,
-                                    materials_source=source)
+                                    materials_source=source, sync=False)
                 if baked is not None:
                     baked.add_frame(pk, nk if normals_for_baked else None)
             counter["done"] += frames.stop - frames.start

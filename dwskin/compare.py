@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dwskin.atomic import check_output
+from dwskin.atomic import check_output, is_stream, protected_files
 from dwskin.bake import DEFAULT_FPS, Plan, chunk_frames, plan_bake
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.deform import parse_methods, skin_chunk
@@ -181,11 +181,14 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
         raise OptionError(f"--heatmap {heatmap}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
     input_path = Path(input_path)
     output = Path(output) if output is not None else default_output(input_path)
-    ext = output.suffix.lower().lstrip(".") or "png"
+    ext = "png" if is_stream(output) else output.suffix.lower().lstrip(".") or "png"
     if ext not in [e.lstrip(".") for e in writable_extensions()]:
         raise OptionError(f"cannot write '.{ext}' images", path=str(output),
                           hint=f"OpenImageIO writes {' '.join(writable_extensions())}")
-    check_output(output, force, protect=[input_path])
+    # refused before any work: an output that is or replaces a file the input reads (its
+    # textures too), or an existing file that is not an image
+    protect = protected_files([input_path])
+    check_output(output, force, protect=protect, kind="image")
     asset = load_asset(input_path)
     # the clip's keys, frames and memory, refused over a limit before any of it is made
     check_compare(asset, clip, fps, methods, joints, duration, keys, size)
@@ -230,7 +233,7 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
     title = f"{input_path.name} · {clip} · {name} · {view} view"
     colorbar = (heatmap, heat_range[0], heat_range[1], _cmap(heatmap)) if heatmap else None
     sheet = compose_sheet(grid, methods, labels, title=title, colorbar=colorbar)
-    write_image(output, sheet, force=force, protect=[input_path])
+    write_image(output, sheet, force=force, protect=protect)
     return {
         "input": str(input_path), "output": str(output), "clip": clip, "methods": methods, "frames": chosen,
         "times": [float(plan.times[k]) for k in chosen], "view": view, "heatmap": heatmap,

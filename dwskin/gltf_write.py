@@ -22,6 +22,7 @@ import os
 import re
 import shutil
 import struct
+import tempfile
 import urllib.parse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,7 +32,7 @@ import numpy as np
 
 from dwskin import __version__, external
 from dwskin.asset import SkinnedPrimitive
-from dwskin.atomic import atomic_output, check_output, cleanup_on_failure, remove_path, temporary_sibling
+from dwskin.atomic import atomic_file, check_output, cleanup_on_failure, protected_files
 from dwskin.errors import InputError, OutputError
 from dwskin.limits import check_limit
 
@@ -659,7 +660,7 @@ def _finish(doc: dict, chunk: BinChunk) -> dict:
 
 def write_frame_glb(path, primitives: Sequence[SkinnedPrimitive], positions, normals=None, *,
                     materials_source=None, node_names: Sequence[str] | None = None,
-                    force: bool = False, protect=()) -> Path:
+                    force: bool = False, protect=(), sync: bool = True) -> Path:
     """Write one frame as a static, unskinned, world-space .glb.
 
     One mesh node per skinned node (in the order of ``primitives``), each skinned primitive
@@ -682,20 +683,23 @@ def write_frame_glb(path, primitives: Sequence[SkinnedPrimitive], positions, nor
         materials (viewers show their default).
     node_names : sequence of str, optional
         Names by input node index (default: the source's node names, else ``node{i}``).
+    force, protect : as for `dwskin.atomic.check_output` (only a GLB is replaced)
+    sync : bool
+        fsync the file (False inside a bake, which syncs its whole folder once).
 
     Returns
     -------
     Path
     """
+    check_output(path, force, protect, kind="glb")  # before any work
     source = _as_source(materials_source)
     positions = _per_primitive(primitives, positions, "positions")
     normals = _per_primitive(primitives, normals, "normals", optional=True)
-    with atomic_output(path, force=force, protect=protect) as tmp:
-        chunk = BinChunk(io.BytesIO())
-        doc, _ = _static_document(primitives, positions, normals, source, node_names, chunk)
-        chunk.align()
-        with open(tmp, "wb") as out:
-            write_container(out, _finish(doc, chunk), chunk.length, chunk.sink.getvalue())
+    chunk = BinChunk(io.BytesIO())
+    doc, _ = _static_document(primitives, positions, normals, source, node_names, chunk)
+    chunk.align()
+    with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
+        write_container(out, _finish(doc, chunk), chunk.length, chunk.sink.getvalue())
     return Path(path)
 
 
@@ -731,8 +735,10 @@ class BakedGlbWriter:
     file played at time ``k / fps`` shows exactly ``positions[k]``. With LINEAR interpolation
     the positions between two frames are their linear blend; with STEP, the earlier frame.
 
-    Frames go to a temporary BIN file as they arrive (memory stays one frame);
-    `close` writes header + JSON + BIN by copying it, then renames atomically.
+    Frames go to an unnamed temporary BIN file in the output's folder as they arrive (memory
+    stays one frame; the kernel drops it however the process ends); `close` writes header +
+    JSON + BIN through `dwskin.atomic.atomic_file` (checked writes, synced, renamed when
+    complete).
 
     Parameters
     ----------
@@ -750,8 +756,10 @@ class BakedGlbWriter:
     materials_source, node_names
         As for `write_frame_glb`.
     interpolation : "LINEAR" or "STEP"
-    force : bool
+    force, protect : as for `dwskin.atomic.check_output` (only a GLB is replaced)
     animation_name : str
+    sync : bool
+        fsync the file (False inside a bake, which syncs its whole folder once).
 
     Example
     -------
@@ -763,13 +771,14 @@ class BakedGlbWriter:
     def __init__(self, path, primitives: Sequence[SkinnedPrimitive], rest_positions,
                  frame_count: int, fps: float, *, rest_normals=None, materials_source=None,
                  node_names: Sequence[str] | None = None, interpolation: str = "LINEAR",
-                 force: bool = False, protect=(), animation_name: str = "bake"):
+                 force: bool = False, protect=(), animation_name: str = "bake", sync: bool = True):
         if interpolation not in ("LINEAR", "STEP"):
             raise ValueError(f"interpolation: {interpolation!r} is not LINEAR or STEP")
         if int(frame_count) < 1 or not fps > 0:
             raise ValueError("frame_count must be >= 1 and fps > 0")
         self.path = Path(path)
-        check_output(self.path, force, protect)
+        target = check_output(self.path, force, protect, kind="glb")
+        self._output = (force, tuple(protect), sync)
         self.primitives = list(primitives)
         self.frame_count = int(frame_count)
         self.fps = float(fps)
@@ -780,13 +789,11 @@ class BakedGlbWriter:
         self._rest = _per_primitive(self.primitives, rest_positions, "rest_positions")
         normals = _per_primitive(self.primitives, rest_normals, "rest_normals", optional=True)
         self._rest_normals = [None if n is None else unit_normals(n) for n in normals]
-        self._tmp = temporary_sibling(self.path)
-        self._bin_path = temporary_sibling(self.path, "bin")
         self._targets: list[list[dict]] = [[] for _ in self.primitives]
         self._closed = False
-        remove_path(self._bin_path)
         try:
-            self._bin = open(self._bin_path, "w+b")
+            # O_TMPFILE: no name anyone could plant a link at, nothing left after a SIGKILL
+            self._bin = tempfile.TemporaryFile(dir=target.parent)
             self._chunk = BinChunk(self._bin)
             self._doc, self._where = _static_document(
                 self.primitives, self._rest, self._rest_normals, source, node_names,
@@ -875,12 +882,11 @@ class BakedGlbWriter:
             self._chunk.align()
             self._bin.flush()
             self._bin.seek(0)
-            with open(self._tmp, "wb") as out:
+            force, protect, sync = self._output
+            with atomic_file(self.path, force=force, protect=protect, kind="glb", sync=sync) as out:
                 write_container(out, _finish(self._doc, self._chunk), self._chunk.length,
                                 self._bin)
             self._bin.close()
-            os.replace(self._tmp, self.path)
-        remove_path(self._bin_path)
         self._closed = True
         return self.path
 
@@ -890,8 +896,6 @@ class BakedGlbWriter:
         bin_file = getattr(self, "_bin", None)
         if bin_file is not None and not bin_file.closed:
             bin_file.close()
-        remove_path(self._bin_path)
-        remove_path(self._tmp)
 
 
 # --------------------------------------------------------------------------- weights copy
@@ -927,7 +931,7 @@ def _attribute_values(name: str, values) -> tuple[np.ndarray, str]:
 
 def write_weights_copy(input_path, output_path,
                        per_primitive_attributes: Mapping[tuple[int, int], Mapping[str, np.ndarray]],
-                       extras: dict, *, force: bool = False) -> Path:
+                       extras: dict, *, force: bool = False, protect=()) -> Path:
     """Write the input asset back as one .glb with new vertex attributes and asset extras.
 
     Everything the input had is kept: the JSON is the input's own dict (materials, textures,
@@ -942,7 +946,8 @@ def write_weights_copy(input_path, output_path,
     input_path : str or Path
         .glb, .gltf with embedded (data URI) buffers, or .gltf with relative .bin/image files.
     output_path : str or Path
-        The .glb to write; never the input; an existing file only with ``force``.
+        The .glb to write (``-``: standard output); never the input or a file it reads; an
+        existing GLB only with ``force``.
     per_primitive_attributes : mapping (mesh index, primitive index) -> {name: array}
         New attributes per mesh primitive (one entry even if two skinned nodes use the mesh):
         ``_JOINTS_TWIST_0`` (n, <=4) int -> uint8/uint16 VEC4, ``_WEIGHTS_TWIST_0`` (n, <=4)
@@ -952,6 +957,9 @@ def write_weights_copy(input_path, output_path,
     extras : dict
         JSON-serializable; written as ``asset.extras.dwskin`` (other asset extras are kept;
         a non-object ``asset.extras`` is kept under ``asset.extras.value``).
+    protect : iterable of str or Path
+        Other files the output may not be, replace or contain (the input and every file it
+        reads are always protected).
 
     Returns
     -------
@@ -978,36 +986,37 @@ def write_weights_copy(input_path, output_path,
                 raise ValueError(f"{name} of mesh {m} primitive {p}: {len(values)} rows, "
                                  f"POSITION has {count}")
             plan.append((prim, name, values))
-    with atomic_output(output_path, force=force, protect=[raw.path]) as tmp:
-        chunk = BinChunk(io.BytesIO(), views=doc.get("bufferViews", []),
-                         accessors=doc.get("accessors", []))
-        starts = {i: chunk.raw(blob) for i, blob in enumerate(raw.buffers) if blob is not None}
-        # images checked before the views are rebased (an embedded one is read from its buffer)
-        found = [_image_bytes(raw, doc, image, f"image {original}")
-                 for image, original in zip(doc.get("images", []), kept_images)]
-        for view in chunk.views:
-            view["byteOffset"] = starts[view["buffer"]] + view.get("byteOffset", 0)
-            view["buffer"] = 0
-        for image, original, (data, media) in zip(doc.get("images", []), kept_images, found):
-            mime = _image_mime(data, image.get("mimeType"), f"image {original}", raw.path, media)
-            if "uri" in image:
-                del image["uri"]
-                image["bufferView"] = chunk.view(data)
-                image["mimeType"] = mime
-        for prim, name, values in plan:
-            prim["attributes"][name] = chunk.accessor(values)
-        asset = doc.setdefault("asset", {"version": "2.0"})
-        old = asset.get("extras")
-        asset["extras"] = dict(old) if isinstance(old, dict) else (
-            {} if old is None else {"value": old})
-        asset["extras"]["dwskin"] = extras
-        if chunk.views:
-            doc["bufferViews"] = chunk.views
-        if chunk.accessors:
-            doc["accessors"] = chunk.accessors
-        chunk.align()
-        first = raw.doc.get("buffers", [{}])[0] if raw.doc.get("buffers") else {}
-        with open(tmp, "wb") as out:
-            write_container(out, doc, chunk.length, chunk.sink.getvalue(),
-                            buffer={k: v for k, v in first.items() if k in ("name", "extras")})
+    protect = [*protect, *protected_files([raw.path])]
+    check_output(output_path, force, protect, kind="glb")  # before the copy is assembled
+    chunk = BinChunk(io.BytesIO(), views=doc.get("bufferViews", []),
+                     accessors=doc.get("accessors", []))
+    starts = {i: chunk.raw(blob) for i, blob in enumerate(raw.buffers) if blob is not None}
+    # images checked before the views are rebased (an embedded one is read from its buffer)
+    found = [_image_bytes(raw, doc, image, f"image {original}")
+             for image, original in zip(doc.get("images", []), kept_images)]
+    for view in chunk.views:
+        view["byteOffset"] = starts[view["buffer"]] + view.get("byteOffset", 0)
+        view["buffer"] = 0
+    for image, original, (data, media) in zip(doc.get("images", []), kept_images, found):
+        mime = _image_mime(data, image.get("mimeType"), f"image {original}", raw.path, media)
+        if "uri" in image:
+            del image["uri"]
+            image["bufferView"] = chunk.view(data)
+            image["mimeType"] = mime
+    for prim, name, values in plan:
+        prim["attributes"][name] = chunk.accessor(values)
+    asset = doc.setdefault("asset", {"version": "2.0"})
+    old = asset.get("extras")
+    asset["extras"] = dict(old) if isinstance(old, dict) else (
+        {} if old is None else {"value": old})
+    asset["extras"]["dwskin"] = extras
+    if chunk.views:
+        doc["bufferViews"] = chunk.views
+    if chunk.accessors:
+        doc["accessors"] = chunk.accessors
+    chunk.align()
+    first = raw.doc.get("buffers", [{}])[0] if raw.doc.get("buffers") else {}
+    with atomic_file(output_path, force=force, protect=protect, kind="glb") as out:
+        write_container(out, doc, chunk.length, chunk.sink.getvalue(),
+                        buffer={k: v for k, v in first.items() if k in ("name", "extras")})
     return Path(output_path)

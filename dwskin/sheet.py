@@ -7,6 +7,7 @@ imported inside the functions that use it so importing dwskin stays fast.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -305,18 +306,23 @@ def write_image(path, image: np.ndarray, force: bool = False, protect=()) -> Pat
     """Write (H, W, 3 or 4) uint8 / float [0, 1] (or (H, W)) ``image`` to ``path``, atomically.
 
     The format follows the extension (``.png``, ``.exr``, ``.tif``, ``.jpg`` and the rest
-    OpenImageIO writes); no extension writes PNG. 8-bit formats get uint8 (float input is
-    rounded), EXR gets half floats (uint8 input divided by 255). Written through
-    :func:`dwskin.atomic.atomic_output`: a temporary sibling renamed when complete, so a
-    failure leaves no partial file; an existing ``path`` is replaced only with ``force``;
-    ``path`` may never be one of ``protect`` (the run's inputs).
+    OpenImageIO writes); no extension, and ``-`` (standard output), write PNG. 8-bit formats
+    get uint8 (float input is rounded), EXR gets half floats (uint8 input divided by 255).
+
+    OpenImageIO encodes into memory (a memfd), never into the output's folder: its codecs do
+    not all check their writes (libpng left a 0-byte file on a full disk and reported success;
+    libjpeg ends the process), so the encoded bytes are then written by
+    :func:`dwskin.atomic.atomic_file` (every write checked, synced, renamed when complete; an
+    existing ``path`` replaced only with ``force`` and only if it is an image; ``path`` never
+    a file of ``protect``, the run's inputs).
     """
     import OpenImageIO as oiio
 
-    from dwskin.atomic import atomic_output
+    from dwskin.atomic import atomic_file, check_output, is_stream
 
     path = Path(path)
-    ext = path.suffix.lower()
+    stream = is_stream(path)
+    ext = "" if stream else path.suffix.lower()
     out = oiio.ImageOutput.create(path.name if ext else "png")
     if out is None:
         oiio.geterror()  # clear OpenImageIO's pending message; ours says it in one line
@@ -325,6 +331,7 @@ def write_image(path, image: np.ndarray, force: bool = False, protect=()) -> Pat
             hint=f"OpenImageIO writes {' '.join(writable_extensions())}",
         )
     fmt = out.format_name()
+    check_output(path, force, protect, kind="image")  # before the image is encoded
 
     arr = np.asarray(image)
     if arr.ndim == 2:
@@ -339,12 +346,48 @@ def write_image(path, image: np.ndarray, force: bool = False, protect=()) -> Pat
         data = np.ascontiguousarray(data)
         write_type = oiio.HALF if fmt == "openexr" else (oiio.FLOAT if high_range else oiio.UINT8)
 
-    with atomic_output(path, force=force, protect=protect) as tmp:
-        buf = oiio.ImageBuf(data)
-        # the temporary's name has no image extension, so the format is named
-        if not buf.write(str(tmp), write_type, fmt):
-            raise OutputError(f"cannot write the image: {buf.geterror() or oiio.geterror()}", path=path)
+    encoded = _encode(oiio, data, write_type, fmt, path)
+    with atomic_file(path, force=force, protect=protect, kind="image") as target:
+        target.write(encoded)
     return path
+
+
+#: bytes an encoder may add to the raw pixels (headers, incompressible blocks), besides 2x
+_ENCODING_SLACK = 64 << 10
+
+
+def _encode(oiio, data: np.ndarray, write_type, fmt: str, path: Path) -> memoryview:
+    """The file's bytes, encoded by OpenImageIO into an anonymous in-memory file.
+
+    The memfd is not on any disk, so no codec meets a full one; the file size limit
+    (``ulimit -f``) applies to it as to any file, so an image whose encoding could exceed it
+    is refused first (libjpeg would end the process).
+    """
+    import resource
+
+    bound = 2 * data.size * np.dtype(np.float32 if write_type != oiio.UINT8 else np.uint8).itemsize + _ENCODING_SLACK
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    if soft != resource.RLIM_INFINITY and bound > soft:
+        raise OutputError(f"the image may need up to {bound:,} bytes, over the file size limit "
+                          f"(ulimit -f) of {soft:,}", path=str(path), hint="raise ulimit -f or lower --size")
+    try:
+        fd = os.memfd_create("dwskin-image", os.MFD_CLOEXEC)
+    except OSError as exc:
+        raise OutputError(f"cannot encode the image in memory: {exc.strerror or exc}", path=str(path)) from None
+    try:
+        buf = oiio.ImageBuf(data)
+        if not buf.write(f"/proc/self/fd/{fd}", write_type, fmt):
+            raise OutputError(f"cannot encode the image: {buf.geterror() or oiio.geterror()}", path=str(path))
+        size = os.fstat(fd).st_size
+        if size == 0:
+            raise OutputError("OpenImageIO encoded nothing", path=str(path))
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            fh.seek(0)
+            return memoryview(fh.read())
+    except OSError as exc:
+        raise OutputError(f"cannot encode the image: {exc.strerror or exc}", path=str(path)) from None
+    finally:
+        os.close(fd)
 
 
 def silhouette_width(alpha: np.ndarray, row: int, threshold: float = 0.5) -> int:

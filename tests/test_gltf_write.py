@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import struct
 import urllib.parse
 import zlib
@@ -337,9 +338,9 @@ def test_baked_glb_streams_frames_to_a_temporary_file(tmp_path):
     sizes = []
     for k in range(3):
         writer.add_frame([prims[0].positions + k])
-        temps = [p for p in tmp_path.iterdir() if p.name.startswith(".baked.glb.bin-")]
-        assert len(temps) == 1 and not path.exists()
-        sizes.append(temps[0].stat().st_size)
+        # an unnamed temporary (O_TMPFILE): nothing in the folder to plant a link at or leave behind
+        assert list(tmp_path.iterdir()) == []
+        sizes.append(os.fstat(writer._bin.fileno()).st_size)
     # each frame appends exactly one (4, 3) float32 POSITION delta
     assert np.diff(sizes).tolist() == [48, 48]
     writer.close()
@@ -521,10 +522,10 @@ def test_weights_copy_never_replaces_its_input(tmp_path):
         write_weights_copy(source, source, twist_attributes(source), EXTRAS, force=True)
     assert source.read_bytes() == before
     out = tmp_path / "out.glb"
-    out.write_bytes(b"old")
+    out.write_bytes(b"glTF old")  # a GLB by its magic: --force replaces only what dwskin writes
     with pytest.raises(OutputError, match="exists"):
         write_weights_copy(source, out, twist_attributes(source), EXTRAS)
-    assert out.read_bytes() == b"old"
+    assert out.read_bytes() == b"glTF old"
     write_weights_copy(source, out, twist_attributes(source), EXTRAS, force=True)
     assert_valid(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.glb", "out.glb"]

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from dwskin.cli.driver import Command, run_inputs
+from dwskin.atomic import check_stream_use
+from dwskin.cli.driver import Command, is_batch, run_inputs
 from dwskin.cli.options import clip_opts, inputs_arg, pipeline_opts, weight_params, weights_given
 from dwskin.cli.tasks import bake_task
 
@@ -44,7 +45,7 @@ COMMAND = Command("baking", bake_task, output_name, text_report, output_is_file=
 @clip_opts
 @click.option("--method", "methods", default="lbs", show_default=True,
               help="Comma-separated: lbs, dw, dw-blend, dw-twist, dqs.")
-@click.option("-o", "--outdir", type=click.Path(file_okay=False), default=None,
+@click.option("-o", "--outdir", type=click.Path(), default=None,
               help="One input: the output folder (default: INPUT-stem.bake in the current folder). "
                    "Several inputs: the folder that receives each STEM.bake (default: the current folder).")
 @click.option("--outputs", default="frames,baked,positions", show_default=True,
@@ -75,4 +76,6 @@ def bake_command(ctx, inputs, clip, fps, duration, keys, methods, outdir, output
     options = {"clip": clip, "methods": parse_methods(methods), "fps": fps, "outputs": parse_outputs(outputs),
                "joints": list(joints) or None, "params": params, "duration": duration, "keys": keys,
                "force": force}
+    # -o - (or /dev/stdout) is a stream: one file, no --json beside it
+    check_stream_use(outdir, as_json, is_batch(inputs), folder=True, remote=scheduler is not None)
     run_inputs(ctx, COMMAND, inputs, outdir, options, jobs, scheduler, as_json, quiet)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from dwskin.cli.driver import Command, run_inputs
+from dwskin.atomic import check_stream_use
+from dwskin.cli.driver import Command, is_batch, run_inputs
 from dwskin.cli.options import clip_opts, inputs_arg, pipeline_opts, weight_params, weights_given
 from dwskin.cli.tasks import compare_task
 from dwskin.errors import OptionError
@@ -85,3 +86,5 @@ def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, out
                "duration": duration, "keys": keys, "force": force}
     command = Command("compare", compare_task, partial(output_name, ext=ext), text_report)
     run_inputs(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)
+    # -o - (or /dev/stdout) is a stream: one file, no --json beside it
+    check_stream_use(output, as_json, is_batch(inputs), remote=scheduler is not None)

@@ -91,19 +91,35 @@ def _single(ctx, command: Command, input: str, output: str | None, options: dict
 
 def plan_outputs(paths: list[Path], folder: Path, output_name: Callable[[Path], str]) -> list[Path]:
     """Each input's output in ``folder``; OutputError before any work if two inputs would write
-    the same output or an output would replace one of the batch's inputs."""
+    the same output, or an output would be, replace or hold a file any input of the batch reads
+    (the inputs, their external buffers and textures: :func:`dwskin.atomic.protected_files`)."""
+    from bisect import bisect_left
+
+    from dwskin.atomic import protected_files
+
     targets = [folder / output_name(p) for p in paths]
     seen: dict[str, Path] = {}
-    inputs = {os.path.realpath(p): p for p in paths}
+    # every file read, sorted, with the input that reads it: the files under a target folder
+    # are then the run of entries that start with its path
+    read = sorted((str(f), p) for p in paths for f in protected_files([p]))
+    names = [f for f, _ in read]
     for path, target in zip(paths, targets):
         key = os.path.normcase(os.path.realpath(target))
         if key in seen:
             raise OutputError(f"has the same stem as {seen[key]}: both would write {target}", path=str(path),
                               hint="rename one, or run them in separate batches with different -o")
         seen[key] = path
-        if key in inputs:
-            raise OutputError(f"its output {target} is another input of this batch", path=str(path),
-                              hint="choose another -o")
+        inside = key.rstrip(os.sep) + os.sep
+        i, j = bisect_left(names, key), bisect_left(names, inside)
+        if i < len(names) and names[i] == key:
+            f, owner = read[i]
+            what = "is another input of this batch" if f == os.path.realpath(owner) else f"is {f}, which {owner} reads"
+        elif j < len(names) and names[j].startswith(inside):
+            f, owner = read[j]
+            what = f"would hold {f}, which {owner} reads"
+        else:
+            continue
+        raise OutputError(f"its output {target} {what}", path=str(path), hint="choose another -o")
     return targets
 
 

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from dwskin.cli.driver import Command, run_inputs
+from dwskin.atomic import check_stream_use
+from dwskin.cli.driver import Command, is_batch, run_inputs
 from dwskin.cli.options import inputs_arg, pipeline_opts, weight_params
 from dwskin.cli.tasks import weights_task
 
@@ -51,4 +52,6 @@ def weights_command(ctx, inputs, output, joints, reach, strength, curvature_thre
     """
     params = weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff)
     options = {"joints": list(joints) or None, "params": params.to_json(), "force": force}
+    # -o - (or /dev/stdout) is a stream: one file, no --json beside it
+    check_stream_use(output, as_json, is_batch(inputs), remote=scheduler is not None)
     run_inputs(ctx, COMMAND, inputs, output, options, jobs, scheduler, as_json, quiet)
