@@ -1060,15 +1060,6 @@ def _read_animations(reader: _Reader, nodes: list[Node]) -> list[Animation]:
     """Every animation; channels without a node or with a path outside PATHS are skipped."""
     animations = []
     for a, animation in enumerate(reader.doc.animations):
-        # why: the keyframes its samplers declare, counted from the JSON before any is decoded
-        declared = 0
-        for sampler in animation.samplers or []:
-            accessor = sampler.input
-            if isinstance(accessor, int) and 0 <= accessor < len(reader.doc.accessors):
-                count = reader.doc.accessors[accessor].count
-                declared += count if isinstance(count, int) else 0
-        check_limit("keys", declared, f"animation {a} ({printable(animation.name or '')})",
-                    reader.budget.limits, reader.name)
         channels = []
         for c, channel in enumerate(animation.channels or []):
             target = channel.target

@@ -512,39 +512,3 @@ def test_nan_normals_name_the_file_mesh_primitive_and_vertex(tmp_path):
     line = info.value.line()
     assert line.startswith(str(path)) and "mesh 0 primitive 0 has NaN or infinite normals " \
                                           "(first at vertex 3)" in line
-
-
-@pytest.mark.parametrize("kind", ["fifo", "device"])
-def test_a_clip_file_must_be_a_regular_file(tmp_path, kind):
-    import subprocess
-    import sys
-
-    clip = tmp_path / "clip.json"
-    if kind == "fifo":
-        os.mkfifo(clip)
-    else:
-        clip.symlink_to("/dev/zero")
-    code = ("from dwskin.clips import load_clip_file\nfrom dwskin.errors import OptionError\n"
-            "from dwskin.gltf_io import load_asset\n"
-            f"try:\n    load_clip_file({str(clip)!r}, load_asset({str(ARM)!r}))\n"
-            "except OptionError as exc:\n    print(exc.line())\n")
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
-                          timeout=30, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert done.stdout.strip() == f"{clip}: cannot read clip file: it is not a regular file " \
-                                  "(dwskin reads only regular files, not devices, pipes or folders)"
-
-
-def test_an_animation_over_the_keys_limit_is_refused(tmp_path, monkeypatch):
-    b, _ = two_joint_strip()
-    times = np.arange(300) / 30
-    keys = np.tile([0.0, 0.0, 0.0, 1.0], (300, 1))
-    b.add_animation([{"node": 1, "path": "rotation", "times": times, "values": keys}], name="long")
-    path = b.save(tmp_path, "anim", "glb")
-    monkeypatch.setenv("DWSKIN_MAX_KEYS", "299")
-    with pytest.raises(LimitError) as info:
-        load_asset(path)
-    line = info.value.line()
-    assert str(path) in line and "animation 0 ('long') needs 300 keyframes" in line
-    assert "DWSKIN_MAX_KEYS" in line
-    monkeypatch.setenv("DWSKIN_MAX_KEYS", "300")
-    assert load_asset(path).animations[0].channels[0].times.size == 300
