@@ -171,6 +171,11 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
             duration: float = CLIP_DEFAULTS["duration"], keys: int = CLIP_DEFAULTS["keys"],
             force: bool = False) -> dict:
     """Render the comparison sheet and write it; returns what was drawn (frames, metrics, camera)."""
+    from dwskin.signals import deferred_signals
+
+    with deferred_signals():
+        # OpenImageIO's nanobind module interrupted while it loads crashed the process
+        import OpenImageIO  # noqa: F401
     from dwskin.render import frame_camera, render
     from dwskin.sheet import colormap, compose_sheet, write_image, writable_extensions
 

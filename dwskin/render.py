@@ -281,14 +281,18 @@ def _context():
     """The process's (moderngl.Context, Program), created on first use."""
     if _GL:
         return _GL["ctx"], _GL["prog"]
-    try:
-        import moderngl
-    except ImportError as exc:  # pragma: no cover - moderngl is a dependency
-        raise RenderError("moderngl is not installed", hint="pip install moderngl") from exc
-    try:
-        ctx = moderngl.create_standalone_context(backend="egl")
-    except Exception as exc:
-        raise RenderError("no OpenGL context", hint=INSTALL_HINT) from exc
+    from dwskin.signals import deferred_signals
+
+    # a signal raised halfway through the native set-up crashed the process: it waits till the end
+    with deferred_signals():
+        try:
+            import moderngl
+        except ImportError as exc:  # pragma: no cover - moderngl is a dependency
+            raise RenderError("moderngl is not installed", hint="pip install moderngl") from exc
+        try:
+            ctx = moderngl.create_standalone_context(backend="egl")
+        except Exception as exc:
+            raise RenderError("no OpenGL context", hint=INSTALL_HINT) from exc
     try:
         prog = ctx.program(vertex_shader=_VERTEX_SHADER, fragment_shader=_FRAGMENT_SHADER)
     except Exception as exc:

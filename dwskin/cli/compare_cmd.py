@@ -80,11 +80,14 @@ def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, out
     params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff).to_json()
               if weights_given(ctx) else None)
     if ctx.get_parameter_source("ext") == click.core.ParameterSource.COMMANDLINE:
-        ext = check_ext(ext)
+        from dwskin.signals import deferred_signals
+
+        with deferred_signals():  # its first use loads OpenImageIO, which must not be interrupted
+            ext = check_ext(ext)
     options = {"clip": clip, "methods": parse_methods(methods), "frames": frames, "view": view, "whole": whole,
                "heatmap": heatmap, "size": size, "fps": fps, "joints": list(joints) or None, "params": params,
                "duration": duration, "keys": keys, "force": force}
     command = Command("compare", compare_task, partial(output_name, ext=ext), text_report)
-    run_inputs(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)
     # -o - (or /dev/stdout) is a stream: one file, no --json beside it
     check_stream_use(output, as_json, is_batch(inputs), remote=scheduler is not None)
+    run_inputs(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)

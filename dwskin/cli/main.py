@@ -3,13 +3,44 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
-import click
+from dwskin.signals import Terminated, hold_start_up, install_handlers, release_start_up
+
+
+def _is_the_command() -> bool:
+    """Whether this process is the ``dwskin`` command (``dwskin …`` or ``python -m dwskin``), not
+    a program importing the CLI, nor a batch worker (whose main module is ``__mp_main__``)."""
+    main = sys.modules.get("__main__")
+    if getattr(main, "__name__", None) != "__main__":
+        return False
+    spec = getattr(main, "__spec__", None)
+    return (spec is not None and spec.name == "dwskin.__main__") or (
+        os.path.basename(getattr(main, "__file__", "") or "") == "dwskin")
+
+
+if _is_the_command():
+    # a Ctrl-C while click and the command's modules load waits for main(), which says one line
+    hold_start_up()
+
+import click  # noqa: E402 - after the hold
 
 from dwskin import __version__
 from dwskin.errors import DwskinError, printable
 from dwskin.limits import LIMIT_OPTIONS, Limits, format_amount, parse_count, parse_size
+
+
+def _forget_interrupt() -> None:
+    """Clear CPython's record of an unhandled KeyboardInterrupt, so ``exit(130)`` is the exit.
+
+    A Ctrl-C that lands inside code run by a string ``exec`` (dataclasses and numba build
+    functions that way while they import) sets that record even though we catch the
+    exception, and under ``python -m dwskin`` CPython then ends the process by SIGINT after
+    our one line (status -2, not 130). Every string exec resets it first, and this one ends
+    without an interrupt.
+    """
+    exec("pass", {})  # noqa: S102 - a constant string, for the side effect described above
 
 
 class DwskinGroup(click.Group):
@@ -25,7 +56,11 @@ class DwskinGroup(click.Group):
             ctx.exit(1)
         except KeyboardInterrupt:
             click.echo("dwskin: interrupted; no partial output was left", err=True)
+            _forget_interrupt()
             ctx.exit(130)
+        except Terminated as exc:  # SIGTERM / SIGHUP, unwound through every cleanup like Ctrl-C
+            click.echo(f"dwskin: terminated ({exc.name}); no partial output was left", err=True)
+            ctx.exit(exc.exit_status)
         except (click.ClickException, click.exceptions.Exit, click.exceptions.Abort):
             raise
         except Exception as exc:  # noqa: BLE001 - the one place a bug becomes a clean line
@@ -104,7 +139,20 @@ def cli(ctx: click.Context, debug: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    cli.main(args=argv, prog_name="dwskin")
+    """The ``dwskin`` entry point: SIGTERM and SIGHUP clean up like Ctrl-C (:mod:`dwskin.signals`)."""
+    pending = release_start_up()
+    try:
+        install_handlers()
+        if pending is not None:
+            signal.raise_signal(pending)
+        cli.main(args=argv, prog_name="dwskin")
+    except KeyboardInterrupt:  # before the command ran
+        click.echo("dwskin: interrupted; no partial output was left", err=True)
+        _forget_interrupt()
+        sys.exit(130)
+    except Terminated as exc:  # before or after a command ran (parsing, the last report)
+        click.echo(f"dwskin: terminated ({exc.name}); no partial output was left", err=True)
+        sys.exit(exc.exit_status)
 
 
 if __name__ == "__main__":  # pragma: no cover
