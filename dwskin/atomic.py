@@ -377,6 +377,31 @@ def sync_folder(folder: Path) -> None:
         os.close(fd)
 
 
+@lru_cache(maxsize=1)
+def _sync_file_range():
+    """libc's ``sync_file_range`` (Linux), or None."""
+    try:
+        import ctypes
+
+        fn = ctypes.CDLL(None, use_errno=True).sync_file_range
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
+    return fn
+
+
+def start_writeback(fd: int, offset: int, length: int) -> None:
+    """Start writing ``length`` bytes at ``offset`` of ``fd`` to disk, without waiting.
+
+    A bake appends hundreds of MB; started chunk by chunk while the next is skinned, the
+    writeback overlaps the work, and the fsync before the folder is renamed waits only for the
+    last chunk (it took as long as the whole bake otherwise). Best effort: nothing on failure.
+    """
+    fn = _sync_file_range()
+    if fn is not None:
+        fn(fd, offset, length, 2)  # SYNC_FILE_RANGE_WRITE
+
+
 def sync_tree(folder: Path) -> None:
     """fsync every file and folder under ``folder`` (a bake, before it is renamed into place)."""
     for root, dirs, files in os.walk(folder):

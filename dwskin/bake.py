@@ -18,7 +18,7 @@ import numpy as np
 from dwskin import __version__
 from dwskin.animation import frame_times
 from dwskin.asset import Animation, Asset
-from dwskin.atomic import atomic_directory, check_output, protected_files
+from dwskin.atomic import atomic_directory, check_output, protected_files, start_writeback
 from dwskin.bake_metrics import MetricsAccumulator, asset_measures, bend_distances, region_vertices
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
@@ -328,7 +328,15 @@ class PositionsWriter:
         """Start appending ``chunk`` (fc, V, 3); it must stay unchanged until :meth:`wait` returns."""
         self.wait()
         data = memoryview(np.ascontiguousarray(chunk, dtype="<f4")).cast("B")
-        self._pending = self._thread.submit(self.file.write, data)
+        self._pending = self._thread.submit(self._append, data)
+
+    def _append(self, data: memoryview) -> None:
+        start = self.file.tell()
+        self.file.write(data)
+        self.file.flush()
+        # on its way to disk while the next chunk is skinned: the bake's final sync then waits
+        # for little more than the last chunk
+        start_writeback(self.file.fileno(), start, len(data))
 
     def wait(self) -> None:
         """Block until the last chunk is in the file (a write's error is raised here)."""
