@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dwskin.asset import Animation, Asset, Channel
-from dwskin.errors import OptionError
+from dwskin.errors import InputError, OptionError
+from dwskin.external import read_regular
 from dwskin.limits import check_limit
 from dwskin.transforms import quat_from_axis_angle, quat_multiply, quat_normalize
 
@@ -412,13 +413,17 @@ def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
     return Clip(-1, name, channels, source="file", span=span)
 
 
+#: the largest clip file read (a million keys of JSON is ~100 MB)
+CLIP_FILE_BYTES = 256 << 20
+
+
 def load_clip_file(path: str, asset: Asset) -> Clip:
     """Read and parse a JSON clip file (see ``parse_clip``)."""
     try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except OSError as exc:
-        raise OptionError(f"cannot read clip file: {exc.strerror or exc}", path=path) from exc
+        # why: a regular file of bounded size only (a FIFO or /dev/zero named as a clip would hang)
+        data = json.loads(read_regular(path, None, path, "it", most=CLIP_FILE_BYTES).decode("utf-8"))
+    except InputError as exc:
+        raise OptionError(f"cannot read clip file: {exc.message}", path=path, hint=exc.hint) from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise OptionError(f"clip file is not valid JSON: {exc}", path=path) from exc
     return parse_clip(data, asset, path=path)

@@ -93,7 +93,8 @@ def resolve_uri(uri: Any, folder: str, name: str, what: str) -> str:
 
 
 def read_regular(target: str, length: int | None, name: str, what: str,
-                 shown: str | None = None, head: Callable[[bytes], Any] | None = None) -> bytearray:
+                 shown: str | None = None, head: Callable[[bytes], Any] | None = None,
+                 most: int | None = None) -> bytearray:
     """Exactly ``length`` bytes from the start of the regular file ``target`` (all when None).
 
     Opened without following a final symlink and without blocking (a FIFO or a device is
@@ -110,6 +111,7 @@ def read_regular(target: str, length: int | None, name: str, what: str,
     shown : how the error lines name it (default ``what``)
     head : called with the file's first 32 bytes before the rest is read (an image's magic
         is checked before a huge file is read whole)
+    most : the most bytes a whole file (``length`` None) may have, e.g. a clip file's
     """
     shown = shown or what
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
@@ -130,6 +132,9 @@ def read_regular(target: str, length: int | None, name: str, what: str,
             head(os.pread(fd, 32, 0))
         if length is None:
             length = info.st_size
+            if most is not None and length > most:
+                raise InputError(f"{shown} has {length} bytes, more than the {most} it may have",
+                                 name)
         check_limit("memory", length, f"reading {what}", path=name)
         try:
             data = bytearray(length)

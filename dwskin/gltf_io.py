@@ -1060,6 +1060,15 @@ def _read_animations(reader: _Reader, nodes: list[Node]) -> list[Animation]:
     """Every animation; channels without a node or with a path outside PATHS are skipped."""
     animations = []
     for a, animation in enumerate(reader.doc.animations):
+        # why: the keyframes its samplers declare, counted from the JSON before any is decoded
+        declared = 0
+        for sampler in animation.samplers or []:
+            accessor = sampler.input
+            if isinstance(accessor, int) and 0 <= accessor < len(reader.doc.accessors):
+                count = reader.doc.accessors[accessor].count
+                declared += count if isinstance(count, int) else 0
+        check_limit("keys", declared, f"animation {a} ({printable(animation.name or '')})",
+                    reader.budget.limits, reader.name)
         channels = []
         for c, channel in enumerate(animation.channels or []):
             target = channel.target
@@ -1077,7 +1086,9 @@ def _read_channel(reader: _Reader, node: Node, path: str, sampler: Any, what: st
     interpolation = sampler.interpolation or "LINEAR"
     if interpolation not in INTERPOLATIONS:
         reader.fail(f"{what} has unknown interpolation {interpolation!r}")
-    times = reader.accessor(sampler.input, f"the keyframe times of {what}", ("SCALAR",)).astype(np.float64)
+    # why: copy=False keeps the one decoded array of an accessor that 30 channels share
+    times = reader.accessor(sampler.input, f"the keyframe times of {what}",
+                            ("SCALAR",)).astype(np.float64, copy=False)
     if times.size == 0:
         reader.fail(f"{what} has no keyframes")
     if not np.all(np.isfinite(times)):
@@ -1093,7 +1104,8 @@ def _read_channel(reader: _Reader, node: Node, path: str, sampler: Any, what: st
         width = len(primitives[0].targets or []) if primitives else 0
     else:
         width = PATH_WIDTHS[path]
-    values = reader.accessor(sampler.output, f"the keyframe values of {what}").astype(np.float64)
+    values = reader.accessor(sampler.output, f"the keyframe values of {what}").astype(np.float64,
+                                                                                       copy=False)
     shape = (times.size, 3, width) if interpolation == "CUBICSPLINE" else (times.size, width)
     if values.size != int(np.prod(shape)):
         reader.fail(f"{what} ({path}, {interpolation}) has {values.size} output numbers, "

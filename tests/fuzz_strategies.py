@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import faulthandler
 import functools
 import json
 import math
@@ -32,6 +33,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -106,6 +108,51 @@ class Caps:
     memory: int = 2 << 30  # bytes of address space above the process's size at the start
 
 
+class _CompileClock:
+    """Seconds in which some thread was in numba's compiler, so a cap does not count a cold
+    cache (a first bake compiles for a minute here).
+
+    The alarm must not fire while numba compiles either: its exception would leave the
+    global compiler lock held and every later compile waiting for it.
+    """
+
+    def __init__(self):
+        self.done, self.since, self.inside = 0.0, 0.0, 0
+        self._lock = threading.RLock()  # why: the alarm handler reads it on the same thread
+        try:
+            from numba.core import event
+        except ImportError:  # pragma: no cover - numba is a dependency
+            return
+        clock = self
+
+        class Listener(event.Listener):
+            # the lock is re-entrant and threads wait for it: the union of the intervals
+            def on_start(self, ev):
+                with clock._lock:
+                    if clock.inside == 0:
+                        clock.since = time.perf_counter()
+                    clock.inside += 1
+
+            def on_end(self, ev):
+                with clock._lock:
+                    clock.inside -= 1
+                    if clock.inside == 0:
+                        clock.done += time.perf_counter() - clock.since
+
+        event.register("numba:compiler_lock", Listener())
+
+    def compiling(self) -> bool:
+        return self.inside > 0
+
+    def seconds(self) -> float:
+        """Compile time so far, a compile in progress included."""
+        with self._lock:
+            return self.done + (time.perf_counter() - self.since if self.inside else 0.0)
+
+
+_COMPILE = _CompileClock()
+
+
 class capped:
     """Context: SIGALRM after ``caps.seconds`` (raises :class:`Hang`) and an address-space cap
     (make_corpus.memory_cap); on exit, asserts the wall time stayed under the cap."""
@@ -115,21 +162,29 @@ class capped:
 
     def __enter__(self):
         def alarm(signum, frame):
+            spent = time.perf_counter() - self.start - (_COMPILE.seconds() - self.compiled)
+            if _COMPILE.compiling() or spent < self.caps.seconds:  # compiling: not the input's time
+                signal.setitimer(signal.ITIMER_REAL, max(self.caps.seconds - spent, 0.2))
+                return
             raise Hang(f"{self.what} took longer than {self.caps.seconds} s")
+        self.start, self.compiled = time.perf_counter(), _COMPILE.seconds()
         self.previous = signal.signal(signal.SIGALRM, alarm)
         signal.setitimer(signal.ITIMER_REAL, self.caps.seconds)
+        # why: the alarm's exception can still land inside a lock or a thread pool's shutdown
+        # and leave the process waiting forever; past this the stacks are printed and it exits
+        faulthandler.dump_traceback_later(self.caps.seconds * 4 + 600, exit=True)
         self.memory = make_corpus.memory_cap(self.caps.memory)
         self.memory.__enter__()
-        self.start = time.perf_counter()
         return self
 
     def __exit__(self, *exc):
         try:
             self.memory.__exit__(*exc)
         finally:
+            faulthandler.cancel_dump_traceback_later()
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, self.previous)
-        elapsed = time.perf_counter() - self.start
+        elapsed = time.perf_counter() - self.start - (_COMPILE.seconds() - self.compiled)
         if exc[0] is None:
             assert elapsed < self.caps.seconds, f"{self.what} took {elapsed:.1f} s"
         return False
@@ -416,7 +471,8 @@ def huge_keys(doc: dict, blob: bytearray, count: int) -> None:
 
 
 def _patch(doc: dict, blob: bytearray, accessor: int, rows, values) -> None:
-    make_corpus.element_view(doc, blob, accessor)[rows] = values
+    if "bufferView" in doc["accessors"][accessor]:  # an earlier edit may have made it all zeros
+        make_corpus.element_view(doc, blob, accessor)[rows] = values
 
 
 def numbers(doc: dict, blob: bytearray, kind: str) -> None:

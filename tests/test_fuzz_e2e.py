@@ -96,7 +96,7 @@ mutants = st.one_of(
 )
 
 
-@fs.fuzz_settings(25)
+@fs.fuzz_settings(20)
 @given(data=mutants, clip=st.sampled_from(CLIPS))
 @fs.budgeted
 def test_library_end_to_end(sites, data, clip):

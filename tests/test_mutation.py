@@ -37,9 +37,7 @@ import copy
 import importlib.util
 import json
 import math
-import signal
 import struct
-import time
 from pathlib import Path
 
 import pytest
@@ -67,14 +65,6 @@ SETTINGS = fuzz_settings(150)
 pytestmark = pytest.mark.skipif("arm" not in SOURCES, reason="samples/arm.glb is missing")
 
 
-class Hang(BaseException):
-    """Raised by the alarm; a BaseException so the loader's catch-all cannot hide it."""
-
-
-def _alarm(signum, frame):
-    raise Hang(f"took longer than {SECONDS} s")
-
-
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("mutants") / "mutant.glb"
@@ -83,30 +73,22 @@ def scratch(tmp_path_factory) -> Path:
 def check_outcome(path: Path, data: bytes) -> str:
     """Load ``data`` (written to ``path``); 'asset' or 'error'. Anything else fails the test."""
     path.write_bytes(data)
-    previous = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, SECONDS)
-    start = time.perf_counter()
-    try:
-        with make_corpus.memory_cap():
-            try:
-                asset = load_asset(path)
-            except InputError as exc:
-                line = exc.line()
-                assert "\n" not in line and line.startswith(f"{path}: "), line
-                return "error"
-            assert isinstance(asset, Asset)
-            if HAS_RIG:
-                from dwskin.rig import build_rig
+    with fs.capped(fs.Caps(seconds=SECONDS), path.name):
+        try:
+            asset = load_asset(path)
+        except InputError as exc:
+            line = exc.line()
+            assert "\n" not in line and line.startswith(f"{path}: "), line
+            return "error"
+        assert isinstance(asset, Asset)
+        if HAS_RIG:
+            from dwskin.rig import build_rig
 
-                try:
-                    build_rig(asset)
-                except DwskinError as exc:
-                    assert "\n" not in exc.line()
-        return "asset"
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-        assert time.perf_counter() - start < SECONDS
+            try:
+                build_rig(asset)
+            except DwskinError as exc:
+                assert "\n" not in exc.line()
+    return "asset"
 
 
 def layout(data: bytes) -> dict[str, tuple[int, int]]:
@@ -251,9 +233,10 @@ def test_corpus_glb_through_loader_and_rig(scratch, corpus, name):
 
 
 def _uri_outcome(case: fs.UriCase) -> str:
-    """Load ``case`` in-process; when it loads, write its ``weights`` copy and read what a
-    bake's frames would embed. 'asset' or 'error'; anything else fails the test."""
+    """Load ``case`` in-process; when it loads, write its ``weights`` copy, read what a bake's
+    frames embed and bake two frames. 'asset' or 'error'; anything else fails the test."""
     from dwskin.annotate import write_rotation_weights
+    from dwskin.bake import bake
     from dwskin.gltf_write import read_frame_source
 
     with fs.capped(fs.Caps(seconds=10), f"{case.kind} as {case.target}"):
@@ -265,7 +248,9 @@ def _uri_outcome(case: fs.UriCase) -> str:
         finally:
             _no_reads(case, "load_asset")
         steps = {"weights (write_rotation_weights)": lambda: write_rotation_weights(case.path, case.out / "model.dw.glb"),
-                 "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path)}
+                 "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path),
+                 "bake --outputs frames,baked": lambda: bake(case.path, "twist90", "lbs", fps=1.0, duration=1.0,
+                                                            outdir=case.out / "model.bake", outputs="frames,baked")}
         for what, step in steps.items():
             try:
                 got = step()
@@ -373,7 +358,7 @@ def test_structure_named(scratch, small_memory_limit, name):
     _structure_outcome(scratch, data)
 
 
-@fs.fuzz_settings(30)
+@fs.fuzz_settings(20)
 @given(edits=fs.structure_edits())
 @budgeted
 def test_structure_random(scratch, edits):

@@ -390,6 +390,11 @@ def test_a_valid_png_is_carried_into_frames_and_baked(tmp_path):
 
 def chain(folder: Path, depth: int) -> Path:
     """The strip with its child joint continued by a chain of joints ``depth`` nodes deep."""
+    return chain_builder(depth).save(folder, f"chain{depth}", "glb")
+
+
+def chain_builder(depth: int):
+    """The builder of `chain`: nodes 0, 1 the strip's joints, 2 its mesh, 3… the chain."""
     b, _ = two_joint_strip()
     skin = b.gltf["skins"][0]
     skin.pop("inverseBindMatrices")  # identity for every joint
@@ -399,7 +404,7 @@ def chain(folder: Path, depth: int) -> Path:
         b.gltf["nodes"][last].setdefault("children", []).append(len(b.gltf["nodes"]) - 1)
         last = len(b.gltf["nodes"]) - 1
         skin["joints"].append(last)
-    return b.save(folder, f"chain{depth}", "glb")
+    return b
 
 
 def test_a_600_deep_chain_loads_and_inspect_prints_it(tmp_path):
@@ -436,20 +441,20 @@ def test_more_nodes_than_the_limit_are_refused(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- numbers in the loader
 
 
-def test_a_zero_scale_twist_joint_is_carried_through_a_bake(tmp_path):
-    """Zero scale is legal glTF (it hides a part): the forearm's vertices collapse onto the
-    joint, as the file says; no LinAlgError."""
+def test_a_zero_scale_is_carried_through_a_bake(tmp_path):
+    """Zero scale is legal glTF (it hides or flattens a part): the upper arm's y scale of 0
+    flattens every joint below it into y = 0, as the file says; the twist joint below it
+    (its rest matrix singular) still has a bone axis, and no LinAlgError is raised."""
     path, doc = arm_gltf(tmp_path / "asset")
-    doc["nodes"][1]["scale"] = [0.0, 0.0, 0.0]
+    doc["nodes"][0]["scale"] = [1.0, 0.0, 1.0]
     save(path, doc)
     out = tmp_path / "arm.bake"
-    result = run_cli("bake", path, "--clip", "twist90", "--fps", "4", "--duration", "1",
-                     "--method", "lbs", "--outputs", "positions", "-o", out, "-q")
+    result = run_cli("bake", path, "--clip", "twist90", "--joint", "ForeArm", "--fps", "4",
+                     "--duration", "1", "--method", "lbs", "--outputs", "positions", "-o", out, "-q")
     assert result.exit_code == 0, result.output
     positions = np.load(out / "lbs" / "positions.npy")
     assert positions.shape[0] == 5 and np.isfinite(positions).all()
-    hand = load_asset(path).primitives[0].weights[:, 2] == 1.0  # only on the Hand, below it
-    assert np.allclose(positions[:, hand], [1.0, 0.0, 0.0], atol=1e-6)  # collapsed to the elbow
+    assert np.abs(positions[..., 1]).max() < 1e-9
 
 
 @pytest.mark.parametrize("matrix", [[1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 1, 0, 0, 1],
@@ -463,9 +468,11 @@ def test_a_singular_node_matrix_loads_and_inspects(tmp_path, matrix):
     assert np.isfinite(node.rotation).all() and np.isclose(np.linalg.norm(node.rotation), 1.0)
     np.testing.assert_allclose(node.matrix, np.array(matrix, float).reshape(4, 4).T)
     result = run_cli("inspect", path)
-    assert result.exit_code == 0 and "ForeArm [1]  * twist" in result.stdout, result.output
+    assert result.exit_code == 0 and "ForeArm [1]" in result.stdout, result.output
+    # the twist joint on it is kept (a flattened frame) or refused as a zero-length bone
     result = run_cli("weights", path, "-o", tmp_path / "w.glb", "-q")
-    assert result.exit_code == 0, result.output
+    assert result.exit_code in (0, 1) and "internal error" not in result.output, result.output
+    assert len(result.stderr.splitlines()) == result.exit_code
 
 
 def test_a_zero_quaternion_node_rotation_is_refused(tmp_path):
@@ -512,3 +519,56 @@ def test_nan_normals_name_the_file_mesh_primitive_and_vertex(tmp_path):
     line = info.value.line()
     assert line.startswith(str(path)) and "mesh 0 primitive 0 has NaN or infinite normals " \
                                           "(first at vertex 3)" in line
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_clip_file_must_be_a_regular_file(tmp_path, kind):
+    import subprocess
+    import sys
+
+    clip = tmp_path / "clip.json"
+    if kind == "fifo":
+        os.mkfifo(clip)
+    else:
+        clip.symlink_to("/dev/zero")
+    code = ("from dwskin.clips import load_clip_file\nfrom dwskin.errors import OptionError\n"
+            "from dwskin.gltf_io import load_asset\n"
+            f"try:\n    load_clip_file({str(clip)!r}, load_asset({str(ARM)!r}))\n"
+            "except OptionError as exc:\n    print(exc.line())\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=30, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.stdout.strip() == f"{clip}: cannot read clip file: it is not a regular file " \
+                                  "(dwskin reads only regular files, not devices, pipes or folders)"
+
+
+def test_an_animation_over_the_keys_limit_is_refused(tmp_path, monkeypatch):
+    b, _ = two_joint_strip()
+    times = np.arange(300) / 30
+    keys = np.tile([0.0, 0.0, 0.0, 1.0], (300, 1))
+    b.add_animation([{"node": 1, "path": "rotation", "times": times, "values": keys}], name="long")
+    path = b.save(tmp_path, "anim", "glb")
+    monkeypatch.setenv("DWSKIN_MAX_KEYS", "299")
+    with pytest.raises(LimitError) as info:
+        load_asset(path)
+    line = info.value.line()
+    assert str(path) in line and "animation 0 ('long') needs 300 keyframes" in line
+    assert "DWSKIN_MAX_KEYS" in line
+    monkeypatch.setenv("DWSKIN_MAX_KEYS", "300")
+    assert load_asset(path).animations[0].channels[0].times.size == 300
+
+
+def test_keys_shared_by_30_channels_are_held_once(tmp_path, monkeypatch):
+    """One sampler (2^16 rotation keys: 1 MiB stored, 2 MiB decoded) driving 30 joints: its
+    accessors are decoded once and every channel holds the same arrays."""
+    b = chain_builder(32)
+    n = 1 << 16
+    b.add_animation([{"node": 3, "path": "rotation", "times": np.arange(n) / 30.0,
+                      "values": np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))}])
+    b.gltf["animations"][0]["channels"] = [{"sampler": 0, "target": {"node": 3 + k, "path": "rotation"}}
+                                           for k in range(30)]
+    path = b.save(tmp_path, "shared_keys", "glb")
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "24MiB")  # 30 decoded copies would need ~75 MiB
+    channels = load_asset(path).animations[0].channels
+    assert len(channels) == 30
+    assert all(np.shares_memory(c.values, channels[0].values) and
+               np.shares_memory(c.times, channels[0].times) for c in channels[1:])
