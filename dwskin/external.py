@@ -32,6 +32,7 @@ import urllib.parse
 from pathlib import Path
 from typing import Any, Callable
 
+from dwskin import errors
 from dwskin.errors import InputError
 from dwskin.limits import check_limit
 
@@ -46,17 +47,13 @@ _SHOWN = 80
 
 
 def printable(text: str, limit: int = _SHOWN) -> str:
-    """``text`` quoted with control and other unprintable characters escaped, cut at ``limit``.
+    """``text`` quoted, terminal-safe (`dwskin.errors.printable`), cut at ``limit`` characters.
 
     Names and URIs come from the file; printed raw, an escape sequence in one reaches the
-    user's terminal.
+    user's terminal, and a data URI is megabytes long.
     """
     text = str(text)
-    cut = len(text) > limit
-    text = text[:limit]
-    shown = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
-                    for c in text)
-    return f"'{shown}{'...' if cut else ''}'"
+    return f"'{errors.printable(text[:limit])}{'...' if len(text) > limit else ''}'"
 
 
 def asset_folder(path: str | os.PathLike) -> str:

@@ -6,17 +6,19 @@ substitution, 4-byte column alignment of matrices) by two small tables,
 componentType → dtype and type → (columns, rows), with `np.frombuffer` and
 `as_strided`: no Python loop over elements. Every problem the file can have is raised as one
 `InputError` line naming the file, what is wrong and what to do.
+
+A file from anywhere is read within bounds: its external files only through `dwskin.external`
+(inside its folder, regular files, never past byteLength, only buffers something uses), each
+accessor decoded once, and what it declares (bytes to decode, nodes, nesting, keyframes)
+checked against `dwskin.limits` before the work is done.
 """
 
 from __future__ import annotations
 
-import base64
-import binascii
 import hashlib
 import json
 import os
 import struct
-import urllib.parse
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any

@@ -14,7 +14,6 @@ dict so that nothing it had is lost.
 
 from __future__ import annotations
 
-import base64
 import copy
 import io
 import json
@@ -23,7 +22,6 @@ import re
 import shutil
 import struct
 import tempfile
-import urllib.parse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
