@@ -113,6 +113,7 @@ class MetricsAccumulator:
         self.slabs = [_fixed_radii(limb, nodes) for limb in plan.limbs]
         self.rest_volume = float(sum(enclosed_volume_frames(r[None], faces)[0]
                                      for r, faces in zip(plan.rest, self.volume_faces)))
+        self.rest_volume_problem = rest_volume_reason(self.rest_volume, plan.rest)
         self.collapse = np.ones((len(plan.limbs), f))
         self.where = np.zeros((len(plan.limbs), f))
         self.volume = np.ones(f)
@@ -151,35 +152,99 @@ class MetricsAccumulator:
                     part[sel] = split_volume(split, None, mats[1:][sel], lbs=forms[q])
                 vol = vol + part
             steps = np.maximum(steps, split_steps(points, positions[:, a:b], last, mats))
-        self.volume[frames] = vol / self.rest_volume if abs(self.rest_volume) > 1e-30 else 1.0
+        # no ratio of a zero rest volume (an open or flat mesh): null with its reason in the summary
+        self.volume[frames] = np.nan if self.rest_volume_problem else vol / self.rest_volume
         self.steps[frames] = steps
         self._last = positions[-1].copy()  # the chunk's buffer is filled again before the next add
         if bend_distance is not None:
             self.bend_distance[:, frames] = bend_distance
 
     def summary(self, method: str) -> dict:
+        """The manifest's metrics of ``method``. A value that is not finite is ``null``, and the
+        metric says why in its ``"reason"`` (``rest volume is zero …``, or the frames whose
+        skinned positions were not finite); an aggregate (min, max) is null when any frame is."""
         plan = self.plan
         out: dict = {"collapse": {}, "volume_ratio": {}, "pop": {}}
         for i, limb in enumerate(plan.limbs):
-            k = int(np.argmin(self.collapse[i]))
-            out["collapse"][limb.name] = {
-                "min": rounded(self.collapse[i, k]), "frame": k,
-                "where": rounded(self.where[i, k]),
-                "where_fraction_of_parent_bone": rounded(self.where[i, k] / limb.parent_length) if limb.parent_length else 0.0,
-                "per_frame": [rounded(x) for x in self.collapse[i]],
-            }
-        out["volume_ratio"] = {"min": rounded(self.volume.min()), "max": rounded(self.volume.max()),
-                               "per_frame": [rounded(x) for x in self.volume]}
-        worst, ratios = pop(self.steps)
-        out["pop"] = {"max": rounded(worst), "frame": int(np.argmax(ratios)) if ratios.size else 0,
-                      "per_frame": [rounded(x) for x in ratios]}
+            values = self.collapse[i]
+            ok = np.isfinite(values) & np.isfinite(self.where[i])
+            k = int(np.argmin(np.where(ok, values, np.inf)))
+            entry = {"min": rounded(values[k]) if ok.all() else None, "frame": k if ok.all() else None,
+                     "where": rounded(self.where[i, k]) if ok.all() else None,
+                     "where_fraction_of_parent_bone": (rounded(self.where[i, k] / limb.parent_length)
+                                                       if limb.parent_length and ok.all() else
+                                                       (0.0 if ok.all() else None)),
+                     "per_frame": [rounded(x) if good else None for x, good in zip(values, ok)]}
+            out["collapse"][limb.name] = _with_reason(entry, not_finite_reason(ok))
+        ok = np.isfinite(self.volume)
+        out["volume_ratio"] = _with_reason(
+            {"min": rounded(self.volume.min()) if ok.all() else None,
+             "max": rounded(self.volume.max()) if ok.all() else None,
+             "per_frame": [rounded(x) for x in self.volume]},
+            self.rest_volume_problem or not_finite_reason(ok))
+        ok = np.isfinite(self.steps)
+        worst, ratios = pop(np.where(ok, self.steps, 0.0))
+        out["pop"] = _with_reason(
+            {"max": rounded(worst) if ok.all() else None,
+             "frame": (int(np.argmax(ratios)) if ratios.size else 0) if ok.all() else None,
+             "per_frame": [rounded(x) if good else None for x, good in zip(ratios, ok)]},
+            not_finite_reason(ok))
         if method != "lbs" and method != "dqs":
             bends = plan.motion.classes == "bend"
-            per_joint = {limb.name: rounded(float(self.bend_distance[i][bends[:, i]].max()) if bends[:, i].any() else 0.0)
-                         for i, limb in enumerate(plan.limbs)}
-            out["bend_fidelity"] = {"max": max(per_joint.values(), default=0.0), "per_joint": per_joint,
-                                    "bend_frames": int(bends.any(axis=1).sum())}
+            per_joint, why = {}, None
+            for i, limb in enumerate(plan.limbs):
+                d = self.bend_distance[i][bends[:, i]]
+                per_joint[limb.name] = rounded(float(d.max())) if np.isfinite(d).all() and d.size else (
+                    0.0 if not d.size else None)
+                why = why or (None if np.isfinite(d).all() else not_finite_reason(np.isfinite(self.bend_distance[i])))
+            values = list(per_joint.values())
+            out["bend_fidelity"] = _with_reason(
+                {"max": None if None in values else max(values, default=0.0), "per_joint": per_joint,
+                 "bend_frames": int(bends.any(axis=1).sum())}, why)
         return out
+
+
+#: the reason beside a volume ratio that has no meaning (see :func:`rest_volume_is_zero`)
+ZERO_VOLUME_REASON = "rest volume is zero (the mesh is open or flat)"
+#: |V_rest| at or below this share of the cube on the rest bounding box's diagonal is "zero"
+ZERO_VOLUME = 1e-6
+
+
+def rest_volume_is_zero(volume: float, rest: list[np.ndarray]) -> bool:
+    """Whether a rest volume ``volume`` is zero for the rest positions ``rest`` (per primitive (n, 3)).
+
+    Zero means ``|V_rest| <= ZERO_VOLUME · d³`` with ``d`` the diagonal of the rest mesh's bounding
+    box: the cube on the diagonal, unlike the box itself, has a volume for a flat mesh too, and
+    a closed mesh however thin (a 1 × 1 × 0.001 box: 1e-3 against 2.8e-6) stays above it. An
+    open or flat mesh's signed volume is ~0 (or meaningless): its ratio would divide by rounding.
+    """
+    points = np.concatenate([np.asarray(r, dtype=np.float64).reshape(-1, 3) for r in rest]) if rest else np.zeros((0, 3))
+    points = points[np.all(np.isfinite(points), axis=1)]
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
+    return bool(np.isfinite(volume) and abs(volume) <= ZERO_VOLUME * diagonal ** 3)
+
+
+def rest_volume_reason(volume: float, rest: list[np.ndarray]) -> str | None:
+    """Why a volume ratio over the rest volume ``volume`` has no meaning, or None."""
+    if not np.isfinite(volume):
+        return "rest volume is not finite (the rest positions are too large or not finite)"
+    return ZERO_VOLUME_REASON if rest_volume_is_zero(volume, rest) else None
+
+
+def not_finite_reason(ok: np.ndarray) -> str | None:
+    """``"not finite in 3 of 61 frames (first: frame 12) …"`` for a per-frame mask ``ok`` (f,), or None."""
+    ok = np.asarray(ok, dtype=bool)
+    if ok.all():
+        return None
+    bad = np.flatnonzero(~ok)
+    return (f"not finite in {bad.size} of {ok.size} frames (first: frame {int(bad[0])}): the skinned positions "
+            "or the joint matrices hold NaN or infinite values")
+
+
+def _with_reason(entry: dict, reason: str | None) -> dict:
+    if reason is not None:
+        entry["reason"] = reason
+    return entry
 
 
 def region_vertices(plan: Plan) -> list[np.ndarray]:

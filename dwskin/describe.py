@@ -6,13 +6,14 @@ import numpy as np
 
 from dwskin.asset import Asset
 from dwskin.curvature import gaussian_curvature
-from dwskin.twist import find_twist_joints, skin_joint_set
+from dwskin.twist import detect_twist_joints, skin_joint_set
 from dwskin.weld import weld_vertices
 
 
 def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
     """A JSON-ready dict describing ``asset`` (the schema of ``dwskin inspect --json``)."""
-    twist = {tj.joint: tj for tj in find_twist_joints(asset, joint_names)}
+    found, skipped = detect_twist_joints(asset, joint_names)
+    twist = {tj.joint: tj for tj in found}
     joints = skin_joint_set(asset)
     skins = [{"index": s.index, "name": s.name, "joints": [int(j) for j in s.joints],
               "joint_names": [asset.nodes[j].name for j in s.joints]} for s in asset.skins]
@@ -40,6 +41,7 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
         "file": asset.path, "sha256": asset.sha256, "nodes": len(asset.nodes), "skins": skins,
         "joint_tree": _tree(asset, joints, twist), "primitives": prims, "animations": anims,
         "twist_joints": [tj.to_json() for tj in twist.values()],
+        "skipped_twist_joints": skipped,
     }
 
 

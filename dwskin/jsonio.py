@@ -9,16 +9,40 @@ by the C encoder on one line.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
-_COMPACT = json.JSONEncoder(ensure_ascii=True, allow_nan=True, separators=(", ", ": "))
+_COMPACT = json.JSONEncoder(ensure_ascii=True, allow_nan=False, separators=(", ", ": "))
 
 
 def readable_json(obj, indent: int = 1) -> str:
     """``obj`` as JSON: nested objects one key per line, lists (of numbers or of records) one
-    line each, records of a list one per line. ``json.loads`` gives back ``obj``."""
-    return _format(obj, 0, indent)
+    line each, records of a list one per line. ``json.loads`` gives back ``obj``, except that a
+    float that is not finite (``NaN``, ``Infinity``: not JSON) is written as ``null``; the
+    metrics say why beside such a value, this is the net under them."""
+    try:
+        return _format(obj, 0, indent)
+    except ValueError:  # allow_nan=False: a NaN or infinity somewhere
+        return _format(_finite(obj), 0, indent)
+
+
+def _finite(obj):
+    """A copy of ``obj`` with every non-finite float replaced by None (iterative: trees can be deep)."""
+    root = [obj]
+    stack = [(root, 0)]
+    while stack:
+        parent, key = stack.pop()
+        value = parent[key]
+        if isinstance(value, float) and not math.isfinite(value):
+            parent[key] = None
+        elif isinstance(value, dict):
+            parent[key] = copy = dict(value)
+            stack.extend((copy, k) for k in copy)
+        elif isinstance(value, (list, tuple)):
+            parent[key] = copy = list(value)
+            stack.extend((copy, i) for i in range(len(copy)))
+    return root[0]
 
 
 def _format(obj, depth: int, indent: int) -> str:
@@ -72,7 +96,8 @@ class _Token:
         self.text = text
 
 
-def rounded(x: float) -> float:
-    """``x`` to 6 decimals for a manifest (a non-finite value, which JSON lacks, as 0)."""
+def rounded(x: float) -> float | None:
+    """``x`` to 6 decimals for a manifest; None (JSON ``null``) for a value that is not finite,
+    which JSON lacks (the caller writes the reason beside it)."""
     x = float(x)
-    return round(x, 6) if np.isfinite(x) else 0.0
+    return round(x, 6) if np.isfinite(x) else None

@@ -293,6 +293,71 @@ def _detect(asset: Asset, joints: set[int]) -> list[tuple[int, str]]:
     return sorted(taken.items())
 
 
+#: a bone shorter than this share of the skeleton's extent has no length (its two joints coincide)
+ZERO_BONE = 1e-6
+
+
+def bone_problem(asset: Asset, tj: TwistJoint, rest_global: np.ndarray, joints: set[int]) -> str | None:
+    """Why ``tj`` cannot be a twist joint in its rest pose, or None.
+
+    Its parent bone (parent → joint) and its own bone (joint → the child its axis points to)
+    must have a length: no longer than :data:`ZERO_BONE` times the skeleton's median bone (the
+    median distance of a joint from its parent joint, over the non-zero ones; a median, so one
+    joint sent to 1e38 does not make every bone "zero") counts as zero; the twist axis, the
+    region along the parent bone and the collapse metric's slabs all divide by those lengths.
+    Positions that are not finite (a translation of 1e38 overflowing) are a problem too.
+    """
+    origins = np.asarray(rest_global)[:, :3, 3]
+    here = origins[[tj.parent, tj.joint] + ([tj.axis_child] if tj.axis_child >= 0 else [])]
+    if not np.all(np.isfinite(here)):
+        return "its rest position is not finite"
+    tolerance = ZERO_BONE * _typical_bone(asset, origins, joints)
+    if np.linalg.norm(here[1] - here[0]) <= tolerance:
+        return f"it lies at the same position as its parent {asset.nodes[tj.parent].name!r} (a zero-length bone)"
+    if tj.axis_child >= 0 and np.linalg.norm(here[2] - here[1]) <= tolerance:
+        return f"it lies at the same position as its child {asset.nodes[tj.axis_child].name!r} (a zero-length bone)"
+    return None
+
+
+def _typical_bone(asset: Asset, origins: np.ndarray, joints: set[int]) -> float:
+    """The (lower) median non-zero finite length of a joint's bone to its parent joint (0 if none)."""
+    pairs = np.array([(j, asset.nodes[j].parent) for j in sorted(joints) if asset.nodes[j].parent in joints],
+                     dtype=np.int64).reshape(-1, 2)
+    lengths = np.linalg.norm(origins[pairs[:, 0]] - origins[pairs[:, 1]], axis=1) if len(pairs) else np.zeros(0)
+    lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
+    return float(np.sort(lengths)[(lengths.size - 1) // 2]) if lengths.size else 0.0  # the lower median
+
+
+def detect_twist_joints(asset: Asset, names: list[str] | None = None,
+                        rest_global: np.ndarray | None = None) -> tuple[list[TwistJoint], list[dict]]:
+    """:func:`find_twist_joints`, and the joints detection skipped: ``[{"joint", "name", "reason"}]``
+    (a zero-length bone, :func:`bone_problem`); ``dwskin inspect`` shows them."""
+    joints = skin_joint_set(asset)
+    rest_global = rest_global_matrices(asset) if rest_global is None else np.asarray(rest_global)
+    if names:
+        picked = [(j, "--joint") for j in _match_names(asset, names, joints)]
+        for j, _ in picked:
+            if asset.nodes[j].parent not in joints:
+                raise OptionError(f"--joint {asset.nodes[j].name!r}: its parent is not a joint", path=asset.path,
+                                  hint="a twist joint needs a parent bone; name the lower joint")
+    else:
+        picked = [(j, r) for j, r in _detect(asset, joints) if asset.nodes[j].parent in joints]
+    out, skipped = [], []
+    for j, reason in picked:
+        child, axis = bone_axis(asset, j, rest_global, joints)
+        tj = TwistJoint(joint=j, name=asset.nodes[j].name, parent=asset.nodes[j].parent,
+                        axis_child=child, axis_local=axis, reason=reason)
+        problem = bone_problem(asset, tj, rest_global, joints)
+        if problem is None:
+            out.append(tj)
+        elif names:
+            raise OptionError(f"--joint {tj.name!r} cannot be a twist joint: {problem}", path=asset.path,
+                              hint="name a joint whose bone has a length")
+        else:
+            skipped.append({"joint": int(j), "name": tj.name, "reason": f"not a twist joint ({reason}): {problem}"})
+    return out, skipped
+
+
 def find_twist_joints(asset: Asset, names: list[str] | None = None,
                       rest_global: np.ndarray | None = None) -> list[TwistJoint]:
     """Twist joints of ``asset`` (SPEC §1.2), in node-index order (``names`` order when given).
@@ -302,7 +367,8 @@ def find_twist_joints(asset: Asset, names: list[str] | None = None,
     asset : Asset
     names : list of str or None
         ``--joint`` values: use exactly these joints (exact name, else case-insensitive).
-        None or empty: detect by names and limb chains (module docstring).
+        None or empty: detect by names and limb chains (module docstring); a detected joint
+        with a zero-length bone is skipped (:func:`detect_twist_joints` says which and why).
     rest_global : (N, 4, 4) float64 or None
         Rest global matrices; computed from the nodes when None.
 
@@ -310,21 +376,6 @@ def find_twist_joints(asset: Asset, names: list[str] | None = None,
     ------
     OptionError
         A name matches no skin joint (the message lists the joints), or a named joint has no
-        parent joint.
+        parent joint or a zero-length bone (:func:`bone_problem`).
     """
-    joints = skin_joint_set(asset)
-    rest_global = rest_global_matrices(asset) if rest_global is None else np.asarray(rest_global)
-    if names:
-        picked = [(j, "--joint") for j in _match_names(asset, names, joints)]
-        for j, _ in picked:
-            if asset.nodes[j].parent not in joints:
-                raise OptionError(f"--joint {asset.nodes[j].name!r}: its parent is not a joint",
-                                  hint="a twist joint needs a parent bone; name the lower joint")
-    else:
-        picked = [(j, r) for j, r in _detect(asset, joints) if asset.nodes[j].parent in joints]
-    out = []
-    for j, reason in picked:
-        child, axis = bone_axis(asset, j, rest_global, joints)
-        out.append(TwistJoint(joint=j, name=asset.nodes[j].name, parent=asset.nodes[j].parent,
-                              axis_child=child, axis_local=axis, reason=reason))
-    return out
+    return detect_twist_joints(asset, names, rest_global)[0]

@@ -182,7 +182,8 @@ def test_asset_animation_keys_all_channels_against_the_limit(tmp_path):
     path = strip_with_animation(tmp_path, 600)  # 2 channels: 1,200 keyframes
     args = ["bake", path, "--clip", "spin", "--fps", "5", "--outputs", "positions", "--joint", "child"]
     line = one_line(run(["--max-keys", "1000", *args, "-o", tmp_path / "a.bake"]))
-    assert "clip spin needs 1,200 keyframes, over the limit of 1,000" in line and "--max-keys" in line
+    # refused when the file is loaded (the loader counts each animation) or when the clip is sized
+    assert "spin" in line and "needs 1,200 keyframes, over the limit of 1,000" in line and "--max-keys" in line
     result = run(["--max-keys", "1200", *args, "-o", tmp_path / "b.bake", "--quiet"])
     assert result.exit_code == 0, result.output
 

@@ -17,6 +17,12 @@ def output_name(path: Path) -> str:
     return f"{path.stem}.bake"
 
 
+def _shown(value, spec: str) -> str:
+    """``value`` formatted, or ``n/a`` (as wide) for a metric that is null."""
+    width = "".join(c for c in spec.split(".")[0] if c.isdigit())
+    return format("n/a", f">{width}") if value is None else format(value, spec)
+
+
 def text_report(summary: dict) -> str:
     """The text report of :func:`dwskin.cli.tasks.bake_summary`."""
     lines = [f"baked {summary['frames']} frames of {summary['clip']['name']} "
@@ -26,14 +32,16 @@ def text_report(summary: dict) -> str:
     lines.append(f"  {'method':<9} {'collapse min':>12} {'where':>8} {'volume':>15} {'pop':>7} {'bend fid.':>10}")
     for method, m in summary["metrics"].items():
         if m["collapse"]:
-            worst = min(m["collapse"].values(), key=lambda c: c["min"])
-            collapse = f"{worst['min']:12.3f} {worst['where']:8.3f}"
+            # a metric that is not finite is null in the manifest (with its reason): n/a here
+            worst = min(m["collapse"].values(), key=lambda c: -1.0 if c["min"] is None else c["min"])
+            collapse = f"{_shown(worst['min'], '12.3f')} {_shown(worst['where'], '8.3f')}"
         else:
             collapse = f"{'-':>12} {'-':>8}"
         vol = m["volume_ratio"]
-        bend = m.get("bend_fidelity", {}).get("max")
-        lines.append(f"  {method:<9} {collapse} {vol['min']:7.3f}-{vol['max']:<7.3f} {m['pop']['max']:7.2f} "
-                     f"{'-' if bend is None else f'{bend:.2e}':>10}")
+        volume = f"{'n/a':>15}" if vol["min"] is None else f"{vol['min']:7.3f}-{vol['max']:<7.3f}"
+        bend = m["bend_fidelity"]["max"] if "bend_fidelity" in m else "-"
+        lines.append(f"  {method:<9} {collapse} {volume} {_shown(m['pop']['max'], '7.2f')} "
+                     f"{bend if bend == '-' else _shown(bend, '.2e'):>10}")
     return "\n".join(lines)
 
 

@@ -19,7 +19,7 @@ import click
 
 from dwskin.batch import Outcome, expand_inputs, is_pattern, run_batch
 from dwskin.cli.options import Progress, emit_json, show_progress
-from dwskin.errors import OutputError
+from dwskin.errors import OutputError, printable
 
 
 @dataclass
@@ -76,7 +76,7 @@ def _single(ctx, command: Command, input: str, output: str | None, options: dict
         if not outcome.ok:
             if _debug(ctx) and outcome.traceback:
                 click.echo(outcome.traceback.rstrip(), err=True)
-            click.echo(f"dwskin: error: {outcome.error}", err=True)
+            click.echo(f"dwskin: error: {printable(outcome.error)}", err=True)
             ctx.exit(1)
         result = outcome.result
     else:
@@ -86,7 +86,7 @@ def _single(ctx, command: Command, input: str, output: str | None, options: dict
     if as_json:
         emit_json(result)
     elif not quiet:
-        click.echo(command.report(result), err=True)
+        click.echo(printable(command.report(result), newlines=True), err=True)  # names from the file
 
 
 def plan_outputs(paths: list[Path], folder: Path, output_name: Callable[[Path], str]) -> list[Path]:
@@ -171,12 +171,12 @@ def _report_batch(ctx, command: Command, outcomes: list[Outcome], as_json: bool,
     if not (quiet or as_json):
         for o in outcomes:
             if o.ok:
-                click.echo(f"dwskin: {o.input}: {command.report(o.result).splitlines()[0]}", err=True)
+                click.echo(printable(f"dwskin: {o.input}: {command.report(o.result).splitlines()[0]}"), err=True)
     for o in outcomes:
         if not o.ok:
             if _debug(ctx) and o.traceback:
                 click.echo(o.traceback.rstrip(), err=True)
-            click.echo(f"dwskin: error: {o.error}", err=True)
+            click.echo(f"dwskin: error: {printable(o.error)}", err=True)
     if summary["failed"] or not quiet:
         click.echo(f"dwskin: {summary['ok']} done, {summary['failed']} failed", err=True)
     if summary["failed"]:

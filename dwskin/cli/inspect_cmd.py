@@ -35,6 +35,8 @@ def inspect_command(input, joints, as_json, quiet):
            f"{len(info['primitives'])} skinned primitive(s), {len(info['animations'])} animation(s)"]
     out.append("joints (* = twist joint):")
     out += ["  " + line for line in tree_lines(info["joint_tree"])]
+    for skip in info["skipped_twist_joints"]:
+        out.append(f"  {skip['name']} [{skip['joint']}]: {skip['reason']}")
     out.append("skinned primitives:")
     for p in info["primitives"]:
         c = p["curvature"] or {}
