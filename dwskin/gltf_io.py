@@ -589,9 +589,11 @@ class _Reader:
             self.fail(f"{what} has no bufferView but a count of {count} (more than {MAX_ZERO_ELEMENTS})")
         components = count * cols * rows
         stored = components * COMPONENT_DTYPES[ctype].itemsize
-        # the stored components, a copy when sparse values are substituted, and the float64 /
-        # int64 result, counted before any is allocated; only the result is kept
-        self.budget.need(stored * (2 if acc.sparse is not None else 1) + 8 * components,
+        # the stored components, their copy when sparse values are substituted over a
+        # bufferView's, and the float64 / int64 result, counted before any is allocated; only
+        # the result is kept
+        copied = acc.sparse is not None and acc.bufferView is not None
+        self.budget.need(stored * (2 if copied else 1) + 8 * components,
                          f"decoding {what} ({count} {atype} elements)", keep=False)
         self.budget.need(8 * components, f"decoding {what} ({count} {atype} elements)")
         if acc.bufferView is None:
@@ -600,7 +602,8 @@ class _Reader:
             stride = self.item(self.doc.bufferViews, acc.bufferView, "bufferView", what).byteStride
             raw = self._elements(acc.bufferView, acc.byteOffset or 0, count, ctype, atype, stride, what)
         if acc.sparse is not None:
-            raw = self._apply_sparse(raw, acc.sparse, ctype, atype, what)
+            # zeros of our own are written in place; a bufferView's elements may be a view
+            raw = self._apply_sparse(raw, acc.sparse, ctype, atype, what, acc.bufferView is None)
         values = decode_components(raw, ctype, bool(acc.normalized))
         del raw
         if atype == "SCALAR":
@@ -653,7 +656,7 @@ class _Reader:
         return np.ascontiguousarray(strided).view(dtype).reshape(count, cols, rows)
 
     def _apply_sparse(self, raw: np.ndarray, sparse: Any, ctype: int, atype: str,
-                      what: str) -> np.ndarray:
+                      what: str, owned: bool = False) -> np.ndarray:
         """Substitute ``sparse.values`` at ``sparse.indices`` (glTF 2.0 §3.6.2.3)."""
         count = sparse.count
         if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= len(raw):
@@ -668,7 +671,7 @@ class _Reader:
                                 ctype, atype, None, f"sparse values of {what}")
         if count and where.max() >= len(raw):
             self.fail(f"{what} has sparse index {int(where.max())} past its {len(raw)} elements")
-        out = raw.copy()
+        out = raw if owned else raw.copy()
         out[where] = values
         return out
 
