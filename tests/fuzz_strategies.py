@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, Phase, settings
 from hypothesis import strategies as st
 
@@ -74,22 +75,35 @@ def fuzz_settings(examples: int) -> settings:
 
 
 _BUDGETED: list[str] = []
-_STARTED: dict[str, float] = {}
+_RUNS: dict[str, dict] = {}
 
 
 def budgeted(test):
-    """Register a property test; under ``DWSKIN_FUZZ=1`` its examples stop doing work once its
-    share of ``FUZZ_SECONDS`` is spent (hypothesis has no time budget of its own)."""
+    """Register a property test; under ``DWSKIN_FUZZ=1`` it ends once its share of
+    ``FUZZ_SECONDS`` is spent, reported as skipped with the number of examples it ran.
+
+    Hypothesis has no time budget of its own, and examples that merely returned would each
+    still cost a full draw; a pytest skip is the one exception it lets end a test at once.
+    Once an example has failed the budget no longer applies, so the shrinking runs to its end.
+    """
     name = f"{test.__module__}.{test.__qualname__}"
     _BUDGETED.append(name)
 
     @functools.wraps(test)
     def run(*args, **kwargs):
-        if FUZZ:
-            start = _STARTED.setdefault(name, time.monotonic())
-            if time.monotonic() - start > FUZZ_SECONDS / max(len(_BUDGETED), 1):
-                return None
-        return test(*args, **kwargs)
+        if not FUZZ:
+            return test(*args, **kwargs)
+        state = _RUNS.setdefault(name, {"start": time.monotonic(), "examples": 0, "failed": False})
+        share = FUZZ_SECONDS / max(len(_BUDGETED), 1)
+        if not state["failed"] and time.monotonic() - state["start"] > share:
+            pytest.skip(f"{test.__name__}: fuzz budget of {share:.0f} s spent after {state['examples']} random examples, "
+                        f"none failed")
+        state["examples"] += 1
+        try:
+            return test(*args, **kwargs)
+        except BaseException:
+            state["failed"] = True
+            raise
     return run
 
 
