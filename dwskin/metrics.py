@@ -338,10 +338,17 @@ def split_volume(split: RigidSplit, frames: np.ndarray | None, joint_mats: np.nd
 
 
 def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh)."""
-    v0 = enclosed_volume(rest, faces)
-    if abs(v0) < 1e-30:
-        return np.ones(np.asarray(frames).shape[0])
+    """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh).
+
+    NaN in every frame when the rest volume is zero (an open or flat mesh, by the rule of
+    :func:`dwskin.bake_metrics.rest_volume_is_zero`): such a ratio has no meaning, and 1.0
+    would claim the volume was kept.
+    """
+    from dwskin.bake_metrics import rest_volume_is_zero
+
+    v0 = float(enclosed_volume(rest, faces))
+    if not np.isfinite(v0) or rest_volume_is_zero(v0, [np.asarray(rest)]):
+        return np.full(np.asarray(frames).shape[0], np.nan)
     return enclosed_volume(frames, faces) / v0
 
 

@@ -107,19 +107,34 @@ def joint_children(asset: Asset, joints: set[int] | None = None) -> dict[int, li
     return {j: [c for c in asset.nodes[j].children if c in joints] for j in sorted(joints)}
 
 
-def descendants(asset: Asset, node: int, joints: set[int] | None = None) -> list[int]:
+def descendants(asset: Asset, node: int, joints: set[int] | np.ndarray | None = None) -> list[int]:
     """``node`` and all its descendant joints (node indices, depth-first, children in file order).
 
-    Walks down from ``node`` only (its subtree), so asking for every twist joint's subtree does
-    not cost a pass over all the joints each time.
+    ``joints``: the joint nodes (:func:`skin_joint_set`, or an (N,) bool mask, :func:`joint_mask`);
+    made here when None. Walks down from ``node`` only (its subtree), so asking for every twist
+    joint's subtree does not cost a pass over all the joints each time.
     """
-    joints = skin_joint_set(asset) if joints is None else joints
+    member = joint_mask(asset) if joints is None else joints
+    if isinstance(member, np.ndarray):
+        member = member.tolist()  # list indexing: a numpy scalar per lookup is slower than the walk
+        def keep(c):
+            return member[c]
+    else:
+        keep = member.__contains__
     out, stack = [], [node]
     while stack:
         j = stack.pop()
         out.append(j)
-        stack.extend(reversed([c for c in asset.nodes[j].children if c in joints]))
+        stack.extend(reversed([c for c in asset.nodes[j].children if keep(c)]))
     return out
+
+
+def joint_mask(asset: Asset) -> np.ndarray:
+    """(N,) bool: the nodes that are a joint of any skin (vectorised: cheap to make per call)."""
+    mask = np.zeros(len(asset.nodes), dtype=bool)
+    for skin in asset.skins:
+        mask[np.asarray(skin.joints, dtype=np.int64)] = True
+    return mask
 
 
 def subtree_skin_indices(asset: Asset, skin_joints: np.ndarray, node: int,
@@ -297,7 +312,8 @@ def _detect(asset: Asset, joints: set[int]) -> list[tuple[int, str]]:
 ZERO_BONE = 1e-6
 
 
-def bone_problem(asset: Asset, tj: TwistJoint, rest_global: np.ndarray, joints: set[int]) -> str | None:
+def bone_problem(asset: Asset, tj: TwistJoint, rest_global: np.ndarray, joints: set[int],
+                 tolerance: float | None = None) -> str | None:
     """Why ``tj`` cannot be a twist joint in its rest pose, or None.
 
     Its parent bone (parent → joint) and its own bone (joint → the child its axis points to)
@@ -306,12 +322,14 @@ def bone_problem(asset: Asset, tj: TwistJoint, rest_global: np.ndarray, joints: 
     joint sent to 1e38 does not make every bone "zero") counts as zero; the twist axis, the
     region along the parent bone and the collapse metric's slabs all divide by those lengths.
     Positions that are not finite (a translation of 1e38 overflowing) are a problem too.
+    ``tolerance``: :func:`zero_bone_tolerance`, when asked for several joints.
     """
     origins = np.asarray(rest_global)[:, :3, 3]
     here = origins[[tj.parent, tj.joint] + ([tj.axis_child] if tj.axis_child >= 0 else [])]
     if not np.all(np.isfinite(here)):
         return "its rest position is not finite"
-    tolerance = ZERO_BONE * _typical_bone(asset, origins, joints)
+    if tolerance is None:
+        tolerance = zero_bone_tolerance(asset, rest_global, joints)
     if np.linalg.norm(here[1] - here[0]) <= tolerance:
         return f"it lies at the same position as its parent {asset.nodes[tj.parent].name!r} (a zero-length bone)"
     if tj.axis_child >= 0 and np.linalg.norm(here[2] - here[1]) <= tolerance:
@@ -319,13 +337,15 @@ def bone_problem(asset: Asset, tj: TwistJoint, rest_global: np.ndarray, joints: 
     return None
 
 
-def _typical_bone(asset: Asset, origins: np.ndarray, joints: set[int]) -> float:
-    """The (lower) median non-zero finite length of a joint's bone to its parent joint (0 if none)."""
+def zero_bone_tolerance(asset: Asset, rest_global: np.ndarray, joints: set[int]) -> float:
+    """:data:`ZERO_BONE` times the (lower) median non-zero finite length of a joint's bone to its
+    parent joint (0 if there is none): bones no longer than this have no length."""
+    origins = np.asarray(rest_global)[:, :3, 3]
     pairs = np.array([(j, asset.nodes[j].parent) for j in sorted(joints) if asset.nodes[j].parent in joints],
                      dtype=np.int64).reshape(-1, 2)
     lengths = np.linalg.norm(origins[pairs[:, 0]] - origins[pairs[:, 1]], axis=1) if len(pairs) else np.zeros(0)
     lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
-    return float(np.sort(lengths)[(lengths.size - 1) // 2]) if lengths.size else 0.0  # the lower median
+    return ZERO_BONE * float(np.sort(lengths)[(lengths.size - 1) // 2]) if lengths.size else 0.0  # lower median
 
 
 def detect_twist_joints(asset: Asset, names: list[str] | None = None,
@@ -343,11 +363,12 @@ def detect_twist_joints(asset: Asset, names: list[str] | None = None,
     else:
         picked = [(j, r) for j, r in _detect(asset, joints) if asset.nodes[j].parent in joints]
     out, skipped = [], []
+    tolerance = zero_bone_tolerance(asset, rest_global, joints)
     for j, reason in picked:
         child, axis = bone_axis(asset, j, rest_global, joints)
         tj = TwistJoint(joint=j, name=asset.nodes[j].name, parent=asset.nodes[j].parent,
                         axis_child=child, axis_local=axis, reason=reason)
-        problem = bone_problem(asset, tj, rest_global, joints)
+        problem = bone_problem(asset, tj, rest_global, joints, tolerance)
         if problem is None:
             out.append(tj)
         elif names:

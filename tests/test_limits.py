@@ -367,3 +367,15 @@ def test_a_cycle_is_named():
 
     with pytest.raises(InputError, match="cycle through node 1"):
         topological_order(np.array([-1, 2, 1, 0]))
+
+
+def test_hundreds_of_twist_joints_cost_linear_time(tmp_path):
+    """300 limb chains of 3 joints under one root: 300 twist joints. Before, the bake compared every
+    pair of twist joints through a subtree walk over all joints (300² walks) and built a table of
+    every joint for each twist joint's subtree; now each costs one walk of its own subtree."""
+    path = many_joints(tmp_path, chains=300, chain_length=3, fan=0, name="limbs")
+    seconds, result = timed(["bake", path, "--clip", "twist90", "--fps", "0.5", "--method", "lbs,dw",
+                             "--outputs", "positions", "-o", tmp_path / "limbs.bake", "--json"])
+    assert result.exit_code == 0, result.output
+    assert len(json.loads(result.stdout)["twist_joints"]) == 300
+    assert seconds < 25, f"bake took {seconds:.1f} s"
