@@ -96,8 +96,8 @@ def budgeted(test):
         state = _RUNS.setdefault(name, {"start": time.monotonic(), "examples": 0, "failed": False})
         share = FUZZ_SECONDS / max(len(_BUDGETED), 1)
         if not state["failed"] and time.monotonic() - state["start"] > share:
-            pytest.skip(f"{test.__name__}: fuzz budget of {share:.0f} s spent after {state['examples']} random examples, "
-                        f"none failed")
+            pytest.skip(f"{test.__name__}: fuzz budget of {share:.0f} s spent after "
+                        f"{state['examples']} random examples, none failed")
         state["examples"] += 1
         try:
             return test(*args, **kwargs)

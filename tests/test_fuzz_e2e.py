@@ -239,3 +239,39 @@ def test_zero_volume_mesh_has_no_volume_ratio(sites):
             fs.finite_metrics(on_disk["metrics"])
     finally:
         shutil.rmtree(site, ignore_errors=True)
+
+
+@pytest.mark.parametrize("command", ["weights", "bake-frames", "compare"])
+def test_cli_secret_image(tmp_path, command):
+    """A texture image symlinked to a file outside the folder: the command's outputs and its
+    stderr never hold the file's marker, and nothing reads it."""
+    case = fs.write_uri_case(tmp_path, "symlink", "image")
+    try:
+        if command == "bake-frames":
+            args = ["bake", case.path, *FAST, "--method", "lbs", "--outputs", "frames,baked",
+                    "-o", case.out / "m.bake", "-q"]
+        else:
+            args, _ = _command(command, case.path, case.out)
+        ran = fs.run_cli(args, cwd=tmp_path, timeout=60)
+        fs.assert_cli_outcome(ran, case.path, case.secret)
+        assert case.secret.reads() == 0, "the secret outside the folder was read"
+        leaks = fs.leaks_in_tree(case.secret, case.out)
+        assert not leaks, f"the secret's marker is in {leaks}"
+    finally:
+        case.secret.close()
+
+
+@pytest.mark.parametrize("option", [["--fps", "1e9"], ["--keys", str(2**63 - 1)], ["--duration", "1e9"],
+                                    ["--fps", "1e7", "--duration", "100"]],
+                         ids=["fps-1e9", "keys-2^63-1", "duration-1e9", "fps-1e7"])
+def test_cli_huge_clip_options(tmp_path, option):
+    """A clip too big to sample is refused in seconds, under the cap, with one line (exit 1, or
+    2 for a value click itself rejects), never OOM-killed or an internal error."""
+    args = ["bake", fs.ARM, "--clip", "twist90", *option, "--method", "lbs", "--outputs", "positions",
+            "-o", tmp_path / "out" / "m.bake", "-q"]
+    ran = fs.run_cli(args, cwd=tmp_path, timeout=60, env={"DWSKIN_MAX_MEMORY": "1GiB"})
+    text = f"{option}: exit {ran.returncode}, stderr {ran.stderr[-500:]!r}"
+    assert ran.returncode in (1, 2), text
+    assert "Traceback" not in ran.stderr and "internal error" not in ran.stderr, text
+    assert len(ran.stderr.strip().splitlines()) == 1 or ran.returncode == 2, text
+    assert not (tmp_path / "out").exists(), "a refused bake left its output folder"

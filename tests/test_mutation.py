@@ -247,10 +247,12 @@ def _uri_outcome(case: fs.UriCase) -> str:
             return "error"
         finally:
             _no_reads(case, "load_asset")
-        steps = {"weights (write_rotation_weights)": lambda: write_rotation_weights(case.path, case.out / "model.dw.glb"),
-                 "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path),
-                 "bake --outputs frames,baked": lambda: bake(case.path, "twist90", "lbs", fps=1.0, duration=1.0,
-                                                            outdir=case.out / "model.bake", outputs="frames,baked")}
+        steps = {
+            "weights (write_rotation_weights)": lambda: write_rotation_weights(case.path, case.out / "model.dw.glb"),
+            "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path),
+            "bake --outputs frames,baked": lambda: bake(case.path, "twist90", "lbs", fps=1.0, duration=1.0,
+                                                        outdir=case.out / "model.bake", outputs="frames,baked"),
+        }
         for what, step in steps.items():
             try:
                 got = step()
@@ -276,8 +278,11 @@ def test_uri_kinds(tmp_path, monkeypatch, kind, target):
     """Nothing outside the asset's folder is read; a buffer not held inside it is refused."""
     monkeypatch.chdir(tmp_path)
     case = fs.write_uri_case(tmp_path, kind, target)
+    before = fs.files_under(tmp_path)
     try:
         outcome = _uri_outcome(case)
+        stray = [n for n in set(fs.files_under(tmp_path)) - set(before) if not n.startswith("out/")]
+        assert not stray, f"created outside the outputs: {stray}"
         leaks = fs.leaks_in_tree(case.secret, case.out)
         assert not leaks, f"uri {case.uri!r} ({target}): the secret's marker is in {leaks}"
         if case.must_fail:
