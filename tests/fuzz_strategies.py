@@ -305,9 +305,9 @@ class UriCase:
 _PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _uri_for(kind: str, folder: Path, secret: Secret, payload: bytes) -> str:
-    """The uri of ``kind`` in ``folder``; creates whatever file it needs. ``payload`` is what a
-    local file of the asset should hold (the buffer's bytes, or an image's)."""
+def _uri_for(kind: str, folder: Path, secret: Secret, payload: bytes, tag: str = "") -> str:
+    """The uri of ``kind`` in ``folder``; creates whatever file it needs (names ending in ``tag``).
+    ``payload`` is what a local file of the asset should hold (the buffer's bytes, or an image's)."""
     rel = os.path.relpath(secret.path, folder)  # "../secret.bin"
     if kind == "absolute":
         return str(secret.path)
@@ -329,23 +329,23 @@ def _uri_for(kind: str, folder: Path, secret: Secret, payload: bytes) -> str:
     if kind == "backslash":
         return rel.replace("/", "\\")
     if kind == "symlink":
-        (folder / "link.bin").symlink_to(secret.path)
-        return "link.bin"
+        (folder / f"link{tag}.bin").symlink_to(secret.path)
+        return f"link{tag}.bin"
     if kind == "symlink_folder":
-        (folder / "up").symlink_to(secret.path.parent, target_is_directory=True)
-        return "up/" + secret.path.name
+        (folder / f"up{tag}").symlink_to(secret.path.parent, target_is_directory=True)
+        return f"up{tag}/" + secret.path.name
     if kind == "dev_zero":
         return "/dev/zero"
     if kind == "dev_urandom":
         return "/dev/urandom"
     if kind == "fifo":
-        os.mkfifo(folder / "pipe.bin")
-        return "pipe.bin"
+        os.mkfifo(folder / f"pipe{tag}.bin")
+        return f"pipe{tag}.bin"
     if kind == "directory":
-        (folder / "dir.bin").mkdir()
-        return "dir.bin"
+        (folder / f"dir{tag}.bin").mkdir()
+        return f"dir{tag}.bin"
     if kind == "missing":
-        return "missing.bin"
+        return f"missing{tag}.bin"
     if kind == "data_broken":
         return "data:application/octet-stream;base64,@@@@not*base64"
     if kind == "data_not_base64":
@@ -355,7 +355,7 @@ def _uri_for(kind: str, folder: Path, secret: Secret, payload: bytes) -> str:
 
         data = payload[: len(payload) // 2] if kind == "data_short" else payload + b"\0" * 4096
         return "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
-    name = "part.bin"
+    name = f"part{tag}.bin"
     if kind == "ok":
         (folder / name).write_bytes(payload)
     elif kind == "short":
@@ -377,34 +377,50 @@ def write_uri_case(site: Path, kind: str, target: str) -> UriCase:
     """``site/asset/model.gltf``: samples/arm.glb as a .gltf whose ``target`` has a uri of ``kind``.
 
     target ``buffer``: buffer 0 (the asset's data) is the uri; ``extra_buffer``: buffer 0 is
-    ``model.bin`` and a second buffer that nothing references is the uri (declared as long as
-    the secret, so a copy of it would carry the marker); ``image``: buffer 0 is ``model.bin``
-    and the material's base colour texture is an image at the uri declared ``image/png``.
-    The secret (``site/secret.bin``) holds the asset's buffer and then the marker.
+    ``model.bin`` and a second buffer that nothing references is the uri (declared one byte
+    shorter than the secret, so a copy of it would carry the marker); ``image``: buffer 0 is
+    ``model.bin`` and the material's base colour texture is an image at the uri declared
+    ``image/png``. The secret (``site/secret.bin``) holds the asset's buffer, then the marker.
     """
+    return write_uri_mix(site, {target: kind})
+
+
+def write_uri_mix(site: Path, kinds: dict[str, str]) -> UriCase:
+    """:func:`write_uri_case` with a kind for each of several targets (``buffer``,
+    ``extra_buffer``, ``image``) in one file; the case is named for the first."""
     doc, blob = arm_parts()
     folder, out = site / "asset", site / "out"
     folder.mkdir(parents=True)
     out.mkdir()
     secret = Secret(site, prefix=blob)
-    if target == "buffer":
-        doc["buffers"][0]["uri"] = uri = _uri_for(kind, folder, secret, blob)
-        must_fail = kind not in LOADABLE_KINDS
+    uris = {}
+    if "buffer" in kinds:
+        doc["buffers"][0]["uri"] = uris["buffer"] = _uri_for(kinds["buffer"], folder, secret, blob, "-0")
     else:
         (folder / "model.bin").write_bytes(blob)
         doc["buffers"][0]["uri"] = "model.bin"
-        if target == "extra_buffer":
-            uri = _uri_for(kind, folder, secret, blob)
-            doc["buffers"].append({"uri": uri, "byteLength": secret.size - 1})
-        else:
-            uri = _uri_for(kind, folder, secret, _PNG + b"\0" * 64)
-            doc["images"] = [{"uri": uri, "mimeType": "image/png"}]
-            doc["textures"] = [{"source": 0}]
-            doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0}
-        must_fail = False
+    if "extra_buffer" in kinds:
+        uris["extra_buffer"] = _uri_for(kinds["extra_buffer"], folder, secret, blob, "-1")
+        doc["buffers"].append({"uri": uris["extra_buffer"], "byteLength": secret.size - 1})
+    if "image" in kinds:
+        uris["image"] = _uri_for(kinds["image"], folder, secret, _PNG + b"\0" * 64, "-img")
+        doc["images"] = [{"uri": uris["image"], "mimeType": "image/png"}]
+        doc["textures"] = [{"source": 0}]
+        doc["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0}
     path = folder / "model.gltf"
     path.write_text(json.dumps(doc, indent=1))
-    return UriCase(path, kind, target, uri, secret, site, out, must_fail)
+    target = next(iter(kinds))
+    return UriCase(path, kinds[target], target, uris[target], secret, site, out,
+                   must_fail="buffer" in kinds and kinds["buffer"] not in LOADABLE_KINDS,
+                   notes=[f"{t}: {k} {uris[t]!r}" for t, k in kinds.items()])
+
+
+@st.composite
+def uri_mixes(draw) -> dict[str, str]:
+    """Kinds for one to three targets of one .gltf (no FIFO or device: those need a subprocess)."""
+    kinds = OUTSIDE_KINDS + LOCAL_KINDS
+    targets = draw(st.lists(st.sampled_from(TARGETS), min_size=1, max_size=3, unique=True))
+    return {t: draw(st.sampled_from(kinds)) for t in targets}
 
 
 # --------------------------------------------------------------------------- structure mutations

@@ -291,6 +291,35 @@ def test_uri_kinds(tmp_path, monkeypatch, kind, target):
         case.secret.close()
 
 
+@pytest.fixture(scope="module")
+def uri_sites(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("uri-mixes")
+
+
+@fs.fuzz_settings(8)
+@given(kinds=fs.uri_mixes())
+@budgeted
+def test_uri_mixes(uri_sites, kinds):
+    """Several URI kinds in one file: the same property as test_uri_kinds."""
+    import shutil
+    import tempfile
+
+    site = Path(tempfile.mkdtemp(dir=uri_sites))
+    case = fs.write_uri_mix(site, kinds)
+    before = fs.files_under(site)
+    try:
+        outcome = _uri_outcome(case)
+        stray = [n for n in set(fs.files_under(site)) - set(before) if not n.startswith("out/")]
+        assert not stray, f"{case.notes}: created outside the outputs: {stray}"
+        leaks = fs.leaks_in_tree(case.secret, case.out)
+        assert not leaks, f"{case.notes}: the secret's marker is in {leaks}"
+        if case.must_fail:
+            assert outcome == "error", f"{case.notes}: the buffer was loaded instead of refused"
+    finally:
+        case.secret.close()
+        shutil.rmtree(site, ignore_errors=True)
+
+
 #: a buffer of each kind, and a FIFO or a device where nothing needs it (unreferenced, an image)
 SPECIAL_CASES = [(kind, "buffer") for kind in fs.SPECIAL_KINDS] + [
     ("fifo", "extra_buffer"), ("dev_zero", "extra_buffer"), ("fifo", "image"), ("dev_urandom", "image")]
