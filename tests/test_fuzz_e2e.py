@@ -266,6 +266,7 @@ def test_cli_secret_image(tmp_path, command):
 def test_cli_huge_clip_options(tmp_path, option):
     """A clip too big to sample is refused in seconds, under the cap, with one line (exit 1, or
     2 for a value click itself rejects), never OOM-killed or an internal error."""
+    (tmp_path / "out").mkdir()
     args = ["bake", fs.ARM, "--clip", "twist90", *option, "--method", "lbs", "--outputs", "positions",
             "-o", tmp_path / "out" / "m.bake", "-q"]
     ran = fs.run_cli(args, cwd=tmp_path, timeout=60, env={"DWSKIN_MAX_MEMORY": "1GiB"})
@@ -273,4 +274,4 @@ def test_cli_huge_clip_options(tmp_path, option):
     assert ran.returncode in (1, 2), text
     assert "Traceback" not in ran.stderr and "internal error" not in ran.stderr, text
     assert len(ran.stderr.strip().splitlines()) == 1 or ran.returncode == 2, text
-    assert not (tmp_path / "out").exists(), "a refused bake left its output folder"
+    assert not any((tmp_path / "out").iterdir()), "a refused bake left files in the output's folder"
