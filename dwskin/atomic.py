@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from dwskin.errors import OutputError
+from dwskin.signals import raise_if_signalled
 
 #: the names that mean standard output
 _STDOUT_PATHS = ("/dev/stdout", "/dev/fd/1", "/proc/self/fd/1")
@@ -508,6 +509,7 @@ def atomic_file(path, force: bool = False, protect: Iterable = (), kind: str = "
         if sync:
             os.fsync(out.fileno())
         out.close()
+        raise_if_signalled()  # an interrupt whose exception was lost: still no output
         os.replace(tmp, target)
         tmp = None
         if sync:
@@ -562,6 +564,7 @@ def atomic_output(path, force: bool = False, protect: Iterable = (), kind: str =
                 os.fsync(fd)
         finally:
             os.close(fd)
+        raise_if_signalled()  # an interrupt whose exception was lost: still no output
         os.replace(tmp, target)
         tmp = None
         if sync:
@@ -611,6 +614,7 @@ def atomic_directory(path, force: bool = False, protect: Iterable = (), kind: st
         os.chmod(tmp, 0o777 & ~_umask())
         if sync:
             sync_tree(tmp)
+        raise_if_signalled()  # an interrupt whose exception was lost: still no output
         if os.path.lexists(target):
             # an empty folder made exclusively: rename(2) replaces it atomically, and no link
             # planted at a predictable name can be followed

@@ -17,9 +17,12 @@ Example
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import signal
+import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 #: the signals that terminate a run the way Ctrl-C interrupts it
@@ -49,7 +52,12 @@ class Terminated(BaseException):
         return 128 + self.signum
 
 
+#: every SIGINT, SIGTERM and SIGHUP this process's handlers received (see :func:`raise_if_signalled`)
+_RECEIVED: list[int] = []
+
+
 def _terminate(signum, frame) -> None:
+    _RECEIVED.append(signum)
     # the cleanup that follows must finish: a second SIGTERM (docker stop, then timeout's
     # kill-after) or a SIGHUP after it does not cut it short
     for sig in TERMINATING:
@@ -57,17 +65,42 @@ def _terminate(signum, frame) -> None:
     raise Terminated(signum)
 
 
-def install_handlers() -> None:
-    """Make SIGTERM and SIGHUP raise :class:`Terminated` in the main thread, and ignore SIGXFSZ.
+def _interrupt(signum, frame) -> None:
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt
 
-    A signal the caller set to be ignored (``nohup``) stays ignored. With SIGXFSZ ignored, a
-    write past ``ulimit -f`` fails with EFBIG (one error line, the temporary removed) instead
-    of killing the process; ignored signals stay ignored in the batch's worker processes.
+
+def install_handlers() -> None:
+    """Make SIGTERM and SIGHUP raise :class:`Terminated` in the main thread, SIGINT raise
+    KeyboardInterrupt as before (both recorded for :func:`raise_if_signalled`), and ignore
+    SIGXFSZ.
+
+    A signal the caller set to be ignored (``nohup``, a background job's SIGINT) stays
+    ignored. With SIGXFSZ ignored, a write past ``ulimit -f`` fails with EFBIG (one error
+    line, the temporary removed) instead of killing the process; ignored signals stay ignored
+    in the batch's worker processes.
     """
     for sig in TERMINATING:
         if signal.getsignal(sig) is not signal.SIG_IGN:
             signal.signal(sig, _terminate)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def raise_if_signalled() -> None:
+    """Raise KeyboardInterrupt (or :class:`Terminated`) again if a signal was received.
+
+    The exception a handler raises can be lost: raised inside a weakref callback or a
+    ``__del__`` (importlib's module locks have one), Python prints or drops it and the run goes
+    on. :mod:`dwskin.atomic` calls this before it renames an output into place, so an
+    interrupted run never publishes one. Does nothing unless :func:`install_handlers` ran.
+    """
+    if _RECEIVED:
+        signum = _RECEIVED[0]
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated(signum)
 
 
 def _hold() -> tuple[dict, list[int]]:
@@ -140,3 +173,83 @@ def release_start_up() -> int | None:
     previous, caught = _START_UP.pop()
     _release(previous, [])
     return caught[0] if caught else None
+
+
+# --------------------------------------------------------------------------- native start-up
+
+#: packages whose start-up is native and must not be interrupted halfway: their import, and
+#: (numba) each kernel's first call, which loads its machine code from the cache and, for a
+#: parallel one, starts the thread pool
+NATIVE_PACKAGES = ("numba", "OpenImageIO", "moderngl", "glcontext")
+
+
+class _HeldLoader(importlib.abc.Loader):
+    """A package's own loader, run with signals held, then ``after(module)``."""
+
+    def __init__(self, loader, after: Callable | None):
+        self._loader = loader
+        self._after = after
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        with deferred_signals():
+            self._loader.exec_module(module)
+            if self._after is not None:
+                self._after(module)
+
+    def __getattr__(self, name):  # resources, get_filename, … of the real loader
+        return getattr(self._loader, name)
+
+
+class _HeldImports(importlib.abc.MetaPathFinder):
+    """Finds :data:`NATIVE_PACKAGES` as usual and gives each a :class:`_HeldLoader`."""
+
+    def __init__(self):
+        self._finding: set[str] = set()
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname not in NATIVE_PACKAGES or fullname in self._finding:
+            return None
+        self._finding.add(fullname)
+        try:
+            spec = importlib.util.find_spec(fullname)
+        finally:
+            self._finding.discard(fullname)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _HeldLoader(spec.loader, _held_numba_start_up if fullname == "numba" else None)
+        return spec
+
+
+def _held_numba_start_up(numba) -> None:
+    """Hold signals while a numba kernel compiles or loads from the cache, and while numba
+    starts its threads: a Ctrl-C in the middle of either left a kernel that segfaulted when
+    called (1 compare in 84 interrupted at start-up). Neither is on the path of a call that
+    finds its kernel ready."""
+    from numba.core import dispatcher
+    from numba.np.ufunc import parallel
+
+    compile_for_args = dispatcher.Dispatcher._compile_for_args
+    launch_threads = parallel._launch_threads
+
+    def _compile_for_args(self, *args, **kws):
+        with deferred_signals():
+            return compile_for_args(self, *args, **kws)
+
+    def _launch_threads():
+        with deferred_signals():
+            return launch_threads()
+
+    dispatcher.Dispatcher._compile_for_args = _compile_for_args
+    parallel._launch_threads = _launch_threads
+
+
+def hold_native_start_up() -> None:
+    """From now on in this process, :data:`NATIVE_PACKAGES` load, and numba's kernels start,
+    with SIGINT, SIGTERM and SIGHUP held (:func:`deferred_signals`). For the CLI's process
+    only: a library user's program keeps Python's import system as it was."""
+    if not any(isinstance(f, _HeldImports) for f in sys.meta_path):
+        sys.meta_path.insert(0, _HeldImports())
+        if "numba" in sys.modules:  # imported before us: hold its kernels' start-up anyway
+            _held_numba_start_up(sys.modules["numba"])

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from dwskin.signals import Terminated, deferred_signals, install_handlers
+from dwskin import signals
+from dwskin.signals import Terminated, deferred_signals, install_handlers, raise_if_signalled
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "samples" / "arm.glb"
@@ -74,16 +75,31 @@ def test_a_bake_after_a_killed_one_removes_its_temporary(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.bake"]
 
 
+def wait_until_dwskin_runs(proc: subprocess.Popen) -> None:
+    """Until dwskin's own code holds SIGTERM (its first statement): before, the interpreter
+    is still starting, where a Ctrl-C is Python's to report, not dwskin's."""
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and proc.poll() is None:
+        with open(f"/proc/{proc.pid}/status") as fh:
+            caught = next(int(line.split()[1], 16) for line in fh if line.startswith("SigCgt:"))
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.005)
+    raise AssertionError("dwskin never started")
+
+
 def test_ctrl_c_during_compare_start_up_always_ends_cleanly(tmp_path):
-    """SIGINT at ten moments of start-up (imports, the GL context, the first cells): each run
-    exits 130 with the one line; none prints a traceback, crashes, or leaves a file."""
+    """SIGINT at ten moments of start-up from dwskin's first statement on (click, numba,
+    OpenImageIO, the GL context, the first cells): each run exits 130 with the one line; none
+    prints a traceback, crashes, or leaves a file."""
     args = ["compare", str(ARM), "--clip", "twist180", "--methods", "lbs,dw,dw-blend,dw-twist,dqs",
             "--size", "1024", "-o", "sheet.png"]
     outcomes = []
-    for delay in (0.2, 0.35, 0.5, 0.7, 0.9, 1.1, 1.4, 1.7, 2.1, 2.5):
+    for delay in (0.0, 0.1, 0.25, 0.4, 0.6, 0.85, 1.1, 1.4, 1.8, 2.3):
         folder = tmp_path / f"at-{delay}"
         folder.mkdir()
         proc = start(args, folder)
+        wait_until_dwskin_runs(proc)
         time.sleep(delay)
         running = proc.poll() is None
         proc.send_signal(signal.SIGINT)
@@ -104,6 +120,7 @@ def own_handlers():
     yield
     for s, handler in saved.items():
         signal.signal(s, handler)
+    signals._RECEIVED.clear()  # else every later write of this process would be refused
 
 
 def test_deferred_signals_deliver_after_the_body(own_handlers):
@@ -130,8 +147,61 @@ def test_installed_handlers_raise_terminated_once(own_handlers):
     assert not isinstance(caught.value, Exception)  # `except Exception` in a batch cannot swallow it
 
 
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the lost one, on purpose
+def test_a_lost_interrupt_still_keeps_the_output_from_being_published(own_handlers, tmp_path):
+    """A KeyboardInterrupt raised inside a weakref callback is printed and dropped by Python,
+    and the run goes on (1 compare in 60 interrupted at start-up wrote its sheet and exited 0):
+    the rename that would publish an output raises it again, and nothing is left."""
+    import gc
+    import weakref
+
+    from dwskin.atomic import atomic_file
+
+    install_handlers()
+
+    class Thing:
+        pass
+
+    thing = Thing()
+    watch = weakref.ref(thing, lambda ref: (os.kill(os.getpid(), signal.SIGINT), time.sleep(0.05)))  # noqa: F841
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_file(tmp_path / "out.glb", kind="glb") as out:
+            out.write(b"glTF")
+            del thing
+            gc.collect()  # the callback runs, its KeyboardInterrupt is lost: the body goes on
+            out.write(b"more")
+    assert os.listdir(tmp_path) == []
+    with pytest.raises(KeyboardInterrupt):
+        raise_if_signalled()
+
+
 def test_an_ignored_sighup_stays_ignored(own_handlers):
     signal.signal(signal.SIGHUP, signal.SIG_IGN)  # nohup
     install_handlers()
     assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
     assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+
+
+def test_a_numba_kernel_compiles_whole_through_ctrl_c():
+    """Ctrl-C while a kernel compiles (or loads from the cache) is delivered after it, and the
+    kernel works: interrupted halfway, one segfaulted when called (1 start-up in 84)."""
+    code = """if True:
+        import os, signal, threading
+        from dwskin.signals import hold_native_start_up
+        hold_native_start_up()
+        import numba
+
+        @numba.njit
+        def f(x):
+            return x + 1
+
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+        try:
+            f(1)  # a first compile takes far longer than 0.05 s
+            print("not interrupted")
+        except KeyboardInterrupt:  # a kernel was made before the interrupt came through
+            print("interrupted after the compile", len(f.signatures), f(2))
+    """
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert (proc.returncode, proc.stdout.strip()) == (0, "interrupted after the compile 1 3"), proc.stderr

@@ -6,7 +6,7 @@ import os
 import signal
 import sys
 
-from dwskin.signals import Terminated, hold_start_up, install_handlers, release_start_up
+from dwskin.signals import Terminated, hold_native_start_up, hold_start_up, install_handlers, release_start_up
 
 
 def _is_the_command() -> bool:
@@ -21,8 +21,10 @@ def _is_the_command() -> bool:
 
 
 if _is_the_command():
-    # a Ctrl-C while click and the command's modules load waits for main(), which says one line
+    # a Ctrl-C while click and the command's modules load waits for main(), which says one line;
+    # one during numba's, OpenImageIO's or moderngl's native start-up waits for its end
     hold_start_up()
+    hold_native_start_up()
 
 import click  # noqa: E402 - after the hold
 
