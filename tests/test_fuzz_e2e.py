@@ -96,10 +96,8 @@ mutants = st.one_of(
 )
 
 
-@fs.fuzz_settings(20)
-@given(data=mutants, clip=st.sampled_from(CLIPS))
-@fs.budgeted
-def test_library_end_to_end(sites, data, clip):
+def end_to_end(sites: Path, data: bytes, clip: str) -> None:
+    """The in-process property (module docstring) for one mutant and clip."""
     from dwskin.annotate import write_rotation_weights
     from dwskin.bake import bake
 
@@ -139,6 +137,20 @@ def test_library_end_to_end(sites, data, clip):
         assert _sha(path) == digest, "the input's bytes changed"
     finally:
         shutil.rmtree(site, ignore_errors=True)
+
+
+@fs.fuzz_settings(20)
+@given(data=mutants, clip=st.sampled_from(CLIPS))
+@fs.budgeted
+def test_library_end_to_end(sites, data, clip):
+    end_to_end(sites, data, clip)
+
+
+@pytest.mark.parametrize("kind", fs.NUMBER_KINDS)
+def test_numbers_end_to_end(sites, kind):
+    """Each degenerate number of issue 12, through weights and a procedural twist (zero
+    quaternion keys are test_zero_quaternion_is_named's)."""
+    end_to_end(sites, fs.apply_edits([("numbers", kind)])[0], "twist90")
 
 
 # --------------------------------------------------------------------------- the CLI, in subprocesses
