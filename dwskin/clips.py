@@ -417,15 +417,36 @@ def parse_clip(data, asset: Asset, path: str = "clip") -> Clip:
 CLIP_FILE_BYTES = 256 << 20
 
 
-def load_clip_file(path: str, asset: Asset) -> Clip:
-    """Read and parse a JSON clip file (see ``parse_clip``)."""
+#: the last clip document :func:`clip_extent` read, for :func:`load_clip_file` to take instead of
+#: reading and decoding the file again (seconds for a clip of 10^6 keys): (path, mtime, size), data
+_READ_AHEAD: dict = {}
+
+
+def _file_key(path: str) -> tuple:
+    st = os.stat(path)
+    return os.path.realpath(path), st.st_mtime_ns, st.st_size
+
+
+def _read_clip_document(path: str):
+    """The parsed JSON of a clip file (OptionError if it cannot be read or is not JSON)."""
     try:
         # why: a regular file of bounded size only (a FIFO or /dev/zero named as a clip would hang)
-        data = json.loads(read_regular(path, None, path, "it", most=CLIP_FILE_BYTES).decode("utf-8"))
+        return json.loads(read_regular(path, None, path, "it", most=CLIP_FILE_BYTES).decode("utf-8"))
     except InputError as exc:
         raise OptionError(f"cannot read clip file: {exc.message}", path=path, hint=exc.hint) from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise OptionError(f"clip file is not valid JSON: {exc}", path=path) from exc
+
+
+def load_clip_file(path: str, asset: Asset) -> Clip:
+    """Read and parse a JSON clip file (see ``parse_clip``)."""
+    ahead = _READ_AHEAD.pop("clip", None)
+    try:
+        same = ahead is not None and ahead[0] == _file_key(path)
+    except OSError:
+        same = False
+    # the same file, unchanged since clip_extent read it, is not read and decoded again
+    data = ahead[1] if same else _read_clip_document(path)
     return parse_clip(data, asset, path=path)
 
 
@@ -483,11 +504,12 @@ def clip_extent(asset: Asset, spec: str, joints: int, duration: float = DEFAULTS
     if not (spec.lower().endswith(".json") or os.path.isfile(spec)):
         return 0.0, 0.0, 0
     try:
-        with open(spec, encoding="utf-8") as fh:
-            data = json.load(fh)
+        key = _file_key(spec)
+        data = _read_clip_document(spec)
+        _READ_AHEAD["clip"] = (key, data)
         lists = [v for v in data["joints"].values() if isinstance(v, list)]
-    except (OSError, ValueError, TypeError, KeyError, AttributeError):
-        return 0.0, 0.0, 0
+    except (OSError, OptionError, TypeError, KeyError, AttributeError):
+        return 0.0, 0.0, 0  # load_clip_file says what is wrong
     times = [k["time"] for v in lists for k in v if isinstance(k, dict) and isinstance(k.get("time"), (int, float))
              and math.isfinite(k["time"])]
     count = sum(("rotation" in k or "euler" in k) + ("translation" in k) + ("scale" in k)
