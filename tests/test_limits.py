@@ -379,3 +379,16 @@ def test_hundreds_of_twist_joints_cost_linear_time(tmp_path):
     assert result.exit_code == 0, result.output
     assert len(json.loads(result.stdout)["twist_joints"]) == 300
     assert seconds < 25, f"bake took {seconds:.1f} s"
+
+
+def test_a_fifo_named_as_a_clip_is_refused_not_waited_on(tmp_path):
+    """The clip's size is checked from the file before the bake: that read must not block on a FIFO."""
+    import subprocess
+
+    fifo = tmp_path / "clip.json"
+    os.mkfifo(fifo)
+    proc = subprocess.run([sys.executable, "-m", "dwskin", "bake", str(ARM), "--clip", str(fifo), "--outputs",
+                           "positions", "-o", str(tmp_path / "o.bake")], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and str(fifo) in lines[0] and "cannot read clip file" in lines[0], proc.stderr
