@@ -17,9 +17,9 @@ from typing import Callable
 
 import click
 
-from dwskin.batch import Outcome, expand_inputs, is_pattern, run_batch
+from dwskin.batch import BatchInterrupted, Outcome, check_scheduler_address, expand_inputs, is_pattern, run_batch
 from dwskin.cli.options import Progress, emit_json, show_progress
-from dwskin.errors import OutputError, printable
+from dwskin.errors import OptionError, OutputError, printable
 
 
 @dataclass
@@ -49,6 +49,12 @@ def is_batch(inputs: tuple[str, ...]) -> bool:
 def run_inputs(ctx: click.Context, command: Command, inputs: tuple[str, ...], output: str | None, options: dict,
                jobs: int, scheduler: str | None, as_json: bool, quiet: bool) -> None:
     """Run ``command`` on ``inputs`` (one, or a batch), print the report, set the exit status."""
+    if scheduler is not None:
+        # a malformed address is a usage error, found before any input is read
+        try:
+            scheduler = check_scheduler_address(scheduler)
+        except OptionError as exc:
+            raise click.BadParameter(exc.line().removeprefix("--scheduler "), param_hint="'--scheduler'") from None
     if is_batch(inputs):
         _batch(ctx, command, inputs, output, options, jobs, scheduler, as_json, quiet)
     else:
@@ -150,12 +156,34 @@ def _batch(ctx, command: Command, patterns: tuple[str, ...], output: str | None,
 
         try:
             outcomes = run_batch(command.task, items, jobs, scheduler, on_done=advance) + unmatched
-        except BaseException:
+        except BaseException as exc:
             # an unreachable scheduler or an interrupt: leave no empty folder we made
             if created and not any(folder.iterdir()):
                 folder.rmdir()
+            if isinstance(exc, BatchInterrupted) and (exc.finished or exc.leftovers):
+                _report_interrupt(ctx, command, exc, quiet)
             raise
     _report_batch(ctx, command, outcomes, as_json, quiet)
+
+
+def _report_interrupt(ctx, command: Command, exc: BatchInterrupted, quiet: bool) -> None:
+    """What an interrupted batch leaves: the inputs that finished before it, and any temporary
+    that could not be removed; exit status 130. (With neither, the group's line is true.)"""
+    if not quiet:
+        for o in exc.finished:
+            if o.ok:
+                click.echo(printable(f"dwskin: {o.input}: {command.report(o.result).splitlines()[0]}"), err=True)
+    for o in exc.finished:
+        if not o.ok:
+            click.echo(f"dwskin: error: {printable(o.error)}", err=True)
+    done = sum(o.ok for o in exc.finished)
+    finished = f"{done} done, {len(exc.finished) - done} failed before it"
+    if exc.leftovers:
+        left = ", ".join(str(p) for p in exc.leftovers)
+        click.echo(f"dwskin: interrupted; {finished}; partial output was left: {left} (remove it)", err=True)
+    else:
+        click.echo(f"dwskin: interrupted; {finished}; the other inputs left no partial output", err=True)
+    ctx.exit(130)
 
 
 def batch_json(outcomes: list[Outcome]) -> dict:
