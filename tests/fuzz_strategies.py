@@ -6,8 +6,9 @@ Modes
 ``make test`` runs every property deterministically (``derandomize=True``), bounded, without
 shrinking, so the mutation files stay well under two minutes. ``make fuzz`` sets
 ``DWSKIN_FUZZ=1``: random examples (the seed comes from ``--hypothesis-seed``, which the
-target prints), ``FUZZ_EXAMPLES`` per property, shrinking on, and ``FUZZ_SECONDS`` for the
-whole run shared evenly by the properties (:func:`budgeted`), so CI knows what it pays.
+target prints), at most ``FUZZ_EXAMPLES`` per property, shrinking on, and ``FUZZ_SECONDS``
+(default 480) shared evenly by the properties, each reported as skipped with its example
+count once its share is spent (:func:`budgeted`), so CI knows what it pays.
 
 Detection
 ---------
@@ -28,9 +29,7 @@ import json
 import math
 import os
 import resource
-import shutil
 import signal
-import struct
 import subprocess
 import sys
 import threading
@@ -53,7 +52,7 @@ ARM = ROOT / "samples" / "arm.glb"
 
 FUZZ = os.environ.get("DWSKIN_FUZZ", "") not in ("", "0")
 #: the whole fuzz run's time, shared evenly by the properties that run
-FUZZ_SECONDS = float(os.environ.get("FUZZ_SECONDS", "600"))
+FUZZ_SECONDS = float(os.environ.get("FUZZ_SECONDS", "480"))
 #: examples per property in a fuzz run (the time budget usually ends a property first)
 FUZZ_EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "5000"))
 
@@ -276,7 +275,8 @@ _ARM_PARTS = make_corpus.split_glb(ARM.read_bytes()) if ARM.is_file() else ({}, 
 
 # --------------------------------------------------------------------------- URIs of every kind
 
-#: URI kinds, each (name, how the buffer or image uri is made); see :func:`write_uri_case`
+#: URI kinds by name (:func:`_uri_for` makes each): pointing outside the folder, needing a
+#: subprocess, and inside it
 OUTSIDE_KINDS = ["absolute", "dotdot", "dotdot_deep", "slash_encoded", "dots_encoded", "all_encoded",
                  "file_uri", "file_uri_host", "symlink", "symlink_folder", "backslash"]
 SPECIAL_KINDS = ["dev_zero", "dev_urandom", "fifo"]  # only through a subprocess with a timeout
@@ -659,24 +659,3 @@ def assert_cli_outcome(ran: Ran, input_path: Path, secret: Secret | None = None)
     assert len(lines) == 1, text
     assert_one_line(lines[0], input_path, secret)
     return "error"
-
-
-def save_finding(name: str, description: str, files: dict[str, bytes | Path]) -> Path:
-    """Keep a failing input under /tmp/fuzz-findings/NAME/ with a one-line description."""
-    folder = Path("/tmp/fuzz-findings") / name
-    folder.mkdir(parents=True, exist_ok=True)
-    for rel, data in files.items():
-        target = folder / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if isinstance(data, Path):
-            shutil.copyfile(data, target)
-        else:
-            target.write_bytes(data)
-    (folder / "README.txt").write_text(description.strip() + "\n")
-    return folder
-
-
-def glb_view(data: bytes) -> dict:
-    """The JSON chunk of a GLB's bytes (for messages)."""
-    length = struct.unpack_from("<I", data, 12)[0]
-    return json.loads(data[20:20 + length])

@@ -16,9 +16,10 @@ Then the threats of issue 12, each its own test:
 * URIs of every kind (tests/fuzz_strategies.py: absolute, ``../``, percent-encoded, ``file://``,
   symlinks out of the folder, broken or long data URIs, short / long / 8 GiB sparse files, a
   folder, a missing file) as buffer 0, as a buffer nothing references, and as a texture
-  image declared ``image/png``. Property: a secret file beside the asset's folder is never
-  read (the kernel's inotify says so, for any path to it), its marker reaches neither the
-  error line nor the ``weights`` copy, its size is not disclosed; a buffer that is not the
+  image declared ``image/png``, one at a time and mixed in one file. Property: a secret file
+  beside the asset's folder is never read (the kernel's inotify says so, for any path to it),
+  its marker reaches neither the error line nor the ``weights`` copy nor a bake's frames, its
+  size is not disclosed, nothing is created outside the outputs; a buffer that is not the
   asset's own bytes in a regular file inside the folder is refused with one line naming the
   file. ``/dev/zero``, ``/dev/urandom`` and a FIFO go through ``dwskin weights`` in a
   subprocess with a timeout and an address-space cap: one line or success, never a hang.
