@@ -86,6 +86,17 @@ def install_handlers() -> None:
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    if sys.unraisablehook is sys.__unraisablehook__:
+        sys.unraisablehook = _unraisable
+
+
+def _unraisable(info) -> None:
+    """Python's hook for exceptions it cannot raise (in a weakref callback, a ``__del__``),
+    silent for our interrupts: :func:`raise_if_signalled` raises them again where an output
+    would be published, and the run ends with its one line."""
+    if isinstance(info.exc_value, (KeyboardInterrupt, Terminated)):
+        return
+    sys.__unraisablehook__(info)
 
 
 def raise_if_signalled() -> None:

@@ -117,9 +117,11 @@ def test_ctrl_c_during_compare_start_up_always_ends_cleanly(tmp_path):
 def own_handlers():
     """Put this process's handlers back after a test that installs dwskin's."""
     saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGXFSZ)}
+    hook = sys.unraisablehook
     yield
     for s, handler in saved.items():
         signal.signal(s, handler)
+    sys.unraisablehook = hook
     signals._RECEIVED.clear()  # else every later write of this process would be refused
 
 
@@ -147,8 +149,7 @@ def test_installed_handlers_raise_terminated_once(own_handlers):
     assert not isinstance(caught.value, Exception)  # `except Exception` in a batch cannot swallow it
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the lost one, on purpose
-def test_a_lost_interrupt_still_keeps_the_output_from_being_published(own_handlers, tmp_path):
+def test_a_lost_interrupt_still_keeps_the_output_from_being_published(own_handlers, tmp_path, capsys):
     """A KeyboardInterrupt raised inside a weakref callback is printed and dropped by Python,
     and the run goes on (1 compare in 60 interrupted at start-up wrote its sheet and exited 0):
     the rename that would publish an output raises it again, and nothing is left."""
@@ -157,6 +158,7 @@ def test_a_lost_interrupt_still_keeps_the_output_from_being_published(own_handle
 
     from dwskin.atomic import atomic_file
 
+    sys.unraisablehook = sys.__unraisablehook__  # as in the dwskin command (pytest has its own)
     install_handlers()
 
     class Thing:
@@ -173,6 +175,7 @@ def test_a_lost_interrupt_still_keeps_the_output_from_being_published(own_handle
     assert os.listdir(tmp_path) == []
     with pytest.raises(KeyboardInterrupt):
         raise_if_signalled()
+    assert capsys.readouterr().err == ""  # Python's "Exception ignored in …" is not printed
 
 
 def test_an_ignored_sighup_stays_ignored(own_handlers):
