@@ -270,7 +270,9 @@ class _StopSignals:
         self.caught = 0
         self.raising = False
         for signum in STOP_SIGNALS:
-            signal.signal(signum, self._handle)
+            # one the user's shell ignores (nohup, a background job's SIGINT) stays ignored
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                signal.signal(signum, self._handle)
         # the parent starts workers with these blocked (see _Worker): one that came during
         # start-up is delivered now, to the handler above
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
@@ -311,6 +313,11 @@ def _worker_main(conn, threads: int) -> None:
     signal (answering ``("interrupted", None)`` if it came during a task)."""
     limit_threads(threads)
     stop = _StopSignals()
+    from dwskin.signals import hold_native_start_up
+
+    # a stop signal in the middle of numba's start-up (a kernel's compile or cache load) is
+    # delivered after it, as in the CLI's own process: raised inside, it can leave a broken kernel
+    hold_native_start_up()
     while True:
         try:
             message = conn.recv()
