@@ -20,8 +20,11 @@ def _is_the_command() -> bool:
         os.path.basename(getattr(main, "__file__", "") or "") == "dwskin")
 
 
-if _is_the_command():
-    # a Ctrl-C while click and the command's modules load waits for main(), which says one line;
+#: whether this process is the command, whose signals are held until its group runs
+_COMMAND = _is_the_command()
+if _COMMAND:
+    # a Ctrl-C while click and the command's modules load and parse its arguments waits for
+    # DwskinGroup.invoke, which says one line (click's own parsing would print "Aborted!");
     # one during numba's, OpenImageIO's or moderngl's native start-up waits for its end
     hold_start_up()
     hold_native_start_up()
@@ -50,6 +53,8 @@ class DwskinGroup(click.Group):
 
     def invoke(self, ctx: click.Context):
         try:
+            if _COMMAND:
+                _handle_signals()
             return super().invoke(ctx)
         except DwskinError as exc:
             if ctx.obj and ctx.obj.get("debug"):
@@ -140,19 +145,21 @@ def cli(ctx: click.Context, debug: bool) -> None:
     ctx.obj["debug"] = debug
 
 
-def main(argv: list[str] | None = None) -> None:
-    """The ``dwskin`` entry point: SIGTERM and SIGHUP clean up like Ctrl-C (:mod:`dwskin.signals`)."""
+def _handle_signals() -> None:
+    """End the start-up hold: SIGTERM and SIGHUP clean up like Ctrl-C from here on
+    (:mod:`dwskin.signals`), and a signal held so far is raised now, where the group's handlers
+    turn it into the one line."""
     pending = release_start_up()
+    install_handlers()
+    if pending is not None:
+        signal.raise_signal(pending)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``dwskin`` entry point."""
     try:
-        install_handlers()
-        if pending is not None:
-            signal.raise_signal(pending)
         cli.main(args=argv, prog_name="dwskin")
-    except KeyboardInterrupt:  # before the command ran
-        click.echo("dwskin: interrupted; no partial output was left", err=True)
-        _forget_interrupt()
-        sys.exit(130)
-    except Terminated as exc:  # before or after a command ran (parsing, the last report)
+    except Terminated as exc:  # after the command, in click's last steps (it turns Ctrl-C there into "Aborted!")
         click.echo(f"dwskin: terminated ({exc.name}); no partial output was left", err=True)
         sys.exit(exc.exit_status)
 
