@@ -10,8 +10,8 @@ checked by the loader.
 
 Per frame (the whole clip is posed at once, :func:`dwskin.poses.pose`):
 
-* every node: its local TRS, local and global matrices and their temporaries
-  (:data:`NODE_FRAME_BYTES`);
+* every node: its local TRS, local and global matrices, the same of the swing-only pose,
+  and their temporaries (:data:`NODE_FRAME_BYTES`);
 * every twist joint: the motion test's angles and classes, the limb's chain, the metrics'
   per-frame rows and, in a bake, the manifest's per-frame joint records
   (:data:`JOINT_FRAME_BYTES`);
@@ -37,17 +37,21 @@ from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import CLIP_NAMES, clip_extent
 from dwskin.limits import Limits, check_limit, current_limits, format_amount
 
-#: bytes per node and frame: T, R, S (10 float64), local and global 4×4 (32 float64), and the
-#: same again for the temporaries of ``trs_to_matrix`` and the swing-only pose of ``dw-twist``
-NODE_FRAME_BYTES = 640
+#: bytes per node and frame: the pose's T, R, S (10 float64) and local and global 4×4 (32
+#: float64), the motion test's swing-only rotations, local and global matrices (36 float64), and
+#: the temporaries of ``trs_to_matrix`` while they are made; measured: a 61-frame bake of 10^4
+#: nodes peaked ~500 MB above its loaded asset, 820 bytes per node and frame
+NODE_FRAME_BYTES = 1280
 #: bytes per twist joint and frame: motion arrays, chain, metric rows, the manifest's record
 JOINT_FRAME_BYTES = 2048
 #: bytes per frame of a bake's manifest record (time, files) and its JSON text
 FRAME_BYTES = 1024
 #: bytes per method and frame: the metrics' rows and the record's file names
 METHOD_FRAME_BYTES = 512
-#: bytes per vertex of the rig (kernel forms of the rest mesh and both weight sets, welds)
-VERTEX_BYTES = 128
+#: bytes per vertex of the rig while it is made and kept: the curvature's and the rotation
+#: weights' sparse matrices and temporaries, the kernel forms of the rest mesh and both weight
+#: sets, the welds (measured: under 1.5 KB per vertex at the peak of samples/arm.glb's dw bake)
+VERTEX_BYTES = 2048
 #: bytes per vertex and twist joint: its region mask and τ
 VERTEX_JOINT_BYTES = 9
 

@@ -392,3 +392,21 @@ def test_a_fifo_named_as_a_clip_is_refused_not_waited_on(tmp_path):
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and str(fifo) in lines[0] and "cannot read clip file" in lines[0], proc.stderr
+
+
+def test_memory_estimate_bounds_what_a_bake_allocates(tmp_path):
+    """numpy's allocations are traced: the bake's peak stays under its estimate, and the estimate
+    is not so loose that it refuses what would fit (within 3×). A first bake runs untraced, so
+    the trace holds the bake's arrays and not the first import of its modules."""
+    from dwskin.bake import bake
+
+    bake(ARM, "twist90", ["lbs"], 5.0, tmp_path / "warm.bake", ["positions"])
+    for fps, methods in ((30.0, ["lbs", "dw", "dw-twist", "dqs"]), (500.0, ["lbs", "dw"])):
+        est = estimate_bake(load_asset(ARM), "twist90", fps, methods, ["positions"])
+        tracemalloc.start()
+        try:
+            bake(ARM, "twist90", methods, fps, tmp_path / f"{fps:g}.bake", ["positions"])
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert peak <= est.memory <= 3 * peak, (fps, methods, peak / 2**20, est.memory / 2**20)
