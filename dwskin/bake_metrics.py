@@ -218,7 +218,7 @@ def rest_volume_is_zero(volume: float, rest: list[np.ndarray]) -> bool:
     a closed mesh however thin (a 1 × 1 × 0.001 box: 1e-3 against 2.8e-6) stays above it. An
     open or flat mesh's signed volume is ~0 (or meaningless): its ratio would divide by rounding.
     """
-    points = np.concatenate([np.asarray(r, dtype=np.float64).reshape(-1, 3) for r in rest]) if rest else np.zeros((0, 3))
+    points = np.concatenate([np.zeros((0, 3))] + [np.asarray(r, dtype=np.float64).reshape(-1, 3) for r in rest])
     points = points[np.all(np.isfinite(points), axis=1)]
     diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
     return bool(np.isfinite(volume) and abs(volume) <= ZERO_VOLUME * diagonal ** 3)
