@@ -47,7 +47,7 @@ FUZZ_SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
 endif
 fuzz: $(STAMP)
 	@echo "fuzz seed $(FUZZ_SEED) (replay: make fuzz FUZZ_SEED=$(FUZZ_SEED))"
-	DWSKIN_FUZZ=1 FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -rs \
+	DWSKIN_FUZZ=1 FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -rfs \
 		-p no:cacheprovider --hypothesis-seed=$(FUZZ_SEED) tests/test_mutation.py tests/test_fuzz_e2e.py
 
 ## samples: regenerate samples/arm.glb and samples/leg.glb

@@ -39,10 +39,11 @@ import importlib.util
 import json
 import math
 import struct
+import warnings
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from dwskin.asset import Asset
@@ -74,13 +75,19 @@ def scratch(tmp_path_factory) -> Path:
 def check_outcome(path: Path, data: bytes) -> str:
     """Load ``data`` (written to ``path``); 'asset' or 'error'. Anything else fails the test."""
     path.write_bytes(data)
-    with fs.capped(fs.Caps(seconds=SECONDS), path.name):
+    with fs.capped(fs.Caps(seconds=SECONDS), path.name), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         try:
             asset = load_asset(path)
         except InputError as exc:
             line = exc.line()
             assert "\n" not in line and line.startswith(f"{path}: "), line
             return "error"
+        finally:
+            # why: a numpy warning reaches the user's stderr as lines beside the one error line
+            runtime = [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
+                       if issubclass(w.category, RuntimeWarning)]
+            assert not runtime, f"numpy warnings while loading: {runtime[:3]}"
         assert isinstance(asset, Asset)
         if HAS_RIG:
             from dwskin.rig import build_rig
@@ -212,8 +219,20 @@ def test_chunk_lengths(scratch, data):
     check_outcome(scratch, data)
 
 
+def misaligned_weights() -> bytes:
+    """The arm with its weights' bufferView moved to byte 1 (found by make fuzz, seed
+    3935946155): the floats read are garbage, NaN among them."""
+    if "arm" not in SOURCES:
+        return b""  # the module is skipped
+    doc, blob = make_corpus.split_glb(SOURCES["arm"])
+    doc = copy.deepcopy(doc)
+    doc["bufferViews"][doc["accessors"][make_corpus.attribute(doc, "WEIGHTS_0")]["bufferView"]]["byteOffset"] = 1
+    return make_corpus.pack_glb(json.dumps(doc).encode("utf-8"), blob)
+
+
 @SETTINGS
 @given(data=json_edited())
+@example(data=misaligned_weights())
 @budgeted
 def test_json_values(scratch, data):
     check_outcome(scratch, data)
