@@ -370,17 +370,19 @@ def _structure_outcome(path: Path, data: bytes, seconds: float = 5.0) -> str:
     from dwskin.rig import build_rig
 
     path.write_bytes(data)
-    with fs.capped(fs.Caps(seconds=seconds), path.name):
+    with fs.capped(fs.Caps(seconds=seconds), path.name), warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         try:
             asset = load_asset(path)
             build_rig(asset)
             describe_asset(asset)
-        except (InputError, LimitError) as exc:
+        except DwskinError as exc:  # InputError, LimitError, or an OptionError of the rig
             fs.assert_one_line(exc.line(), path)
             return "error"
-        except DwskinError as exc:  # an OptionError of the rig (no twist joint): still one line
-            assert "\n" not in exc.line(), exc.line()
-            return "error"
+        finally:
+            runtime = [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
+                       if issubclass(w.category, RuntimeWarning)]
+            assert not runtime, f"numpy warnings (they reach stderr): {runtime[:3]}"
     return "asset"
 
 
