@@ -422,6 +422,11 @@ CLIP_FILE_BYTES = 256 << 20
 _READ_AHEAD: dict = {}
 
 
+def forget_read_ahead() -> None:
+    """Drop the clip document :func:`clip_extent` kept (the work was refused: it will not be parsed)."""
+    _READ_AHEAD.clear()
+
+
 def _file_key(path: str) -> tuple:
     st = os.stat(path)
     return os.path.realpath(path), st.st_mtime_ns, st.st_size

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 from dwskin.animation import frame_count
 from dwskin.asset import Asset
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
-from dwskin.clips import CLIP_NAMES, clip_extent
+from dwskin.clips import CLIP_NAMES, clip_extent, forget_read_ahead
+from dwskin.errors import LimitError
 from dwskin.limits import Limits, check_limit, current_limits, format_amount
 
 #: bytes per node and frame: the pose's T, R, S (10 float64) and local and global 4×4 (32
@@ -125,6 +126,14 @@ def estimate_compare(asset: Asset, clip: str, fps: float, methods: list[str], jo
 def check_estimate(est: Estimate, clip: str, what: str, path: str | None, limits: Limits | None = None) -> None:
     """LimitError when the clip's keyframes, frames or memory exceed their limits (checked in that order)."""
     limits = limits or current_limits()
+    try:
+        _check(est, clip, what, path, limits)
+    except LimitError:
+        forget_read_ahead()  # a clip file read for its size will not be parsed now
+        raise
+
+
+def _check(est: Estimate, clip: str, what: str, path: str | None, limits: Limits) -> None:
     check_limit("keys", est.keys, f"clip {clip}", limits, path=path,
                 hint="lower --keys" if clip in CLIP_NAMES else "use a clip with fewer keys")
     check_limit("frames", est.frames, what, limits, path=path, hint="lower --fps or --duration")

@@ -195,6 +195,9 @@ def test_json_clip_keys_against_the_limit(tmp_path):
     args = ["bake", ARM, "--clip", clip, "--fps", "5", "--outputs", "positions"]
     line = one_line(run(["--max-keys", "1000", *args, "-o", tmp_path / "a.bake"]))
     assert str(ARM) in line and f"clip {clip} needs 1,200 keyframes" in line and "--max-keys" in line
+    from dwskin import clips
+
+    assert not clips._READ_AHEAD  # the document read to size it is not kept once the clip is refused
     # the file's 600 keys are under the limit, its 1,200 keyframes (two paths each) are not
     asset = load_asset(ARM)
     os.environ["DWSKIN_MAX_KEYS"] = "1000"
