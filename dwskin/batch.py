@@ -303,7 +303,7 @@ def _send(conn, message) -> bool:
         return False
     except Exception as exc:  # noqa: BLE001 - a result that does not pickle is that input's failure
         kind, outcome = message
-        conn.send((kind, _lost({"input": outcome.input}, exc)))
+        return _send(conn, (kind, _lost({"input": outcome.input}, exc)))
     return True
 
 
@@ -366,12 +366,12 @@ class _Worker:
         self.index: int | None = None
 
     def give(self, task, item: dict, index: int) -> bool:
-        """Send the item; False if the worker has died (then it is still ``index``'s)."""
-        self.index = index
+        """Send the item (it is then ``index``'s); False if the worker had died."""
         try:
             self.conn.send((task, item))
         except (BrokenPipeError, ConnectionError):
             return False
+        self.index = index
         return True
 
     def receive(self):
@@ -405,6 +405,9 @@ def _run_workers(task, items: list[dict], jobs: int, on_done) -> list[Outcome]:
         while True:
             # hand out items: to an idle worker, or to a new one while there are fewer than count
             while pending:
+                for worker in [w for w in workers if w.index is None and not w.process.is_alive()]:
+                    worker.reap()  # died between items (killed while idle): it held no input
+                    workers.remove(worker)
                 idle = [w for w in workers if w.index is None]
                 if not idle and len(workers) >= count:
                     break
@@ -417,12 +420,13 @@ def _run_workers(task, items: list[dict], jobs: int, on_done) -> list[Outcome]:
                 try:
                     sent = worker.give(task, items[i], i)
                 except Exception as exc:  # noqa: BLE001 - an item that does not pickle: nothing was sent
-                    worker.index = None
                     outcomes[i] = _lost(items[i], exc)
                     on_done(outcomes[i])
                     continue
-                if not sent:
-                    _worker_died(worker, workers, items, outcomes, on_done)
+                if not sent:  # it died before the item reached it: the item waits for another
+                    worker.reap()
+                    workers.remove(worker)
+                    pending.appendleft(i)
             busy = [w for w in workers if w.index is not None]
             if not busy:
                 break
@@ -452,10 +456,9 @@ def _run_workers(task, items: list[dict], jobs: int, on_done) -> list[Outcome]:
     return outcomes
 
 
-def _worker_died(worker: _Worker, workers: list[_Worker], items, outcomes, on_done,
-                 exitcode: int | None = None) -> None:
-    """The worker is gone: its input fails, alone, and its temporaries are removed."""
-    exitcode = worker.reap() if exitcode is None else exitcode
+def _worker_died(worker: _Worker, workers: list[_Worker], items, outcomes, on_done, exitcode: int | None) -> None:
+    """The worker is gone (reaped, ``exitcode``): its input fails, alone, and its temporaries
+    are removed."""
     workers.remove(worker)
     i = worker.index
     remove_temporaries([items[i]])
