@@ -54,6 +54,14 @@ class Terminated(BaseException):
 
 #: every SIGINT, SIGTERM and SIGHUP this process's handlers received (see :func:`raise_if_signalled`)
 _RECEIVED: list[int] = []
+#: how deep the main thread is in calls our handlers do not interrupt (numba kernels), and the
+#: signals they put off
+_IN_KERNEL = [0]
+_PUT_OFF: list[int] = []
+
+
+def _signal_exception(signum: int) -> BaseException:
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
 
 
 def _terminate(signum, frame) -> None:
@@ -62,11 +70,17 @@ def _terminate(signum, frame) -> None:
     # kill-after) or a SIGHUP after it does not cut it short
     for sig in TERMINATING:
         signal.signal(sig, signal.SIG_IGN)
+    if _IN_KERNEL[0]:
+        _PUT_OFF.append(signum)
+        return
     raise Terminated(signum)
 
 
 def _interrupt(signum, frame) -> None:
     _RECEIVED.append(signum)
+    if _IN_KERNEL[0]:
+        _PUT_OFF.append(signum)
+        return
     raise KeyboardInterrupt
 
 
@@ -108,10 +122,7 @@ def raise_if_signalled() -> None:
     interrupted run never publishes one. Does nothing unless :func:`install_handlers` ran.
     """
     if _RECEIVED:
-        signum = _RECEIVED[0]
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        raise Terminated(signum)
+        raise _signal_exception(_RECEIVED[0])
 
 
 def _hold() -> tuple[dict, list[int]]:
@@ -254,6 +265,31 @@ def _held_numba_start_up(numba) -> None:
 
     dispatcher.Dispatcher._compile_for_args = _compile_for_args
     parallel._launch_threads = _launch_threads
+    _uninterrupted_kernel_calls(dispatcher.Dispatcher)
+
+
+def _uninterrupted_kernel_calls(cls) -> None:
+    """Every call of a numba kernel from the main thread runs to its end before our handlers
+    raise: an exception raised while numba boxes a kernel's result (a tuple of arrays) left a
+    NULL in the tuple, and unpacking it segfaulted (1 compare in 80 interrupted at start-up).
+    A counter, not a change of handlers, so a call costs about a microsecond more."""
+    call = cls.__call__  # the C dispatcher's
+    main = threading.main_thread().ident
+
+    def __call__(self, *args, **kws):
+        if threading.get_ident() != main:
+            return call(self, *args, **kws)
+        _IN_KERNEL[0] += 1
+        try:
+            return call(self, *args, **kws)
+        finally:
+            _IN_KERNEL[0] -= 1
+            if not _IN_KERNEL[0] and _PUT_OFF:
+                signum = _PUT_OFF[0]
+                _PUT_OFF.clear()
+                raise _signal_exception(signum)
+
+    cls.__call__ = __call__
 
 
 def hold_native_start_up() -> None:
