@@ -200,7 +200,8 @@ def procedural_clip(
             raise OptionError(f"joint node {j} does not exist (the asset has {len(asset.nodes)} nodes)")
         node = asset.nodes[j]
         if node.has_matrix:
-            raise OptionError(f"joint {node.name!r} is given by a matrix, which glTF does not animate")
+            raise OptionError(f"joint {node.name!r} is given by a matrix, which glTF does not animate",
+                              path=asset.path, hint="give that joint translation/rotation/scale instead")
         if j not in axes:
             raise ValueError(f"no bone axis given for joint {j}")
         # The delta rotation acts after the joint's scale (T·R·Δ·S), where the child sits

@@ -138,7 +138,10 @@ def decode_components(raw: np.ndarray, component_type: int, normalized: bool) ->
     unsigned ``c`` of n bits gives ``c / (2^n − 1)``; signed gives ``max(c / (2^(n−1) − 1), −1)``.
     """
     if component_type == FLOAT:
-        return raw.astype(np.float64)
+        # why: a file's bytes may hold signalling NaNs, whose cast warns; every caller checks
+        # the decoded values for NaN and infinity and names the file itself
+        with np.errstate(invalid="ignore"):
+            return raw.astype(np.float64)
     if not normalized:
         return raw.astype(np.int64)
     bits = 8 * COMPONENT_DTYPES[component_type].itemsize
