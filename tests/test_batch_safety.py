@@ -167,6 +167,34 @@ def test_ctrl_c_on_a_jobs_2_bake(tmp_path, target):
     wait_for(lambda: group_members(proc.pid) == [], 5)
 
 
+def test_ctrl_c_says_which_inputs_finished_before_it(tmp_path):
+    """A bad file fails at once; Ctrl-C while the next two bake: the line names what finished."""
+    bad = tmp_path / "a-bad.glb"
+    bad.write_text("not a GLB\n")
+    inputs = [bad]
+    for i in range(1, 4):
+        inputs.append(tmp_path / f"in{i}.glb")
+        shutil.copy(ARM, inputs[-1])
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "dwskin", "bake", *map(str, inputs), "--clip", "twist180", "--fps", "120",
+           "--duration", "20", "-o", str(out), "--jobs", "2"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        # in1 and in2 are baking (the bad file has failed, so its worker took in2)
+        wait_for(lambda: out.is_dir() and len({name.split(".bake.")[0] for name in temporaries(out)}) == 2, 90, proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    lines = err.splitlines()
+    assert len(lines) == 2 and lines[0].startswith(f"dwskin: error: {bad}: "), err
+    assert lines[1] == "dwskin: interrupted; 0 done, 1 failed before it; the other inputs left no partial output"
+    assert not out.exists()  # in3 never started, in1 and in2 left nothing (and the folder made for them went)
+
+
 def test_ctrl_c_lists_what_finished_and_starts_nothing_after(tmp_path):
     """run_batch itself: one input finished before the interrupt, two were running, one waited."""
     script = textwrap.dedent(f"""
