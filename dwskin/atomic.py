@@ -90,14 +90,12 @@ def protected_files(inputs: Iterable) -> list[Path]:
     From :func:`dwskin.external.referenced_files`; an input whose references are refused (it
     will fail to load with its own error line) or missing protects just itself.
     """
+    from dwskin.external import referenced_files  # why: the loader's side; not needed to import atomic
+
     out: list[Path] = []
     for source in inputs:
         try:
-            from dwskin.external import referenced_files
-        except ImportError:  # pragma: no cover - the module is part of dwskin
-            referenced_files = None
-        try:
-            files = referenced_files(source) if referenced_files is not None else []
+            files = referenced_files(source)
         except Exception:  # noqa: BLE001 - the loader reports the input's own problem
             files = []
         out.extend(Path(os.path.realpath(f)) for f in [source, *files])

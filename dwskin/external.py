@@ -28,6 +28,7 @@ import io
 import os
 import re
 import stat
+import struct
 import urllib.parse
 from pathlib import Path
 from typing import Any, Callable
@@ -285,6 +286,30 @@ def external_uris(doc: dict) -> list[tuple[str, str]]:
     return found
 
 
+def _json_part(name: str) -> bytes | bytearray:
+    """A .gltf's bytes, or a .glb's header and JSON chunk only: the BIN chunk (most of a GLB)
+    is not read to list what the file refers to."""
+    if not _starts_as_glb(name):
+        return read_input(name)  # a .gltf, or not a glTF at all: the parser says which
+    try:
+        start = read_regular(name, 20, name, "the file")
+    except InputError:
+        return read_input(name)  # shorter than a GLB header: the parser words the error
+    json_length = struct.unpack_from("<I", start, 12)[0]
+    data = read_regular(name, 20 + json_length, name, "the file")
+    # the header's total set to what was read, so the GLB parser takes the JSON chunk alone
+    struct.pack_into("<I", data, 8, len(data))
+    return data
+
+
+def _starts_as_glb(name: str) -> bool:
+    try:
+        with open(name, "rb", buffering=0, opener=lambda p, f: os.open(p, f | getattr(os, "O_NONBLOCK", 0))) as fh:
+            return stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and fh.read(4) == b"glTF"
+    except OSError:
+        return False
+
+
 def referenced_files(path: str | os.PathLike) -> list[Path]:
     """The input's realpath and the realpath of every external file a load of it reads.
 
@@ -299,7 +324,7 @@ def referenced_files(path: str | os.PathLike) -> list[Path]:
     from dwskin.gltf_io import parse_json  # why: gltf_io imports this module
 
     name = os.fspath(path)
-    doc = parse_json(read_input(name), name)
+    doc = parse_json(_json_part(name), name)
     folder = asset_folder(name)
     files = [Path(os.path.realpath(name))]
     for what, uri in external_uris(doc):
