@@ -503,15 +503,25 @@ def atomic_file(path, force: bool = False, protect: Iterable = (), kind: str = "
         out = os.fdopen(fd, "wb")
         yield out
         out.flush()
-        os.fchmod(out.fileno(), 0o666 & ~_umask())
-        if sync:
-            os.fsync(out.fileno())
+        _finish(out.fileno(), sync)
         out.close()
-        raise_if_signalled()  # an interrupt whose exception was lost: still no output
-        os.replace(tmp, target)
+        _publish(tmp, target, sync)
         tmp = None
-        if sync:
-            sync_folder(target.parent)
+
+
+def _finish(fd: int, sync: bool) -> None:
+    """A complete temporary file's mode as a plain new file's (mkstemp makes it 0600), synced."""
+    os.fchmod(fd, 0o666 & ~_umask())
+    if sync:
+        os.fsync(fd)
+
+
+def _publish(tmp: Path, target: Path, sync: bool) -> None:
+    """Rename a complete temporary over ``target``; the folder synced so the rename lasts."""
+    raise_if_signalled()  # an interrupt whose exception was lost: still no output
+    os.replace(tmp, target)
+    if sync:
+        sync_folder(target.parent)
 
 
 @contextmanager
@@ -557,16 +567,11 @@ def atomic_output(path, force: bool = False, protect: Iterable = (), kind: str =
                 raise OutputError("its temporary file was replaced while it was written", path=str(path))
             if now.st_size == 0:
                 raise OutputError("nothing was written", path=str(path))
-            os.fchmod(fd, 0o666 & ~_umask())
-            if sync:
-                os.fsync(fd)
+            _finish(fd, sync)
         finally:
             os.close(fd)
-        raise_if_signalled()  # an interrupt whose exception was lost: still no output
-        os.replace(tmp, target)
+        _publish(tmp, target, sync)
         tmp = None
-        if sync:
-            sync_folder(target.parent)
 
 
 @contextmanager

@@ -10,7 +10,9 @@ mean the same on a laptop and on a loaded 2-core CI box:
   ``lbs_switched`` (a dense per-vertex factor, which no method uses) is timed and reported in
   the JSON without a target;
 * ``bake`` of a generated 100k-vertex tube writing only ``positions.npy``: time relative to
-  ``np.save`` of the same (240, 100000, 3) float32 array to the same disk, target ≤ 2;
+  ``np.save`` of the same (240, 100000, 3) float32 array to the same disk, target ≤ 2, and
+  relative to ``np.save`` followed by ``fsync`` (a bake syncs what it writes before renaming
+  it into place), target ≤ 2;
 * curvature of a 1M-triangle torus: time relative to libigl's ``gaussian_curvature`` +
   ``massmatrix`` (``dwskin.bench_curvature``), target ≤ 1;
 * peak memory (VmHWM) of ``bake`` in a fresh process, 600 frames over 60 frames, target < 1.2;
@@ -235,12 +237,21 @@ def bench_bake(n: int, frames: int, repeats: int, workdir: Path, profile: bool |
     def run_save():
         np.save(workdir / "save.npy", array)
 
-    med = alternating_medians({"bake": run_bake, "save": run_save}, repeats)
+    def run_durable_save():
+        # why: a bake syncs its files before it renames them into place (a crash or a full
+        # disk must not leave a cut-short output), so its floor is a save that syncs too
+        with open(workdir / "durable.npy", "wb") as fh:
+            np.save(fh, array)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    med = alternating_medians({"bake": run_bake, "save": run_save, "durable": run_durable_save}, repeats)
     manifest = info["manifest"]
     written = np.load(out / "lbs" / "positions.npy", mmap_mode="r").shape
     result = {"vertices": int(manifest["primitives"][0]["vertex_count"]), "frames": int(manifest["clip"]["frames"]),
               "fps": fps, "positions_shape": list(written), "bake_s": med["bake"], "save_s": med["save"],
-              "ratio": med["bake"] / med["save"], "profile": None}
+              "ratio": med["bake"] / med["save"], "durable_save_s": med["durable"],
+              "durable_ratio": med["bake"] / med["durable"], "profile": None}
     if profile or (profile is None and not _passes("bake", result["ratio"])):
         result["profile"] = _profile(run_bake)
     return result
@@ -384,6 +395,10 @@ def table_rows(results: dict) -> list[dict]:
     if bake:
         rows.append(_row(f"bake lbs positions, {bake['vertices'] // 1000}k v x {bake['frames']} f: time / np.save",
                          "bake", _ms(bake["bake_s"]), f"np.save {_ms(bake['save_s'])}", bake["ratio"]))
+        if "durable_ratio" in bake:
+            rows.append(_row(f"bake lbs positions, {bake['vertices'] // 1000}k v x {bake['frames']} f: "
+                             "time / (np.save + fsync)", "bake", _ms(bake["bake_s"]),
+                             f"save+fsync {_ms(bake['durable_save_s'])}", bake["durable_ratio"]))
     curv = results.get("curvature")
     if curv:
         ref = "libigl not installed" if curv["igl_s"] is None else f"libigl {_ms(curv['igl_s'])}"

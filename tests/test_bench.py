@@ -47,7 +47,7 @@ def test_quick_bench_report(tmp_path, capsys):
     assert set(report["results"]) == set(bench.SECTIONS)
     rows = report["rows"]
     # four kernels, bake, curvature, two memory cases, render
-    assert len(rows) == 11  # six kernels, bake, curvature, two memory cases, render
+    assert len(rows) == 12  # six kernels, bake against a save and a synced save, curvature, two memory cases, render
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")

@@ -25,6 +25,7 @@ from dwskin.errors import LimitError
 from dwskin.estimate import estimate_bake
 from dwskin.limits import LIMIT_OPTIONS
 from tests.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_SHORT, GltfBuilder, two_joint_strip
+from tests.cli_checks import one_line
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "samples" / "arm.glb"
@@ -41,14 +42,6 @@ def restore_limits(monkeypatch):
 
 def run(args):
     return CliRunner().invoke(cli, [str(a) for a in args], prog_name="dwskin")
-
-
-def one_line(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output, result.exception)
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("dwskin: error: "), result.stderr
-    assert "internal error" not in lines[0] and "Traceback" not in result.output
-    return lines[0]
 
 
 def refused_quickly(args, tmp_path) -> str:

@@ -24,6 +24,7 @@ from dwskin.errors import InputError, OptionError, printable
 from dwskin.jsonio import readable_json, rounded
 from tests.gltf_builder import (ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_SHORT, GltfBuilder,
                                 two_joint_strip)
+from tests.cli_checks import one_line
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "samples" / "arm.glb"
@@ -37,14 +38,6 @@ def run(args):
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         return CliRunner().invoke(cli, [str(a) for a in args], prog_name="dwskin")
-
-
-def one_line(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output, result.exception)
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("dwskin: error: "), result.stderr
-    assert "internal error" not in lines[0] and "Traceback" not in result.output
-    return lines[0]
 
 
 def strict_json(text: str):
