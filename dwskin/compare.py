@@ -262,12 +262,17 @@ def _heat_range(kind: str, values: np.ndarray) -> tuple[float, float]:
 
 
 def cell_collapse(plan: Plan, positions: np.ndarray, k: int, joint: int | None) -> float | None:
-    """Collapse ratio (SPEC §4) of the focus twist joint in one skinned frame."""
+    """Collapse ratio (SPEC §4) of the focus twist joint in one skinned frame.
+
+    None when there is no focus joint, or when the ratio is not a number (no vertex in any
+    slab at rest, or a frame that is not finite): shown as "-", written as ``null``.
+    """
     if joint is None:
         return None
     limb = plan.limbs[joint]
     ratio, _ = collapse_ratio(positions[None], limb.chain[k:k + 1], limb.slabs)
-    return float(ratio[0])
+    value = float(ratio[0])
+    return value if np.isfinite(value) else None
 
 
 def _caption(plan: Plan, k: int, collapse: float | None) -> tuple[str, str]:

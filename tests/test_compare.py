@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dwskin.bake import plan_bake
-from dwskin.compare import all_faces, choose_frames, compare, skin_selected
+from dwskin.compare import all_faces, cell_collapse, choose_frames, compare, skin_selected
 from dwskin.errors import OptionError
 from dwskin.gltf_io import load_asset
 from dwskin.render import frame_camera, render
@@ -79,3 +79,12 @@ def test_unwritable_extension_is_refused_before_work(tmp_path):
     with pytest.raises(OptionError, match="xyz"):
         compare(ARM, "twist180", ["lbs"], None, tmp_path / "out.xyz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_cell_collapse_that_is_not_a_number_is_none():
+    plan = plan_bake(load_asset(ARM), "twist180", fps=10)
+    joint = 0  # the first twist joint of the plan
+    rest = plan.asset.primitives[0].positions
+    assert cell_collapse(plan, rest, 0, joint) == pytest.approx(1.0)
+    assert cell_collapse(plan, np.full_like(rest, np.nan), 0, joint) is None
+    assert cell_collapse(plan, rest, 0, None) is None
