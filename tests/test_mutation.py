@@ -7,7 +7,8 @@ a cut at a random length, rewritten header / chunk length fields, and JSON edits
 path's value made negative, huge, NaN, infinite, of another type, or dropped) re-serialised
 into a GLB with the original BIN chunk.
 
-Property: ``load_asset`` returns an Asset or raises InputError — any other exception fails —
+Property: ``load_asset`` returns an Asset or raises InputError (LimitError for a file that
+declares more than a limit) — any other exception fails —
 within 5 s and under a memory cap; a loaded Asset then goes through ``dwskin.rig.build_rig``
 (when that module exists), which must return or raise a DwskinError.
 
@@ -79,7 +80,7 @@ def check_outcome(path: Path, data: bytes) -> str:
         warnings.simplefilter("always")
         try:
             asset = load_asset(path)
-        except InputError as exc:
+        except (InputError, LimitError) as exc:  # a file past a limit is refused by the limit's line
             line = exc.line()
             assert "\n" not in line and line.startswith(f"{path}: "), line
             return "error"
