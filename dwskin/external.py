@@ -324,7 +324,12 @@ def referenced_files(path: str | os.PathLike) -> list[Path]:
     from dwskin.gltf_io import parse_json  # why: gltf_io imports this module
 
     name = os.fspath(path)
-    doc = parse_json(_json_part(name), name)
+    return files_of(parse_json(_json_part(name), name), name)
+
+
+def files_of(doc: dict, name: str) -> list[Path]:
+    """The realpath of ``name`` and of every file its parsed JSON ``doc`` has read
+    (`external_uris`, resolved by `resolve_uri`), each once, in that order."""
     folder = asset_folder(name)
     files = [Path(os.path.realpath(name))]
     for what, uri in external_uris(doc):

@@ -228,12 +228,9 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     check_limit("nodes", len(raw.get("nodes") or []), "the file's node list", limits, name)
     document = _make_document(raw, path, bin_chunk)
     budget = _Budget(name, limits, len(data))
-    buffers, source_files = _load_buffers(document, raw, name, bin_chunk, budget)
+    buffers = _load_buffers(document, raw, name, bin_chunk, budget)
     # why: images are read by the writers, but a refused image uri fails every command here
-    folder = external.asset_folder(name)
-    for what, uri in external.external_uris(raw):
-        if what.startswith("image"):
-            source_files.append(Path(external.resolve_uri(uri, folder, name, what)))
+    source_files = external.files_of(raw, name)
     # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
     document._dwskin_buffers = buffers
     document._dwskin_json = raw
@@ -256,7 +253,7 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
         animations=animations,
         scene_roots=scene_roots,
         document=document,
-        source_files=list(dict.fromkeys([Path(os.path.realpath(name))] + source_files)),
+        source_files=source_files,
     )
 
 
@@ -497,8 +494,8 @@ class _Budget:
 
 
 def _load_buffers(document: Any, raw: dict, name: str, bin_chunk: memoryview | None,
-                  budget: _Budget) -> tuple[list[np.ndarray | None], list[Path]]:
-    """((byteLength,) uint8 of every used buffer, None for the others; external files read).
+                  budget: _Budget) -> list[np.ndarray | None]:
+    """(byteLength,) uint8 of every used buffer, None for the others.
 
     A buffer is the GLB chunk, a data URI, or a file inside the .gltf's folder
     (`dwskin.external`); a buffer no used bufferView lies in is not read at all.
@@ -506,7 +503,6 @@ def _load_buffers(document: Any, raw: dict, name: str, bin_chunk: memoryview | N
     used = external.used_buffers(raw)
     folder = external.asset_folder(name)
     buffers: list[np.ndarray | None] = []
-    files: list[Path] = []
     for i, buffer in enumerate(document.buffers):
         uri, declared = buffer.uri, buffer.byteLength
         if not isinstance(declared, int) or isinstance(declared, bool) or declared < 0:
@@ -524,16 +520,12 @@ def _load_buffers(document: Any, raw: dict, name: str, bin_chunk: memoryview | N
                                  hint="the file is truncated or belongs to another export")
             data = bin_chunk[:declared]
         else:
-            what = f"reading buffer {i}"
-            budget.need(declared, what, keep=False)  # why: refused before a byte is read
+            budget.need(declared, f"reading buffer {i}")  # why: refused before a byte is read
             _, data = external.read_uri(uri, folder, name, f"buffer {i}", declared)
-            budget.need(declared, what)
-            if not uri.startswith("data:"):
-                files.append(Path(external.resolve_uri(uri, folder, name, f"buffer {i}")))
         array = np.frombuffer(data, dtype=np.uint8)
         array.flags.writeable = False
         buffers.append(array)
-    return buffers, files
+    return buffers
 
 
 # --------------------------------------------------------------------------- accessors
