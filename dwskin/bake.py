@@ -298,7 +298,8 @@ def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], f
         "metrics": {},
     }
     counter = {"done": 0, "total": f * len(methods)}
-    with atomic_directory(outdir, force, protect=protected_files([input_path]), kind="bake") as tmp:
+    # the files the load read (the asset's source_files): what protected_files found before it
+    with atomic_directory(outdir, force, protect=asset.source_files, kind="bake") as tmp:
         for method in methods:
             acc = _bake_method(plan, method, tmp / method, outputs, source, need_lbs and method != "lbs",
                                counter, progress, buffers, metrics[method])

@@ -81,9 +81,11 @@ def _twist_count(asset: Asset, joints: list[str] | None) -> int:
 
 
 def _chunk_rows(frames: float, vertices: int) -> int:
-    from dwskin.bake import chunk_frames
+    """Frames in a bake's first (largest) chunk: no chunk holds more than CHUNK_FRAMES, so
+    only that many are sliced, however long the clip."""
+    from dwskin.bake import CHUNK_FRAMES, chunk_frames
 
-    return chunk_frames(int(min(max(frames, 1), 1 << 20)), vertices)[0].stop
+    return chunk_frames(int(min(max(frames, 1), CHUNK_FRAMES)), vertices)[0].stop
 
 
 def plan_bytes(asset: Asset, frames: float, twist: int) -> float:
