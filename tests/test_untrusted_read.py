@@ -457,9 +457,9 @@ def test_a_zero_scale_is_carried_through_a_bake(tmp_path):
     assert np.abs(positions[..., 1]).max() < 1e-9
 
 
-@pytest.mark.parametrize("matrix", [[1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 1, 0, 0, 1],
-                                    [0] * 12 + [1, 0, 0, 1]])
-def test_a_singular_node_matrix_loads_and_inspects(tmp_path, matrix):
+@pytest.mark.parametrize("matrix, weights_exit", [([1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 1, 0, 0, 1], 0),
+                                                  ([0] * 12 + [1, 0, 0, 1], 1)])
+def test_a_singular_node_matrix_loads_and_inspects(tmp_path, matrix, weights_exit):
     path, doc = arm_gltf(tmp_path / "asset")
     doc["nodes"][1].pop("translation", None)
     doc["nodes"][1]["matrix"] = matrix
@@ -469,10 +469,13 @@ def test_a_singular_node_matrix_loads_and_inspects(tmp_path, matrix):
     np.testing.assert_allclose(node.matrix, np.array(matrix, float).reshape(4, 4).T)
     result = run_cli("inspect", path)
     assert result.exit_code == 0 and "ForeArm [1]" in result.stdout, result.output
-    # the twist joint on it is kept (a flattened frame) or refused as a zero-length bone
+    # a flattened frame keeps its twist joint; a matrix of no linear part collapses the arm onto
+    # its elbow, so the forearm's bone has no length and no twist joint is found: one line
     result = run_cli("weights", path, "-o", tmp_path / "w.glb", "-q")
-    assert result.exit_code in (0, 1) and "internal error" not in result.output, result.output
-    assert len(result.stderr.splitlines()) == result.exit_code
+    assert result.exit_code == weights_exit and "internal error" not in result.output, result.output
+    assert len(result.stderr.splitlines()) == weights_exit
+    if weights_exit:
+        assert "no twist joint found" in result.stderr
 
 
 def test_a_zero_quaternion_node_rotation_is_refused(tmp_path):
