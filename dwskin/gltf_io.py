@@ -32,6 +32,7 @@ from .errors import InputError, LimitError
 from .external import printable
 from .kernel_switch import kernels_allowed
 from .limits import Limits, check_limit, current_limits
+from .poses import node_levels
 from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
 #: vertices from which the influences are checked by one numba pass (numba's import costs more
@@ -691,30 +692,15 @@ def _read_nodes(reader: _Reader, raw_nodes: list) -> list[Node]:
     cyclic = _nodes_in_cycles(parent)
     if cyclic.size:
         reader.fail(f"the node graph has a cycle (through node {int(cyclic[0])})")
-    depth = _node_depths(parent, [node.children or [] for node in gltf_nodes])
-    if depth.size:
-        deepest = int(depth.argmax())
-        check_limit("depth", int(depth[deepest]), f"the node tree (down to node {deepest})", reader.budget.limits, reader.name)
+    levels = node_levels(parent)  # a root is at depth 1; no chain is too deep for its walk
+    if levels:
+        check_limit("depth", len(levels), f"the node tree (down to node {int(levels[-1][0])})",
+                    reader.budget.limits, reader.name)
     nodes = []
     for i, node in enumerate(gltf_nodes):
         raw = raw_nodes[i] if i < len(raw_nodes) and isinstance(raw_nodes[i], dict) else {}
         nodes.append(_read_node(reader, i, node, int(parent[i]), raw.get("weights")))
     return nodes
-
-
-def _node_depths(parent: np.ndarray, children: list[list[int]]) -> np.ndarray:
-    """(nodes,) depth of each node of a forest, a root being 1 (an iterative walk: no chain is
-    too deep for it)."""
-    depth = np.zeros(parent.size, dtype=np.int64)
-    stack = [int(i) for i in np.flatnonzero(parent < 0)]
-    for i in stack:
-        depth[i] = 1
-    while stack:
-        i = stack.pop()
-        for c in children[i]:
-            depth[c] = depth[i] + 1
-            stack.append(c)
-    return depth
 
 
 def _nodes_in_cycles(parent: np.ndarray) -> np.ndarray:
