@@ -416,26 +416,20 @@ def test_a_600_deep_chain_loads_and_inspect_prints_it(tmp_path):
     assert "c597 [600]" in result.stdout and "RecursionError" not in result.output
 
 
-def test_a_chain_deeper_than_the_limit_is_refused(tmp_path, monkeypatch):
-    path = chain(tmp_path, 600)
-    monkeypatch.setenv("DWSKIN_MAX_DEPTH", "599")
+@pytest.mark.parametrize("links, variable, shown, nodes", [
+    (600, "DWSKIN_MAX_DEPTH", "600 levels of node nesting", 601),  # a root is depth 1
+    (100, "DWSKIN_MAX_NODES", "101 nodes", 101),
+])
+def test_a_tree_over_a_limit_is_refused_and_loads_at_it(tmp_path, monkeypatch, links, variable, shown, nodes):
+    path = chain(tmp_path, links)
+    needed = int(shown.split()[0])
+    monkeypatch.setenv(variable, str(needed - 1))
     with pytest.raises(LimitError) as info:
         load_asset(path)
     line = info.value.line()
-    assert str(path) in line and "600 levels of node nesting" in line and "DWSKIN_MAX_DEPTH" in line
-    monkeypatch.setenv("DWSKIN_MAX_DEPTH", "600")
-    assert len(load_asset(path).nodes) == 601
-
-
-def test_more_nodes_than_the_limit_are_refused(tmp_path, monkeypatch):
-    path = chain(tmp_path, 100)
-    monkeypatch.setenv("DWSKIN_MAX_NODES", "100")
-    with pytest.raises(LimitError) as info:
-        load_asset(path)
-    line = info.value.line()
-    assert str(path) in line and "101 nodes" in line and "DWSKIN_MAX_NODES" in line
-    monkeypatch.setenv("DWSKIN_MAX_NODES", "101")
-    assert len(load_asset(path).nodes) == 101
+    assert str(path) in line and shown in line and variable in line
+    monkeypatch.setenv(variable, str(needed))
+    assert len(load_asset(path).nodes) == nodes
 
 
 # --------------------------------------------------------------------------- numbers in the loader
