@@ -214,8 +214,7 @@ def check_output(path, force: bool = False, protect: Iterable = (), kind: str = 
         raise OutputError("is a symbolic link to nothing", path=str(path),
                           hint="remove the link or choose another -o")
     target = Path(os.path.realpath(path))
-    if not target.parent.is_dir():
-        raise OutputError("the output's folder does not exist", path=str(path), hint="create it first")
+    existing = _existing_ancestor(target.parent, path)
     _conflict(target, protect)
     try:
         info = os.stat(target)
@@ -242,9 +241,55 @@ def check_output(path, force: bool = False, protect: Iterable = (), kind: str = 
                               else "choose another -o")
         if not force:
             raise OutputError("already exists", path=str(path), hint="use --force to replace it")
-    if not os.access(target.parent, os.W_OK):
+    if not os.access(existing, os.W_OK):
         raise OutputError("the output's folder is not writable", path=str(path), hint="choose another -o")
     return target
+
+
+def _existing_ancestor(folder: Path, path) -> Path:
+    """The nearest folder of ``folder`` and its ancestors that exists (``folder`` itself when it
+    does); the missing ones below it are made by the writer (:func:`make_folders`). An
+    ancestor that exists but is not a folder is an OutputError."""
+    here = folder
+    while not os.path.lexists(here):
+        if here.parent == here:
+            break
+        here = here.parent
+    if not here.is_dir():
+        raise OutputError(f"cannot create its folder: {here} is not a folder", path=str(path),
+                          hint="choose another -o")
+    return here
+
+
+def make_folders(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing ancestors (``-o some/new/dir`` as in a batch); return the
+    folders made, top first, for :func:`remove_made_folders` to take back on failure. Each new
+    folder's parent is synced, so the new entry lasts as the output will."""
+    missing = []
+    here = Path(folder)
+    while not os.path.lexists(here) and here.parent != here:
+        missing.append(here)
+        here = here.parent
+    made = []
+    for f in reversed(missing):
+        try:
+            os.mkdir(f)
+        except FileExistsError:
+            if not f.is_dir():
+                raise
+            continue
+        made.append(f)
+        sync_folder(f.parent)
+    return made
+
+
+def remove_made_folders(made: list[Path]) -> None:
+    """Remove the folders :func:`make_folders` made (deepest first), where still empty."""
+    for f in reversed(made):
+        try:
+            os.rmdir(f)
+        except OSError:
+            break  # something else was put there meanwhile: keep it and what holds it
 
 
 def check_stream_use(output, as_json: bool, batch: bool, folder: bool = False, remote: bool = False) -> None:
@@ -490,14 +535,17 @@ def atomic_file(path, force: bool = False, protect: Iterable = (), kind: str = "
         return
     tmp: Path | None = None
     out = None
+    made: list[Path] = []
 
     def cleanup():
         if out is not None:
             out.close()
         if tmp is not None:
             remove_path(tmp)
+        remove_made_folders(made)
 
     with cleanup_on_failure(path, cleanup):
+        made.extend(make_folders(target.parent))
         clean_folder_once(target.parent)
         fd, tmp = temporary_file(target)
         out = os.fdopen(fd, "wb")
@@ -556,7 +604,15 @@ def atomic_output(path, force: bool = False, protect: Iterable = (), kind: str =
         raise ValueError(f"kind: {kind!r} is a folder kind")
     target = check_output(path, force, protect, kind)
     tmp: Path | None = None
-    with cleanup_on_failure(path, lambda: tmp is not None and remove_path(tmp)):
+    made: list[Path] = []
+
+    def cleanup():
+        if tmp is not None:
+            remove_path(tmp)
+        remove_made_folders(made)
+
+    with cleanup_on_failure(path, cleanup):
+        made.extend(make_folders(target.parent))
         clean_folder_once(target.parent)
         fd, tmp = temporary_file(target)
         try:
@@ -603,7 +659,15 @@ def atomic_directory(path, force: bool = False, protect: Iterable = (), kind: st
         raise ValueError(f"kind: {kind!r} is not a folder kind")
     target = check_output(path, force, protect, kind)
     tmp: Path | None = None
-    with cleanup_on_failure(path, lambda: tmp is not None and remove_path(tmp)):
+    made: list[Path] = []
+
+    def cleanup():
+        if tmp is not None:
+            remove_path(tmp)
+        remove_made_folders(made)
+
+    with cleanup_on_failure(path, cleanup):
+        made.extend(make_folders(target.parent))
         clean_folder_once(target.parent)
         tmp = temporary_folder(target)
         try:

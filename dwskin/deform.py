@@ -15,8 +15,8 @@ import numpy as np
 
 from dwskin import skinning
 from dwskin.errors import OptionError
-from dwskin.motion import (blend_factor, bone_directions, classify_motion, joint_swing_twist,
-                           remove_twist, twist_axis_world)
+from dwskin.motion import (bind_local_rotation, blend_factor, classify_motion, joint_swing_twist,
+                           parent_frame_directions, remove_twist, twist_axis_world)
 from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices
 from dwskin.rig import Rig
 
@@ -53,6 +53,8 @@ class Motion:
     blend : (f, T) float              ``dw-blend``: share of rotation weights
     swing_world : (f, N, 4, 4) float  global matrices with the twist joints' twist removed
     axis_origin, axis_dir : (f, T, 3) twist axis per frame in the swing pose (world)
+    twist_order : (T,) int            ``dw-twist`` applies the twists in this order (deepest
+                                      joint first, :func:`twist_application_order`)
     """
 
     classes: np.ndarray
@@ -63,6 +65,7 @@ class Motion:
     swing_world: np.ndarray
     axis_origin: np.ndarray
     axis_dir: np.ndarray
+    twist_order: np.ndarray
 
 
 def analyse_motion(rig: Rig, pose: Pose) -> Motion:
@@ -73,15 +76,20 @@ def analyse_motion(rig: Rig, pose: Pose) -> Motion:
     use = np.zeros((f, t), dtype=bool)
     swing = np.zeros((f, t))
     twist = np.zeros((f, t))
+    blend = np.zeros((f, t))
     rotation = pose.rotation.copy()
-    rest_world = rig.rest_global[None]
     for i, tj in enumerate(rig.twist_joints):
-        rest_rot = asset.nodes[tj.joint].rotation
-        swing[:, i], twist[:, i] = joint_swing_twist(pose.rotation[:, tj.joint], rest_rot, tj.axis_local)
+        node = asset.nodes[tj.joint]
+        q = pose.rotation[:, tj.joint]
+        swing[:, i], twist[:, i] = joint_swing_twist(q, node.rotation, tj.axis_local)
+        # the bone seen from its parent bone: an ancestor's turn (a twisting spine above a
+        # forearm) moves it in the world but neither bends nor twists it
         classes[:, i], use[:, i] = classify_motion(
-            bone_directions(pose.world, tj), twist[:, i], rest_direction=bone_directions(rest_world, tj)[0],
+            parent_frame_directions(q, pose.scale[:, tj.joint], tj.axis_local), twist[:, i],
+            rest_direction=parent_frame_directions(node.rotation[None], node.scale[None], tj.axis_local)[0],
             bend_tol_deg=BEND_TOLERANCE_DEG, twist_tol_deg=TWIST_TOLERANCE_DEG)
-        rotation[:, tj.joint] = remove_twist(pose.rotation[:, tj.joint], rest_rot, tj.axis_local)
+        blend[:, i] = blend_factor(*joint_swing_twist(q, bind_local_rotation(asset, tj), tj.axis_local))
+        rotation[:, tj.joint] = remove_twist(q, node.rotation, tj.axis_local)
     if t:
         swing_world = global_matrices(asset.parents(),
                                       local_matrices(asset, pose.translation, rotation, pose.scale))
@@ -91,7 +99,27 @@ def analyse_motion(rig: Rig, pose: Pose) -> Motion:
     direction = np.zeros((f, t, 3))
     for i, tj in enumerate(rig.twist_joints):
         origin[:, i], direction[:, i] = twist_axis_world(swing_world, tj)
-    return Motion(classes, use, swing, twist, blend_factor(swing, twist), swing_world, origin, direction)
+    return Motion(classes, use, swing, twist, blend, swing_world, origin, direction,
+                  twist_application_order(asset, rig.twist_joints))
+
+
+def twist_application_order(asset, twist_joints) -> np.ndarray:
+    """(T,) int64 the order in which ``dw-twist`` applies the twist joints' rotations: deepest first.
+
+    With every twist removed (the swing pose ``S``), a vertex below two nested twist joints
+    ``a`` above ``b`` is ``W v = Rot_a · Rot_b · S v`` with both rotations about their axes in
+    ``S``: ``b``'s twist turns it about ``b``'s axis before ``a``'s turn carries both along
+    (``Rot_b`` about the axis as ``a`` leaves it is ``Rot_a Rot_b^S Rot_a⁻¹``). Applying ``a``
+    first would turn it about ``b``'s axis where ``b`` no longer is. Ties (joints in different
+    limbs) keep node order.
+    """
+    depth = np.zeros(len(twist_joints), dtype=np.int64)
+    for i, tj in enumerate(twist_joints):
+        j = asset.nodes[tj.joint].parent
+        while j >= 0:
+            depth[i] += 1
+            j = asset.nodes[j].parent
+    return np.argsort(-depth, kind="stable").astype(np.int64)
 
 
 def morphed(prim, morph_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -179,9 +207,10 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **into))
     if method == "dw-twist":
         swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
-        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau,
-                                       motion.axis_origin[fr], motion.axis_dir[fr], motion.twist[fr],
-                                       **into))
+        order = motion.twist_order
+        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau[:, order],
+                                       motion.axis_origin[fr][:, order], motion.axis_dir[fr][:, order],
+                                       motion.twist[fr][:, order], **into))
     (ja, wa), (jb, wb) = (prim.joints, prim.weights), (pr.rot_joints, pr.rot_weights)
     if skinning.numba_enabled():
         # the LBS kernels' forms of the rest mesh and both weight sets, made once per primitive

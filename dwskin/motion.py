@@ -6,7 +6,8 @@ quaternions (x, y, z, w), directions ``(f, 3)``, angles ``(f,)`` in radians.
 * ``dw`` (the paper, §4 last paragraph; SPEC §1.4): :func:`classify_motion` switches the
   weight set per frame — the bone direction changed: BEND, original weights; only the rotation
   about the bone changed: TWIST, rotation weights; nothing changed: REST, keep the last choice.
-* ``dw-blend``: :func:`blend_factor` mixes the two weight sets by the pose's twist share.
+* ``dw-blend``: :func:`blend_factor` mixes the two weight sets by the pose's twist share,
+  measured from the bind pose (:func:`bind_local_rotation`).
 * ``dw-twist``: :func:`remove_twist`, :func:`twist_axis_world` and :func:`twist_fraction` give
   the skinning kernel swing-only joints, the twist axis per frame and ``τ(v)``.
 """
@@ -15,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dwskin.transforms import (quat_angle, quat_conjugate, quat_multiply, quat_normalize,
-                               swing_twist, angle_between)
+from dwskin.transforms import (angle_between, decompose_matrix, quat_angle, quat_conjugate, quat_multiply,
+                               quat_normalize, quat_rotate, swing_twist)
 from dwskin.twist import TwistJoint
 
 BEND, TWIST, REST = "bend", "twist", "rest"
@@ -30,6 +31,43 @@ def bone_directions(global_matrices: np.ndarray, tj: TwistJoint) -> np.ndarray:
     """(f, 3) unit world bone direction per frame: ``normalize(G_c[:3, :3] · axis_local)``."""
     g = np.asarray(global_matrices, dtype=np.float64)
     return _unit(g[..., tj.joint, :3, :3] @ np.asarray(tj.axis_local, dtype=np.float64))
+
+
+def parent_frame_directions(rotations: np.ndarray, scales: np.ndarray, axis_local: np.ndarray) -> np.ndarray:
+    """(f, 3) unit bone direction in the parent joint's frame: ``normalize(R(q_c) · (s_c ∘ axis_local))``.
+
+    The local transform of the twist joint ``c`` is ``G_p⁻¹ G_c``, so this is the bone's
+    direction seen from its parent bone: it changes only when ``c`` itself bends, not when an
+    ancestor (a spine joint above a forearm, the root walking) turns the whole limb. The
+    paper's motion test compares it frame to frame (:func:`classify_motion`).
+
+    rotations (f, 4) local quaternions of c; scales (f, 3) its local scale; axis_local (3,).
+    """
+    scaled = np.asarray(scales, dtype=np.float64) * np.asarray(axis_local, dtype=np.float64)
+    return _unit(quat_rotate(quat_normalize(np.asarray(rotations, dtype=np.float64)), scaled))
+
+
+def bind_local_rotation(asset, tj: TwistJoint) -> np.ndarray:
+    """(4,) the twist joint's local rotation in the bind pose, ``rot(IBM_p · IBM_c⁻¹)``.
+
+    The bind pose is where the mesh was skinned (every joint matrix the identity), so it is
+    where both weight sets give the same mesh; the node's rest rotation is not (rest ≠ bind on
+    many exported characters). From the first skin that holds both ``c`` and its parent ``p``
+    (rotation by :func:`dwskin.transforms.decompose_matrix`); the rest rotation when none does or
+    the matrices are singular.
+    """
+    for skin in asset.skins:
+        joints = np.asarray(skin.joints, dtype=np.int64)
+        ic, ip = np.flatnonzero(joints == tj.joint), np.flatnonzero(joints == tj.parent)
+        if ic.size and ip.size:
+            try:
+                local = skin.inverse_bind[ip[0]] @ np.linalg.inv(skin.inverse_bind[ic[0]])
+            except np.linalg.LinAlgError:
+                break
+            if not np.all(np.isfinite(local)) or abs(np.linalg.det(local[:3, :3])) < 1e-18:
+                break
+            return quat_normalize(decompose_matrix(local)[1])
+    return quat_normalize(np.asarray(asset.nodes[tj.joint].rotation, dtype=np.float64))
 
 
 def relative_rotation(local_rotations: np.ndarray, rest_rotation: np.ndarray) -> np.ndarray:
@@ -92,16 +130,29 @@ def classify_motion(directions: np.ndarray, twist_angles: np.ndarray,
     return classes, use_rotation
 
 
-def blend_factor(swing_angle: np.ndarray, twist_angle: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """(f,) share of rotation weights for ``dw-blend``: ``b = |θ_twist| / (|θ_twist| + θ_swing)``.
+#: radians of rotation from the bind pose over which ``dw-blend``'s factor ramps in from 0
+BLEND_RAMP = np.radians(10.0)
 
-    0 for a pure bend, 1 for a pure twist, 0 at the rest pose (both angles below ``eps``
-    radians, where every weight set gives the same mesh). It depends on the pose alone.
+
+def blend_factor(swing_angle: np.ndarray, twist_angle: np.ndarray, ramp: float = BLEND_RAMP) -> np.ndarray:
+    """(f,) share of rotation weights for ``dw-blend``, angles measured from the bind pose:
+
+        b = |θ_twist| / (|θ_twist| + θ_swing) · h((|θ_twist| + θ_swing) / ramp),
+        h(x) = 3x² − 2x³ for x < 1, else 1.
+
+    0 for a pure bend, 1 for a pure twist of at least ``ramp``. The share alone is 0/0 at the
+    bind pose and jumps to any value in [0, 1] on the smallest motion (a pop on rigs whose rest
+    pose is not the bind pose); the smoothstep ``h`` bounds it by ``3 (m/ramp)²``, so ``b`` is
+    continuous everywhere, 0 with a zero slope at the bind pose, and within ``ramp`` of it the
+    mesh moves between the weight sets no faster than the joint turns. It depends on the pose
+    alone.
     """
     s = np.abs(np.asarray(swing_angle, dtype=np.float64))
     t = np.abs(np.asarray(twist_angle, dtype=np.float64))
     total = s + t
-    return np.where(total > eps, t / np.where(total > eps, total, 1.0), 0.0)
+    x = np.clip(total / ramp, 0.0, 1.0)
+    share = t / np.where(total > 0, total, 1.0)
+    return share * x * x * (3.0 - 2.0 * x)
 
 
 def remove_twist(local_rotations: np.ndarray, rest_rotation: np.ndarray,

@@ -17,6 +17,7 @@ import trimesh
 from dwskin.annotate import write_rotation_weights
 from dwskin.bake import bake, bake_positions
 from dwskin.gltf_io import load_asset
+from dwskin.motion import BLEND_RAMP
 
 from tests.validator import assert_valid
 
@@ -84,8 +85,14 @@ def test_bend_keeps_the_original_weights():
 def test_twist_changes_dw_only_inside_the_region():
     lbs = bake_positions(ARM, "twist180", "lbs", fps=10)
     dw = bake_positions(ARM, "twist180", "dw", fps=10)
-    # a pure twist is all twist: dw-blend's factor is 1 wherever dw switches, so they agree
-    np.testing.assert_allclose(bake_positions(ARM, "twist180", "dw-blend", fps=10), dw, atol=1e-6)
+    # a pure twist is all twist: dw-blend's factor is 1 wherever dw switches, once the twist passes
+    # the factor's ramp from the bind pose; below it LBS, linear in the weights, puts dw-blend at
+    # lbs + b·(dw − lbs)
+    blended = bake_positions(ARM, "twist180", "dw-blend", fps=10)
+    twist = np.radians(np.linspace(0, 180, len(dw)))  # twist180's schedule at 10 fps over 2 s
+    b = np.minimum(twist / BLEND_RAMP, 1) ** 2 * (3 - 2 * np.minimum(twist / BLEND_RAMP, 1))
+    assert 0 < b[1] < 1 and b[-1] == 1
+    np.testing.assert_allclose(blended, lbs + b[:, None, None] * (dw - lbs), atol=2e-6)
     x = load_asset(ARM).primitives[0].positions[:, 0]
     region = np.abs(x - 1.0) <= 0.5 + 1e-9
     moved = np.abs(dw - lbs).max(axis=(0, 2)) > 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dwskin.motion import (blend_factor, bone_directions, classify_motion, joint_swing_twist,
+from dwskin.motion import (bone_directions, classify_motion, joint_swing_twist,
                            remove_twist, twist_axis_world, twist_fraction)
 from dwskin.transforms import (quat_from_axis_angle, quat_multiply, quat_to_matrix3,
                                rotation_about_axis_matrix, trs_to_matrix)
@@ -77,12 +77,6 @@ def test_twist_change_is_wrapped_and_tolerances_apply():
     assert list(classes) == ["rest", "twist", "rest"]  # 2° across ±180, then 0.2° < 0.5°
     tiny = np.array([X, [np.cos(0.005), np.sin(0.005), 0]])  # 0.29° < 0.5°
     assert list(classify_motion(tiny, np.zeros(2), rest_direction=X)[0]) == ["rest", "rest"]
-
-
-def test_blend_factor():
-    np.testing.assert_allclose(blend_factor(np.array([0.5, 0.0, 0.0, 0.3, 1e-9]),
-                                            np.array([0.0, 2.0, 0.0, -0.3, 1e-9])),
-                               [0, 1, 0, 0.5, 0])
 
 
 def test_twist_axis_restores_full_pose():
