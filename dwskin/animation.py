@@ -166,20 +166,35 @@ def sample_local_trs(
     return T, R, S, weights
 
 
+#: glTF stores key times as float32: a time is known to within this share of its size (4 ulp)
+TIME_RESOLUTION = 4 * 2.0 ** -24
+
+
+def time_tolerance(start: float, end: float) -> float:
+    """Seconds within which two clip times are the same time: 1e-9 s, or the float32
+    resolution of the larger end (an animation ending at float32(125/30) = 4.1666665 s ends on
+    frame 125 at 30 fps, not a hair before it)."""
+    return max(1e-9, TIME_RESOLUTION * max(abs(float(start)), abs(float(end))))
+
+
 def frame_count(start: float, end: float, fps: float) -> float:
-    """Frames :func:`frame_times` makes, ``⌊(end − start)·fps⌋ + 1``, as a float (it may be
-    astronomically large: checked against the frame limit before anything is allocated)."""
+    """Frames :func:`frame_times` makes, ``⌊(end − start)·fps + slack⌋ + 1`` (slack:
+    :func:`time_tolerance` in frames), as a float (it may be astronomically large: checked
+    against the frame limit before anything is allocated)."""
     span = (float(end) - float(start)) * float(fps)
-    return float(math.floor(span + 1e-9) + 1) if math.isfinite(span) else math.inf
+    if not math.isfinite(span):
+        return math.inf
+    return float(math.floor(span + time_tolerance(start, end) * float(fps)) + 1)
 
 
 def frame_times(start: float, end: float, fps: float) -> np.ndarray:
     """(f,) float64 frame times ``start + k / fps`` for ``k = 0 … ⌊(end − start)·fps⌋``.
 
-    Both ends are included when the duration is a whole number of frames; a 1e-9 slack
-    in the floor keeps e.g. 2.0 s × 30 fps at 61 frames despite rounding, and a last
-    time within 1e-9 s of ``end`` is snapped to ``end`` exactly (so it samples the last
-    keyframe, not a hair before it). ``start == end`` gives one frame. More frames than the
+    Both ends are included when the duration is a whole number of frames (SPEC §3): a slack
+    of :func:`time_tolerance` in the floor keeps e.g. 2.0 s × 30 fps at 61 frames despite
+    rounding, and an end stored as float32 (a glTF key time) on its frame, and a last time
+    that close to ``end`` is snapped to ``end`` exactly (so it samples the last keyframe, not
+    a hair before it). ``start == end`` gives one frame. More frames than the
     frame limit (:mod:`dwskin.limits`) is a LimitError, before the times are made.
     """
     start = float(start)
@@ -194,6 +209,6 @@ def frame_times(start: float, end: float, fps: float) -> np.ndarray:
     check_limit("frames", count, f"the clip ({end - start:g} s at {fps:g} fps)", hint="lower --fps or --duration")
     count = int(count)
     t = start + np.arange(count, dtype=np.float64) / fps
-    if abs(t[-1] - end) <= 1e-9:
+    if abs(t[-1] - end) <= time_tolerance(start, end):
         t[-1] = end
     return t

@@ -165,6 +165,18 @@ def test_frame_times_include_both_ends():
     np.testing.assert_array_equal(frame_times(0.25, 0.25, 30), [0.25])
 
 
+@pytest.mark.parametrize("frames, fps", [(125, 30), (251, 30), (7, 24), (1001, 60), (29, 100)])
+def test_an_end_stored_as_float32_is_the_last_frame(frames, fps):
+    # glTF key times are float32: an animation of `frames` frames ends at float32(frames / fps),
+    # which may round below the frame's time; that frame is the clip's end (SPEC §3), not dropped
+    end = float(np.float32(frames / fps))
+    t = frame_times(0.0, end, fps)
+    assert t.size == frames + 1 and t[-1] == end
+    np.testing.assert_allclose(np.diff(t), 1 / fps, atol=2 ** -22 * end)  # the last step: within float32 rounding
+    # a real half frame short is still short
+    assert frame_times(0.0, (frames - 0.5) / fps, fps).size == frames
+
+
 def test_frame_times_bad_values_are_option_errors():
     with pytest.raises(OptionError, match="fps"):
         frame_times(0, 1, 0)

@@ -502,3 +502,43 @@ def test_an_oserror_while_writing_becomes_an_output_error_naming_the_output(tmp_
     line = one_error_line(run(["weights", ARM, "-o", out]))
     assert line == f"dwskin: error: {out}: cannot write: Permission denied"
     assert os.listdir(tmp_path) == []
+
+
+# --------------------------------------------------------------------------- -o into new folders
+
+
+@pytest.mark.parametrize("command, output", [
+    (["weights"], "new/dir/arm.dw.glb"),
+    (["bake", *FAST_CLIP, "--outputs", "positions"], "new/dir/arm.bake"),
+    (["compare", *SMALL_COMPARE], "new/dir/arm.png"),
+])
+def test_a_single_output_into_missing_folders_creates_them(tmp_path, command, output):
+    # the rule a batch follows (its -o folder is created): one input's -o creates its folders too
+    result = run([command[0], ARM, *command[1:], "-o", tmp_path / output])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / output).exists()
+    assert sorted(p.name for p in (tmp_path / "new" / "dir").iterdir()) == [Path(output).name]
+
+
+def test_folders_made_for_a_failed_output_are_removed(tmp_path):
+    target = tmp_path / "a" / "b" / "c" / "out.glb"
+    with pytest.raises(OutputError):
+        with atomic_file(target, kind="glb") as out:
+            out.write(b"glTF")
+            raise OSError(28, "No space left on device")
+    assert list(tmp_path.iterdir()) == []
+    # a folder that existed before, or that something else filled meanwhile, stays
+    (tmp_path / "a").mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_file(target, kind="glb") as out:
+            (tmp_path / "a" / "b").mkdir(exist_ok=True)
+            (tmp_path / "a" / "b" / "note.txt").write_text("keep")
+            raise KeyboardInterrupt
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == ["a", "a/b", "a/b/note.txt"]
+
+
+def test_a_missing_folder_under_a_file_is_one_line(tmp_path):
+    (tmp_path / "file").write_text("x")
+    line = one_error_line(run(["weights", ARM, "-o", tmp_path / "file" / "x" / "arm.glb"]))
+    assert "is not a folder" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
