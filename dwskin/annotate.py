@@ -44,6 +44,8 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
     attributes = {}
     for pr in rig.primitives:
         prim = pr.prim
+        if not prim.skinned:  # an unskinned mesh is copied untouched: no skin, nothing to add
+            continue
         k = prim.joints.shape[1]
         if k > 4:
             # the attribute is one VEC4 set: keep the four largest rotation weights, renormalized

@@ -1,4 +1,4 @@
-"""Plain arrays of a skinned glTF 2.0 asset: nodes, skins, skinned primitives, animations.
+"""Plain arrays of a skinned glTF 2.0 asset: nodes, skins, mesh primitives, animations.
 
 Everything here is numpy arrays and built-in types; pygltflib never leaks past
 `dwskin.gltf_io`. Conventions (glTF): column vectors, quaternions as (x, y, z, w),
@@ -77,15 +77,23 @@ class MorphTarget:
 
 @dataclass
 class SkinnedPrimitive:
-    """One primitive of a mesh drawn by a skinned node, decoded to arrays.
+    """One primitive of a mesh drawn by a node of the scene, decoded to arrays.
 
-    node : int                 the skinned mesh node (has ``mesh`` and ``skin``)
+    A skinned primitive (``skinned``) is drawn by a node with ``mesh`` and ``skin``; an
+    unskinned one by a node with a mesh and no skin (a robot's part on a joint node, a prop
+    on a hand): it moves rigidly with its node's global matrix, and is held as one
+    pseudo-influence of weight 1 on that node (``skin = -1``, ``joints`` zeros, ``weights``
+    ones, (n, 1)), so every method skins it with the one matrix
+    :func:`dwskin.poses.primitive_joint_matrices` gives it.
+
+    node : int                 the mesh node
     mesh : int                 mesh index
     primitive : int            index in ``mesh.primitives``
-    skin : int                 skin index
+    skin : int                 skin index, −1 when unskinned
     positions : (n, 3) float64 POSITION at rest, before morphing
     normals : (n, 3) float64 or None    NORMAL, None when the primitive has none
     joints : (n, k) int64      skin-local joint indices of all JOINTS_i sets side by side
+                               ((n, 1) zeros when unskinned: the node itself)
     weights : (n, k) float64   matching weights, normalized to sum 1 per vertex
     faces : (m, 3) int64       triangles (from indices or implicit, strips/fans unrolled)
     indices : (q,) int64 or None   the original index buffer, None when non-indexed
@@ -96,6 +104,7 @@ class SkinnedPrimitive:
     twist_joints : (n, k2) int64 or None    ``_JOINTS_TWIST_0`` if the file carries it
     twist_weights : (n, k2) float64 or None ``_WEIGHTS_TWIST_0`` if the file carries it
     curvature : (n,) float64 or None        ``_CURVATURE`` if the file carries it
+    skinned : bool             drawn by a skinned node (False: it follows its node rigidly)
     """
 
     node: int
@@ -115,6 +124,7 @@ class SkinnedPrimitive:
     twist_joints: np.ndarray | None = None
     twist_weights: np.ndarray | None = None
     curvature: np.ndarray | None = None
+    skinned: bool = True
 
     @property
     def vertex_count(self) -> int:
@@ -178,9 +188,10 @@ class Asset:
     sha256 : str                      of the file's bytes (the .gltf/.glb itself)
     nodes : list[Node]
     skins : list[Skin]
-    primitives : list[SkinnedPrimitive]   skinned mesh nodes in node-index order, each
-                                      node's primitives in order (a mesh used by two
-                                      skinned nodes appears twice)
+    primitives : list[SkinnedPrimitive]   every drawn mesh primitive: the mesh nodes (skinned,
+                                      and unskinned ones in the default scene) in node-index
+                                      order, each node's primitives in order (a mesh used by
+                                      two nodes appears twice): the order of positions.npy
     animations : list[Animation]
     scene_roots : list[int]           root nodes of the default scene
     document : Any                    the pygltflib.GLTF2 it came from (for writing back);
@@ -188,6 +199,7 @@ class Asset:
     source_files : list[Path]         realpaths of the input and of every external file it
                                       uses (buffers read by the load, images the writers
                                       read): no output may replace one
+    mesh_names : list[str]            per mesh, its name (``"mesh{index}"`` when unnamed)
     """
 
     path: str
@@ -199,11 +211,26 @@ class Asset:
     scene_roots: list[int]
     document: Any = None
     source_files: list = field(default_factory=list)
+    mesh_names: list = field(default_factory=list)
 
     @property
     def vertex_count(self) -> int:
-        """Total vertices over all skinned primitives (the second axis of positions.npy)."""
+        """Total vertices over all primitives, skinned or not (the second axis of positions.npy)."""
         return int(sum(p.vertex_count for p in self.primitives))
+
+    @property
+    def skinned_primitives(self) -> list[SkinnedPrimitive]:
+        """The primitives drawn by skinned nodes, in ``primitives`` order."""
+        return [p for p in self.primitives if p.skinned]
+
+    def skinned_mask(self) -> np.ndarray:
+        """(vertex_count,) bool: the vertices of skinned primitives in the concatenation (the
+        ones the metrics read)."""
+        return np.repeat([p.skinned for p in self.primitives],
+                         [p.vertex_count for p in self.primitives]).astype(bool)
+
+    def mesh_name(self, mesh: int) -> str:
+        return self.mesh_names[mesh] if mesh < len(self.mesh_names) else f"mesh{mesh}"
 
     def joint_name(self, node: int) -> str:
         return self.nodes[node].name

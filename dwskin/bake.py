@@ -138,6 +138,9 @@ def _limb(plan: Plan, rest_pose: Pose, i: int) -> Limb:
     rest_chain = _chain(rest_pose.world, tj, length)
     masks = []
     for pr in rig.primitives:
+        if not pr.prim.skinned:  # the metrics read the skinned vertices only
+            masks.append(np.zeros(pr.prim.vertex_count, dtype=bool))
+            continue
         skin = asset.skins[pr.prim.skin]
         member = np.zeros(len(skin.joints), dtype=bool)
         member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
@@ -244,7 +247,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = ("lbs",),
     # the skinning splits its tiles over threads itself
     try:
         with one_kernel_thread():
-            for prim in asset.primitives:
+            for prim in asset.skinned_primitives:  # the metrics' and the weights' welds
                 prepare.submit(getattr, prim, "weld_inverse")  # cached on the primitive; an error resurfaces there
             early = {m: prepare.submit(_one_kernel_thread, asset_measures, asset, m)
                      for m in methods if m not in ROTATION_METHODS}
@@ -290,7 +293,7 @@ def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], f
                        "bend_tolerance_deg": 0.5, "twist_tolerance_deg": 0.5,
                        "duration": duration, "keys": keys},
         "primitives": [{"node": p.node, "mesh": p.mesh, "primitive": p.primitive,
-                        "vertex_offset": int(o), "vertex_count": p.vertex_count}
+                        "vertex_offset": int(o), "vertex_count": p.vertex_count, "skinned": bool(p.skinned)}
                        for p, o in zip(asset.primitives, asset.vertex_offsets()[:-1])],
         "twist_joints": [tj.to_json() for tj in plan.rig.twist_joints],
         "regions": plan.rig.info,

@@ -19,7 +19,7 @@ from dwskin.jsonio import rounded
 from dwskin.metrics import (LimbSlabs, RigidPoints, RigidSplit, collapse_ratio, enclosed_volume_frames, frame_steps,
                             largest_differences, lbs_volume_form, pop, rigid_faces, rigid_points, split_steps,
                             split_volume, with_fixed_radii)
-from dwskin.poses import joint_matrices
+from dwskin.poses import primitive_joint_matrices
 from dwskin.twist import nested_in
 from dwskin.weights import single_influence
 from dwskin.weld import first_copies
@@ -83,37 +83,41 @@ def pattern_volume_forms(plan: Plan, pr, split: RigidSplit) -> tuple[list, np.nd
     return forms, np.asarray(pattern).reshape(-1)
 
 
-def asset_measures(asset: Asset, method: str) -> list[MeshMeasures]:
+def asset_measures(asset: Asset, method: str) -> list[MeshMeasures | None]:
     """:func:`mesh_measures` of every primitive from the asset alone: for ``lbs`` and ``dqs``, which
-    read no rotation weights (so this runs while the clip is planned)."""
-    return [mesh_measures(p, method, single_joints(p, method)) for p in asset.primitives]
+    read no rotation weights (so this runs while the clip is planned). None for an unskinned
+    primitive: the metrics are over the skinned ones (SPEC §3)."""
+    return [mesh_measures(p, method, single_joints(p, method)) if p.skinned else None for p in asset.primitives]
 
 
 class MetricsAccumulator:
     """Per-frame metrics of one method, filled chunk by chunk (SPEC §4).
 
     ``measures`` (per primitive, :func:`asset_measures`) when made beforehand, else made here.
+    Every metric is over the skinned primitives: an unskinned one (``measures`` None) moves
+    rigidly with its node and is skipped, so the numbers are those of the rig without it.
     """
 
-    def __init__(self, plan: Plan, method: str = "lbs", measures: list[MeshMeasures] | None = None):
+    def __init__(self, plan: Plan, method: str = "lbs", measures: list[MeshMeasures | None] | None = None):
         self.plan = plan
         f = len(plan.times)
         if measures is None:
-            measures = [mesh_measures(pr.prim, method, _single_joints(plan, pr, method)) for pr in plan.rig.primitives]
-        self.volume_faces = [m.volume_faces for m in measures]
+            measures = [mesh_measures(pr.prim, method, _single_joints(plan, pr, method)) if pr.prim.skinned else None
+                        for pr in plan.rig.primitives]
+        self.measures = measures
+        self.volume_faces = [None if m is None else m.volume_faces for m in measures]
         self.offsets = plan.asset.vertex_offsets()
-        self.splits = [m.split for m in measures]
-        self.step_splits = [m.steps for m in measures]
-        self.patterns = [pattern_volume_forms(plan, pr, m.split) if method == "dw" and m.split is not None else None
-                         for pr, m in zip(plan.rig.primitives, measures)]
+        self.patterns = [pattern_volume_forms(plan, pr, m.split) if method == "dw" and m is not None and m.split is not None
+                         else None for pr, m in zip(plan.rig.primitives, measures)]
         # the node each vertex follows alone (−1: none), over all primitives
-        nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if m.single is None else
+        nodes = np.concatenate([np.full(pr.prim.vertex_count, -1) if m is None or m.single is None else
                                 np.where(m.single >= 0, plan.asset.skins[pr.prim.skin].joints[np.maximum(m.single, 0)], -1)
                                 for pr, m in zip(plan.rig.primitives, measures)])
         self.slabs = [_fixed_radii(limb, nodes) for limb in plan.limbs]
-        self.rest_volume = float(sum(enclosed_volume_frames(r[None], faces)[0]
-                                     for r, faces in zip(plan.rest, self.volume_faces)))
-        self.rest_volume_problem = rest_volume_reason(self.rest_volume, plan.rest)
+        skinned_rest = [r for r, m in zip(plan.rest, measures) if m is not None]
+        self.rest_volume = float(sum(enclosed_volume_frames(r[None], m.volume_faces)[0]
+                                     for r, m in zip(plan.rest, measures) if m is not None))
+        self.rest_volume_problem = rest_volume_reason(self.rest_volume, skinned_rest)
         self.collapse = np.ones((len(plan.limbs), f))
         self.where = np.zeros((len(plan.limbs), f))
         self.volume = np.ones(f)
@@ -133,15 +137,17 @@ class MetricsAccumulator:
         world = self.plan.pose.world[max(frames.start - 1, 0):frames.stop]
         if frames.start == 0:
             world = np.concatenate([world[:1], world])
-        for pr, a, b, faces, split, points, patterns in zip(self.plan.rig.primitives, self.offsets[:-1],
-                                                            self.offsets[1:], self.volume_faces, self.splits,
-                                                            self.step_splits, self.patterns):
+        for pr, a, b, m, patterns in zip(self.plan.rig.primitives, self.offsets[:-1], self.offsets[1:],
+                                         self.measures, self.patterns):
+            if m is None:  # unskinned: not measured
+                continue
             last = None if self._last is None else self._last[a:b]
+            split, points = m.split, m.steps
             if split is None:
-                vol = vol + enclosed_volume_frames(positions[:, a:b], faces)
+                vol = vol + enclosed_volume_frames(positions[:, a:b], m.volume_faces)
                 steps = np.maximum(steps, frame_steps(positions[:, a:b], last))
                 continue
-            mats = joint_matrices(world, self.plan.asset.skins[pr.prim.skin])
+            mats = primitive_joint_matrices(world, self.plan.asset, pr.prim)
             if patterns is None:
                 vol = vol + split_volume(split, positions[:, a:b], mats[1:])
             else:

@@ -137,7 +137,7 @@ def welded_normals(positions: np.ndarray, pr) -> np.ndarray:
 
 
 def all_faces(plan: Plan) -> np.ndarray:
-    """(m, 3) faces of every skinned primitive, indexed into the concatenated vertices."""
+    """(m, 3) faces of every primitive (skinned or not), indexed into the concatenated vertices."""
     offsets = plan.asset.vertex_offsets()
     return np.concatenate([p.faces + o for p, o in zip(plan.asset.primitives, offsets[:-1])])
 
@@ -153,9 +153,14 @@ def focus_vertices(plan: Plan, joint: int) -> np.ndarray:
 
 
 def heat_values(kind: str, plan: Plan, positions: np.ndarray, rest: np.ndarray) -> np.ndarray:
-    """(V,) scalar per vertex for ``--heatmap``: K, the weight change, or distance to rest."""
+    """(V,) scalar per vertex for ``--heatmap``: K, the weight change, or distance to rest.
+
+    An unskinned primitive (no curvature computed, no rotation weights) reads 0 for the
+    first two: a neutral colour, not a value of its own.
+    """
     if kind == "curvature":
-        return np.concatenate([pr.curvature for pr in plan.rig.primitives])
+        return np.concatenate([np.zeros(pr.prim.vertex_count) if pr.curvature is None else pr.curvature
+                               for pr in plan.rig.primitives])
     if kind == "weights":
         return np.concatenate([weight_change(pr.prim.joints, pr.prim.weights, pr.rot_joints, pr.rot_weights)
                                for pr in plan.rig.primitives])

@@ -17,7 +17,7 @@ from dwskin import skinning
 from dwskin.errors import OptionError
 from dwskin.motion import (bind_local_rotation, blend_factor, classify_motion, joint_swing_twist,
                            parent_frame_directions, remove_twist, twist_axis_world)
-from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices
+from dwskin.poses import Pose, global_matrices, local_matrices, primitive_joint_matrices
 from dwskin.rig import Rig
 
 METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
@@ -132,7 +132,7 @@ def morphed(prim, morph_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | N
     if prim.normals is not None:
         nrm = prim.normals[None] + sum((w[:, k, None, None] * tg.normals[None]
                                         for k, tg in enumerate(prim.targets) if tg.normals is not None),
-                                       np.zeros((1,) + prim.normals.shape))
+                                       np.zeros((w.shape[0],) + prim.normals.shape))  # (f, n, 3) without normal deltas too
     return pos, nrm
 
 
@@ -153,8 +153,7 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
     result = []
     for i, pr in enumerate(rig.primitives):
         prim = pr.prim
-        skin = asset.skins[prim.skin]
-        mats = joint_matrices(world, skin)
+        mats = primitive_joint_matrices(world, asset, prim)
         normals = prim.normals if with_normals else None
         mw = pose.morph_weights[i][frames] if pose.morph_weights else None
         into = (None, None) if out is None else out[i]
@@ -184,7 +183,7 @@ def rest_frame(rig: Rig, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray |
     out = []
     for i, pr in enumerate(rig.primitives):
         prim = pr.prim
-        mats = joint_matrices(rest_pose.world[:1], rig.asset.skins[prim.skin])
+        mats = primitive_joint_matrices(rest_pose.world[:1], rig.asset, prim)
         mw = rest_pose.morph_weights[i][:1] if rest_pose.morph_weights else None
         pos, nrm = prim.positions, prim.normals
         if prim.targets and mw is not None and np.any(mw != 0):
@@ -206,7 +205,7 @@ def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice
     if method == "dqs":
         return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **into))
     if method == "dw-twist":
-        swing_mats = joint_matrices(motion.swing_world[fr], rig.asset.skins[prim.skin])
+        swing_mats = primitive_joint_matrices(motion.swing_world[fr], rig.asset, prim)
         order = motion.twist_order
         return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau[:, order],
                                        motion.axis_origin[fr][:, order], motion.axis_dir[fr][:, order],

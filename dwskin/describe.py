@@ -18,7 +18,7 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
     skins = [{"index": s.index, "name": s.name, "joints": [int(j) for j in s.joints],
               "joint_names": [asset.nodes[j].name for j in s.joints]} for s in asset.skins]
     prims = []
-    for p in asset.primitives:
+    for p in asset.skinned_primitives:
         welded, _ = weld_vertices(p.positions)
         k = gaussian_curvature(p.positions, p.faces)
         influences = np.count_nonzero(p.weights > 0, axis=1)
@@ -40,9 +40,33 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
     return {
         "file": asset.path, "sha256": asset.sha256, "nodes": len(asset.nodes), "skins": skins,
         "joint_tree": _tree(asset, joints, twist), "primitives": prims, "animations": anims,
+        "unskinned_meshes": unskinned_meshes(asset, joints),
         "twist_joints": [tj.to_json() for tj in twist.values()],
         "skipped_twist_joints": skipped,
     }
+
+
+def unskinned_meshes(asset: Asset, joints: set[int]) -> list[dict]:
+    """Per mesh node without a skin (in node-index order): its mesh, primitives and vertices,
+    the node it follows rigidly (its own), and the nearest joint at or above that node (None
+    when it hangs below no joint)."""
+    out: dict[int, dict] = {}
+    for p in asset.primitives:
+        if p.skinned:
+            continue
+        entry = out.get(p.node)
+        if entry is None:
+            joint = p.node
+            while joint >= 0 and joint not in joints:  # why: a walk up one node chain
+                joint = asset.nodes[joint].parent
+            entry = out[p.node] = {
+                "node": p.node, "node_name": asset.nodes[p.node].name, "mesh": p.mesh,
+                "mesh_name": asset.mesh_name(p.mesh), "follows": p.node, "primitives": 0, "vertices": 0,
+                "morph_targets": len(p.targets), "joint": None if joint < 0 else int(joint),
+                "joint_name": None if joint < 0 else asset.nodes[joint].name}
+        entry["primitives"] += 1
+        entry["vertices"] += p.vertex_count
+    return list(out.values())
 
 
 def _tree(asset: Asset, joints: set[int], twist: dict) -> list[dict]:

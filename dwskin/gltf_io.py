@@ -99,9 +99,10 @@ def load_asset(path: str | os.PathLike) -> Asset:
     Returns
     -------
     Asset
-        Nodes, skins, every primitive of every skinned mesh node (node-index order) with
-        weights normalized to sum 1, animations, the default scene's roots, the pygltflib
-        document and the sha256 of the file's bytes.
+        Nodes, skins, every primitive of every mesh node (node-index order; skinned ones
+        with weights normalized to sum 1, unskinned ones of the default scene as one
+        pseudo-influence on their node), animations, the default scene's roots, the
+        pygltflib document and the sha256 of the file's bytes.
 
     Raises
     ------
@@ -238,12 +239,12 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     reader = _Reader(name, document, buffers, budget)
     nodes = _read_nodes(reader, raw.get("nodes") or [])
     skins = _read_skins(reader, nodes)
-    primitives = _read_primitives(reader, nodes, skins)
-    if not primitives:
+    scene_roots = _scene_roots(reader, nodes)
+    primitives = _read_primitives(reader, nodes, skins, _in_scene(nodes, scene_roots))
+    if not any(p.skinned for p in primitives):
         reader.fail("has no skinned mesh (no node with both a mesh and a skin)",
                     "export the mesh together with its armature / skin")
     animations = _read_animations(reader, nodes)
-    scene_roots = _scene_roots(reader, nodes)
     _check_joints_in_scene(reader, nodes, skins, scene_roots)
     return Asset(
         path=name,
@@ -255,6 +256,8 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
         scene_roots=scene_roots,
         document=document,
         source_files=source_files,
+        mesh_names=[m.name if isinstance(m.name, str) and m.name else f"mesh{i}"
+                    for i, m in enumerate(reader.doc.meshes or [])],
     )
 
 
@@ -798,14 +801,20 @@ def _read_skins(reader: _Reader, nodes: list[Node]) -> list[Skin]:
     return skins
 
 
-def _check_joints_in_scene(reader: _Reader, nodes: list[Node], skins: list[Skin], roots: list[int]) -> None:
-    """Every skin joint must hang below a root of the default scene, or no pose reaches it."""
+def _in_scene(nodes: list[Node], roots: list[int]) -> np.ndarray:
+    """(N,) bool: the nodes at or below a root of the default scene (the ones a viewer draws)."""
     reached = np.zeros(len(nodes), dtype=bool)
     stack = list(roots)
     while stack:  # why: a walk over nodes (hundreds), not vertices
         i = stack.pop()
         reached[i] = True
         stack.extend(nodes[i].children)
+    return reached
+
+
+def _check_joints_in_scene(reader: _Reader, nodes: list[Node], skins: list[Skin], roots: list[int]) -> None:
+    """Every skin joint must hang below a root of the default scene, or no pose reaches it."""
+    reached = _in_scene(nodes, roots)
     for skin in skins:
         outside = skin.joints[~reached[skin.joints]]
         if outside.size:
@@ -843,20 +852,30 @@ def _attributes(attributes: Any) -> dict[str, int]:
     return {k: v for k, v in items if v is not None}
 
 
-def _read_primitives(reader: _Reader, nodes: list[Node], skins: list[Skin]) -> list[SkinnedPrimitive]:
-    """Every primitive of every node with a mesh and a skin, in node-index order."""
+def _read_primitives(reader: _Reader, nodes: list[Node], skins: list[Skin],
+                     in_scene: np.ndarray) -> list[SkinnedPrimitive]:
+    """Every primitive of every mesh node, in node-index order (SPEC §3, positions.npy).
+
+    A node with a mesh and a skin gives skinned primitives; a node with a mesh and no skin
+    gives unskinned ones (they follow the node rigidly) when it is in the default scene
+    (``in_scene`` (N,) bool): a mesh node no scene root reaches is not drawn.
+    """
     out = []
     for node in nodes:
-        if node.mesh is None or node.skin is None:
+        if node.mesh is None or (node.skin is None and not in_scene[node.index]):
             continue
         mesh = reader.doc.meshes[node.mesh]
+        skin = None if node.skin is None else skins[node.skin]
         for p, primitive in enumerate(mesh.primitives or []):
-            out.append(_read_primitive(reader, node, mesh, p, primitive, skins[node.skin]))
+            out.append(_read_primitive(reader, node, mesh, p, primitive, skin))
     return out
 
 
 def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: Any,
-                    skin: Skin) -> SkinnedPrimitive:
+                    skin: Skin | None) -> SkinnedPrimitive:
+    """One primitive of ``node``'s mesh; ``skin`` None for an unskinned node: one
+    pseudo-influence on the node itself (its JOINTS_n / WEIGHTS_n and dwskin's attributes,
+    meaningless without a skin, are not read)."""
     what = f"mesh {node.mesh} primitive {p}"
     attrs = _attributes(primitive.attributes)
     if "POSITION" not in attrs:
@@ -871,18 +890,21 @@ def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: A
         bad = int(np.flatnonzero(~np.all(np.isfinite(normals), axis=1))[0])
         reader.fail(f"{what} has NaN or infinite normals (first at vertex {bad})",
                     "re-export the mesh with its normals, or without them")
-    if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs:
-        reader.fail(f"{what} is drawn by skinned node {node.index} but has no JOINTS_0/WEIGHTS_0",
-                    "export the mesh with its vertex groups / skin weights")
-    joints, weights = _influences(reader, attrs, "JOINTS_", "WEIGHTS_", n, skin, what)
-    twist_joints = twist_weights = None
-    if f"{TWIST_JOINTS}0" in attrs or f"{TWIST_WEIGHTS}0" in attrs:
-        twist_joints, twist_weights = _influences(reader, attrs, TWIST_JOINTS, TWIST_WEIGHTS, n,
-                                                  skin, what)
-    curvature = _vertex_attribute(reader, attrs, CURVATURE, what, ("SCALAR",), n)
-    if curvature is not None and not np.all(np.isfinite(curvature)):
-        reader.fail(f"{what} has NaN or infinite {CURVATURE} values",
-                    "recompute them with `dwskin weights`")
+    twist_joints = twist_weights = curvature = None
+    if skin is None:
+        joints, weights = np.zeros((n, 1), dtype=np.int64), np.ones((n, 1))
+    else:
+        if "JOINTS_0" not in attrs or "WEIGHTS_0" not in attrs:
+            reader.fail(f"{what} is drawn by skinned node {node.index} but has no JOINTS_0/WEIGHTS_0",
+                        "export the mesh with its vertex groups / skin weights")
+        joints, weights = _influences(reader, attrs, "JOINTS_", "WEIGHTS_", n, skin, what)
+        if f"{TWIST_JOINTS}0" in attrs or f"{TWIST_WEIGHTS}0" in attrs:
+            twist_joints, twist_weights = _influences(reader, attrs, TWIST_JOINTS, TWIST_WEIGHTS, n,
+                                                      skin, what)
+        curvature = _vertex_attribute(reader, attrs, CURVATURE, what, ("SCALAR",), n)
+        if curvature is not None and not np.all(np.isfinite(curvature)):
+            reader.fail(f"{what} has NaN or infinite {CURVATURE} values",
+                        "recompute them with `dwskin weights`")
     mode = TRIANGLES if primitive.mode is None else primitive.mode
     if mode not in range(7):
         reader.fail(f"{what} has unknown mode {mode!r}")
@@ -893,7 +915,7 @@ def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: A
         node=node.index,
         mesh=node.mesh,
         primitive=p,
-        skin=skin.index,
+        skin=-1 if skin is None else skin.index,
         positions=positions,
         normals=normals,
         joints=joints,
@@ -907,6 +929,7 @@ def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: A
         twist_joints=twist_joints,
         twist_weights=twist_weights,
         curvature=curvature,
+        skinned=skin is not None,
     )
 
 

@@ -578,7 +578,7 @@ def _index_array(indices: np.ndarray, vertex_count: int) -> np.ndarray:
 
 def _static_document(primitives, positions, normals, source: FrameSource | None,
                      node_names, chunk: BinChunk) -> tuple[dict, list[tuple[int, int]]]:
-    """The JSON of a static world-space scene: one mesh node per skinned node.
+    """The JSON of a static world-space scene: one mesh node per mesh node of the input (skinned or not).
 
     Returns the document (without bufferViews/accessors/buffers, which live in ``chunk``)
     and, per primitive, (mesh index, primitive index) in the written file.
@@ -661,7 +661,7 @@ def write_frame_glb(path, primitives: Sequence[SkinnedPrimitive], positions, nor
                     force: bool = False, protect=(), sync: bool = True) -> Path:
     """Write one frame as a static, unskinned, world-space .glb.
 
-    One mesh node per skinned node (in the order of ``primitives``), each skinned primitive
+    One mesh node per input mesh node (in the order of ``primitives``), each primitive
     with its original vertex order, index buffer (``prim.indices``, or none) and mode.
 
     Parameters

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dwskin.animation import sample_local_trs
-from dwskin.asset import Animation, Asset, Skin
+from dwskin.asset import Animation, Asset, Skin, SkinnedPrimitive
 from dwskin.errors import InputError
 from dwskin.transforms import trs_to_matrix
 
@@ -113,6 +113,20 @@ def joint_matrices(world: np.ndarray, skin: Skin) -> np.ndarray:
     return world[:, joints] @ np.asarray(skin.inverse_bind, dtype=np.float64)[None]
 
 
+def primitive_joint_matrices(world: np.ndarray, asset: Asset, prim: SkinnedPrimitive) -> np.ndarray:
+    """(f, J, 4, 4) float64 the matrices ``prim.joints`` index, from global node transforms
+    ``world`` (f, N, 4, 4): the one place a primitive's joint matrices are made.
+
+    A skinned primitive: its skin's :func:`joint_matrices` (``J`` = the skin's joints). An
+    unskinned one: its node's global matrix, ``J`` = 1, no inverse bind (its one
+    pseudo-influence of weight 1), so it moves rigidly with its node as every viewer draws it.
+    """
+    world = np.asarray(world, dtype=np.float64)
+    if not prim.skinned:
+        return world[:, [prim.node]]
+    return joint_matrices(world, asset.skins[prim.skin])
+
+
 @dataclass
 class Pose:
     """An asset posed at f times.
@@ -123,7 +137,7 @@ class Pose:
     scale : (f, N, 3) float64
     local : (f, N, 4, 4) float64      local transforms (``node.matrix`` for has_matrix nodes)
     world : (f, N, 4, 4) float64      global transforms
-    morph_weights : list[(f, t) float64]   per skinned primitive, in ``asset.primitives``
+    morph_weights : list[(f, t) float64]   per primitive, in ``asset.primitives``
                                       order: the node's ``weights`` channel, else the
                                       primitive's defaults (node.weights, else mesh.weights)
     """

@@ -103,7 +103,7 @@ def test_bake_writes_every_output(arm_bake):
         assert (out / method / "baked.glb").is_file()
     on_disk = json.loads((out / "manifest.json").read_text())
     assert on_disk["primitives"] == [{"node": 3, "mesh": 0, "primitive": 0, "vertex_offset": 0,
-                                      "vertex_count": 3986}]
+                                      "vertex_count": 3986, "skinned": True}]
     assert on_disk["input"]["sha256"] == hashlib.sha256(ARM.read_bytes()).hexdigest()
     assert on_disk["twist_joints"][0]["name"] == "ForeArm" and on_disk["twist_joints"][0]["parent"] == 0
     assert on_disk["twist_joints"][0]["axis_child"] == 2

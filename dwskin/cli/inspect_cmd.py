@@ -13,7 +13,7 @@ from dwskin.cli.options import emit_json, input_arg, joint_opt, json_opt
 @json_opt
 @click.option("--quiet", "-q", is_flag=True, help="Print nothing: the exit status says whether INPUT is usable.")
 def inspect_command(input, joints, as_json, quiet):
-    """Skins, joints (twist joints marked), skinned primitives, animations, curvature.
+    """Skins, joints (twist joints marked), skinned primitives, unskinned meshes, animations, curvature.
 
     \b
     Example:
@@ -32,7 +32,9 @@ def inspect_command(input, joints, as_json, quiet):
     if quiet:
         return
     out = [f"{input}: {info['nodes']} nodes, {len(info['skins'])} skin(s), "
-           f"{len(info['primitives'])} skinned primitive(s), {len(info['animations'])} animation(s)"]
+           f"{len(info['primitives'])} skinned primitive(s), "
+           + (f"{len(info['unskinned_meshes'])} unskinned mesh(es), " if info["unskinned_meshes"] else "")
+           + f"{len(info['animations'])} animation(s)"]
     out.append("joints (* = twist joint):")
     out += ["  " + line for line in tree_lines(info["joint_tree"])]
     for skip in info["skipped_twist_joints"]:
@@ -47,6 +49,13 @@ def inspect_command(input, joints, as_json, quiet):
                    + (", rotation weights" if p["rotation_weights"] else ""))
         if c:
             out.append(f"    curvature K: min {c['min']:.4g}, median {c['median']:.4g}, max {c['max']:.4g} (1/length²)")
+    if info["unskinned_meshes"]:
+        out.append("unskinned meshes (moved rigidly by their node's global matrix):")
+    for u in info["unskinned_meshes"]:
+        where = ("" if u["joint"] is None or u["joint"] == u["node"]
+                 else f", below joint {u['joint']} {u['joint_name']!r}")
+        out.append(f"  mesh {u['mesh_name']!r} on node {u['node']} {u['node_name']!r} follows node {u['follows']} "
+                   f"(rigid{where}): {u['vertices']} vertices in {u['primitives']} primitive(s)")
     out.append("animations:")
     for a in info["animations"] or []:
         out.append(f"  anim:{a['index']} {a['name']!r}: {a['duration']:.3f} s, {a['channels']} channels, "
