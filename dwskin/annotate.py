@@ -12,7 +12,8 @@ from dwskin.gltf_io import load_asset
 from dwskin.gltf_write import write_weights_copy
 from dwskin.errors import OptionError
 from dwskin.rig import build_rig
-from dwskin.weights import WeightParams
+from dwskin.twist import find_twist_joints
+from dwskin.weights import DEFAULTS, WeightParams, changed_vertices
 
 
 def default_output(input_path: str | Path) -> Path:
@@ -22,12 +23,16 @@ def default_output(input_path: str | Path) -> Path:
 
 def write_rotation_weights(input_path: str | Path, output_path: str | Path | None = None,
                            joints: list[str] | None = None, params: WeightParams | None = None,
-                           force: bool = False) -> dict:
+                           force: bool = False, tune: bool = False) -> dict:
     """Compute curvature and rotation weights; write the annotated copy; return the report.
 
     Each skinned primitive gains ``_JOINTS_TWIST_0`` / ``_WEIGHTS_TWIST_0`` (same joint index
     space as ``JOINTS_0``) and ``_CURVATURE``; ``asset.extras.dwskin`` records the version, the
-    twist joints, their regions' sizes and every parameter.
+    twist joints, their regions' sizes and every parameter. With ``tune`` (the CLI's default
+    unless a weight option is given) each twist joint's parameters are chosen by measuring
+    ``dw`` (:func:`dwskin.tune.tune`, on top of ``params``); each joint's entry then carries its
+    ``parameters`` and ``tuning`` (objective, baseline, defaults, best, gain, the choice and
+    why), and ``tuning`` the search's objective, sweep, margin and grid.
     """
     input_path = Path(input_path)
     output_path = Path(output_path) if output_path is not None else default_output(input_path)
@@ -36,12 +41,19 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
     protect = protected_files([input_path])
     check_output(output_path, force, protect=protect, kind="glb")
     asset = load_asset(input_path)
-    rig = build_rig(asset, joints, params, recompute=True)
+    tuning, chosen = None, params
+    if tune:
+        from dwskin.tune import tune as tune_joints
+
+        twist = find_twist_joints(asset, joints)
+        if twist:
+            chosen, tuning = tune_joints(asset, twist, params or DEFAULTS)
+    rig = build_rig(asset, joints, chosen, recompute=True)
     if not rig.twist_joints:
         names = ", ".join(asset.nodes[j].name for s in asset.skins for j in s.joints)
         raise OptionError("no twist joint found by name or limb chain", path=str(input_path),
                           hint=f"name one with --joint; the joints are: {names}")
-    attributes = {}
+    attributes, changed = {}, {}
     for pr in rig.primitives:
         prim = pr.prim
         if not prim.skinned:  # an unskinned mesh is copied untouched: no skin, nothing to add
@@ -58,10 +70,31 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
         j = np.where(w > 0, j, 0)  # a joint carried with zero weight is a validator warning
         attributes[(prim.mesh, prim.primitive)] = {"_JOINTS_TWIST_0": j, "_WEIGHTS_TWIST_0": w,
                                                    "_CURVATURE": pr.curvature}
+        stored = as_read(w)
+        for i, info in enumerate(rig.info):
+            changed[i] = changed.get(i, 0) + changed_vertices(prim.joints, prim.weights, j, stored, pr.regions[:, i])
+    for i, info in enumerate(rig.info):
+        # counted on the weights as the file will read them, as a bake of it counts them
+        info["changed_vertices"] = changed.get(i, 0)
+    entries = [{**tj.to_json(), **info} for tj, info in zip(rig.twist_joints, rig.info)]
+    if tuning is not None:
+        for entry, own, result in zip(entries, chosen, tuning["joints"]):
+            entry["parameters"] = own.to_json()
+            entry["tuning"] = {k: v for k, v in result.items() if k not in ("joint", "name")}
     extras = {
         "version": __version__,
-        "twist_joints": [{**tj.to_json(), **info} for tj, info in zip(rig.twist_joints, rig.info)],
+        "twist_joints": entries,
         "parameters": rig.params.to_json(),
     }
+    if tuning is not None:
+        extras["tuning"] = {k: v for k, v in tuning.items() if k != "joints"}
     write_weights_copy(input_path, output_path, attributes, extras, force=force, protect=protect)
     return {"input": str(input_path), "output": str(output_path), **extras}
+
+
+def as_read(weights: np.ndarray) -> np.ndarray:
+    """(n, k) float64 weights as a reader of the written file gets them: stored as float32,
+    divided by their per-vertex sum (:mod:`dwskin.gltf_io`)."""
+    w = np.asarray(weights, dtype=np.float32).astype(np.float64)
+    total = w.sum(axis=1, keepdims=True)
+    return np.divide(w, total, out=w.copy(), where=total > 0)

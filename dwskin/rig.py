@@ -17,7 +17,7 @@ from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
 from dwskin.skinning import kernel_influences, kernel_points
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, skin_joint_set, subtree_skin_indices
-from dwskin.weights import DEFAULTS, WeightParams, rotation_weights, twist_region, weight_change
+from dwskin.weights import DEFAULTS, WeightParams, changed_vertices, joint_params, rotation_weights, twist_region
 
 
 @dataclass
@@ -176,7 +176,27 @@ def recorded_twist_joint_names(asset: Asset) -> list[str] | None:
     return names or None
 
 
-def build_rig(asset: Asset, joint_names: list[str] | None = None, params: WeightParams | None = None,
+def recorded_joint_params(asset: Asset) -> dict[str, WeightParams]:
+    """Each twist joint's own WeightParams (``dwskin weights`` tuned them), by joint name, from
+    ``asset.extras.dwskin.twist_joints[i].parameters`` on top of the recorded global ones."""
+    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    record = extras.get("dwskin", {}) if isinstance(extras, dict) else {}
+    joints = record.get("twist_joints") if isinstance(record, dict) else None
+    base = params_from_file(asset) or DEFAULTS
+    out = {}
+    for entry in joints if isinstance(joints, list) else []:
+        own = entry.get("parameters") if isinstance(entry, dict) else None
+        if isinstance(own, dict) and isinstance(entry.get("name"), str):
+            known = {k: own[k] for k in WeightParams.__dataclass_fields__ if k in own}
+            try:
+                out[entry["name"]] = replace(base, **known).validate()
+            except Exception:  # a hand-edited record: the global parameters
+                continue
+    return out
+
+
+def build_rig(asset: Asset, joint_names: list[str] | None = None,
+              params: WeightParams | list[WeightParams] | None = None,
               recompute: bool = False, rotation: bool = True) -> Rig:
     """Twist joints, curvature and rotation weights of every skinned primitive.
 
@@ -185,8 +205,9 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
     asset : Asset
     joint_names : list of str or None
         ``--joint`` values; None detects twist joints (or takes the ones the file recorded).
-    params : WeightParams or None
-        None: the parameters the file recorded, else :data:`dwskin.weights.DEFAULTS`.
+    params : WeightParams, one per twist joint (``dwskin weights``'s tuned ones), or None
+        None: the parameters the file recorded (each joint's own where the file carries its
+        rotation weights), else :data:`dwskin.weights.DEFAULTS`.
     recompute : bool
         Ignore rotation weights the file carries and compute them anew (``dwskin weights``).
     rotation : bool
@@ -198,12 +219,16 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
     recorded = recorded_twist_joint_names(asset) if carried else None
     if not joint_names and recorded:
         joint_names = recorded
-    params = (params or file_params or DEFAULTS).validate()
+    given = params if isinstance(params, list) else None
+    params = ((params if isinstance(params, WeightParams) else None) or file_params or DEFAULTS).validate()
     rest_global = rest_global_matrices(asset)
     twist_joints = find_twist_joints(asset, joint_names, rest_global=rest_global)
     if recorded and joint_names == recorded:
         for tj in twist_joints:
             tj.reason = "recorded by dwskin weights"
+    own = recorded_joint_params(asset) if carried else {}
+    per_joint = joint_params(given if given is not None else [own.get(tj.name, params) for tj in twist_joints],
+                             len(twist_joints))
 
     prims: list[PrimitiveRig] = []
     info: dict[int, dict] = {}
@@ -224,32 +249,31 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None, params: Weight
         elif twist_joints and rotation:
             rot_j, rot_w, entries = rotation_weights(
                 prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
-                rest_global, skin.joints, params, inverse_bind=skin.inverse_bind, weld_inverse=prim.weld_inverse)
+                rest_global, skin.joints, per_joint, inverse_bind=skin.inverse_bind, weld_inverse=prim.weld_inverse)
         else:
             rot_j, rot_w, entries = prim.joints, prim.weights, []
         n, t = prim.vertex_count, len(twist_joints)
         regions = np.zeros((n, t), dtype=bool)
         for i, tj in enumerate(twist_joints):
             regions[:, i], _ = twist_region(prim.positions, prim.joints, prim.weights, tj, rest_global,
-                                            skin.joints, params.reach, inverse_bind=skin.inverse_bind)
-        for i, entry in enumerate(entries):
-            total = info.setdefault(i, {"joint": int(twist_joints[i].joint), "name": twist_joints[i].name,
-                                        "region_vertices": 0, "changed_vertices": 0})
-            total["region_vertices"] += int(entry.get("region_vertices", 0))
-            total["changed_vertices"] += int(entry.get("changed_vertices", 0))
+                                            skin.joints, per_joint[i].reach, inverse_bind=skin.inverse_bind)
+        for i, tj in enumerate(twist_joints):
+            total = info.setdefault(i, {"joint": int(tj.joint), "name": tj.name, "region_vertices": 0,
+                                        "changed_vertices": 0})
+            if per_joint[i] != params:  # a tuned joint's own parameters
+                total["parameters"] = per_joint[i].to_json()
+            total["region_vertices"] += int(regions[:, i].sum())
+            # the one definition of "changed", whether the weights were computed or read
+            same = rot_j is prim.joints and rot_w is prim.weights
+            total["changed_vertices"] += 0 if same else changed_vertices(prim.joints, prim.weights, rot_j, rot_w,
+                                                                         regions[:, i])
+            if i < len(entries) and entries[i].get("selection") == "falloff":
+                total.update(selection="falloff", selection_reason=entries[i]["selection_reason"])
         prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
                                   regions, int(skin.joints.size),
                                   [(tj, subtree_skin_indices(asset, skin.joints, tj.joint, all_joints))
                                    for tj in twist_joints]))
-    if not info:
-        for i, tj in enumerate(twist_joints):
-            region = int(sum(p.regions[:, i].sum() for p in prims))
-            # without rotation weights nothing changed; with them from the file, count what did
-            changed = int(sum((weight_change(p.prim.joints, p.prim.weights, p.rot_joints, p.rot_weights)
-                               > 1e-9)[p.regions[:, i]].sum() for p in prims)) if carried else 0
-            info[i] = {"joint": int(tj.joint), "name": tj.name, "region_vertices": region,
-                       "changed_vertices": changed}
     source = "file" if carried else ("computed" if rotation and twist_joints else "none")
     return Rig(asset, twist_joints, params, prims, source, rest_global,
                [info[i] for i in sorted(info)])

@@ -10,18 +10,26 @@ For each twist joint ``c`` with parent joint ``p``, in the region ``R`` around t
 then ``β`` is smoothed over mesh neighbours inside ``R`` so that no vertex stands out, and the
 weights are renormalized with at most ``k`` influences per vertex. The inputs are never
 modified. Li, Li, Lin, Zou, Xu, Wang 2013, §4.
+
+When the curvature does not separate the region (a developable tube: |K| there is rounding
+noise, or every vertex ties at the threshold), the selection falls back to the whole region,
+so ``β`` is the falloff alone (:func:`select_vertices`); the info says so and why. Each twist
+joint may have its own parameters (``dwskin weights`` tunes them, :mod:`dwskin.tune`).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
 from dwskin.asset import Asset
+from dwskin.curvature import mixed_voronoi_area
 from dwskin.errors import OptionError
 from dwskin.twist import TwistJoint, rest_global_matrices
+from dwskin.weld import first_copies
 
 _FALLOFFS = ("smoothstep", "linear")
 
@@ -65,6 +73,22 @@ class WeightParams:
 
 
 DEFAULTS = WeightParams()
+
+#: a vertex's weights changed when their total variation (:func:`weight_change`) exceeds this:
+#: far above what storing them as float32 gives (≤ 8 influences × 2^-24), far below a visible change
+CHANGE_TOLERANCE = 1e-5
+#: float32's machine epsilon: stored positions are exact to half of it times their magnitude
+FLOAT32_EPS = float(np.finfo(np.float32).eps)
+
+
+def joint_params(params: "WeightParams | Sequence[WeightParams]", count: int) -> list[WeightParams]:
+    """One validated WeightParams per twist joint: ``params`` for all, or the per-joint list."""
+    if isinstance(params, WeightParams):
+        return [params.validate()] * count
+    params = list(params)
+    if len(params) != count:
+        raise ValueError(f"{len(params)} parameter sets for {count} twist joints")
+    return [p.validate() for p in params]
 
 
 def falloff(t: np.ndarray, kind: str = "smoothstep") -> np.ndarray:
@@ -219,6 +243,99 @@ def transfer_weight(joints: np.ndarray, weights: np.ndarray, ip: int, ic: int,
     return j2, w2
 
 
+def curvature_noise(positions: np.ndarray, faces: np.ndarray,
+                    weld_inverse: np.ndarray | None = None) -> np.ndarray:
+    """(n,) the largest |K| (1/length²) that rounding the positions to float32 alone can give.
+
+    A stored coordinate is off by at most ``δ = ½ ε₃₂ · max|x|`` (round to nearest). Moving
+    both ends of an edge of length ``ℓ`` by δ turns it by at most ``2δ/ℓ``, so a corner angle
+    at ``v`` changes by at most ``2δ (1/ℓ_a + 1/ℓ_b)`` (its two edges) and the angle defect by
+    ``2δ Σ 1/ℓ`` over the corners' edges at ``v``; divided by ``A_mixed(v)`` that bounds |K|
+    on a surface whose true K is 0 (to first order). Computed on the welded mesh; 0 where
+    ``A_mixed`` is 0 (K is 0 there).
+    """
+    v = np.asarray(positions, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    inv = np.arange(len(v)) if weld_inverse is None else np.asarray(weld_inverse, dtype=np.int64)
+    if not len(v):
+        return np.zeros(0)
+    u = v[first_copies(inv)]
+    fw = inv[f]
+    fw = fw[(fw[:, 0] != fw[:, 1]) & (fw[:, 1] != fw[:, 2]) & (fw[:, 2] != fw[:, 0])]
+    area = mixed_voronoi_area(u, fw)
+    edge = np.linalg.norm(u[fw[:, [1, 2, 0]]] - u[fw], axis=2)  # (m, 3): edge i from corner i to i+1
+    recip = np.zeros_like(edge)
+    np.divide(1.0, edge, out=recip, where=edge > 0)
+    # each edge of a face belongs to the corners at both its ends
+    per_vertex = sum(np.bincount(fw[:, i], weights=recip[:, i] + recip[:, (i + 2) % 3], minlength=len(u))
+                     for i in range(3))
+    finite = np.isfinite(v).all(axis=1)
+    delta = 0.5 * FLOAT32_EPS * (float(np.abs(v[finite]).max()) if finite.any() else 0.0)
+    noise = np.zeros(len(u))
+    np.divide(2.0 * delta * per_vertex, area, out=noise, where=area > 0)
+    return noise[inv]
+
+
+def select_vertices(k_abs: np.ndarray, region: np.ndarray, weld: sp.csr_matrix, params: WeightParams,
+                    noise: np.ndarray | None = None) -> tuple[np.ndarray, float, str, str | None]:
+    """The vertices of ``region`` that take part of the parent's weight: the curvature rule, or its fallback.
+
+    ``k_abs`` (n,) |K|; ``region`` (n,) bool; ``weld`` (n, u) vertex → welded vertex map;
+    ``noise`` (n,) :func:`curvature_noise` (None: no noise test). With an absolute threshold
+    the rule is ``|K| > threshold``, as given. With the percentile (one value per welded
+    vertex, so a seam's copies count once) the rule falls back to the whole region, ``β`` the
+    falloff alone, when the curvature does not separate it:
+
+    * the spread of |K| over the region (max − min) is within twice the median rounding noise
+      of a vertex there (two noisy values differ by up to both noises): a developable surface
+      (a tube, a plane) whose |K| is float32 rounding, whatever a percentile of it says;
+    * no vertex of the region lies above the threshold (every one ties at it, e.g. all 0),
+      though the percentile (below 100) asked for some.
+
+    Returns ``(selected (n,) bool, threshold, selection, reason)``: ``selection`` is
+    ``"curvature"`` or ``"falloff"``, ``reason`` says why it fell back (None otherwise).
+    """
+    if params.curvature_threshold is not None:
+        threshold = float(params.curvature_threshold)
+        return region & (k_abs > threshold), threshold, "curvature", None
+    copies_in_r = weld.T @ region.astype(np.float64)
+    in_rw = copies_in_r > 0
+    kw = ((weld.T @ np.where(region, k_abs, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
+    threshold = float(np.percentile(kw, params.curvature_percentile))
+    selected = region & (k_abs > threshold)
+    reason = None
+    if noise is not None:
+        nw = ((weld.T @ np.where(region, noise, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
+        spread, level = float(kw.max() - kw.min()), 2.0 * float(np.median(nw))
+        if spread <= level:
+            reason = (f"|K| in the region spreads over {spread:.3g}, within the float32 rounding noise "
+                      f"of its positions ({level:.3g}): the surface is developable there")
+    if reason is None and not selected.any() and params.curvature_percentile < 100:
+        reason = (f"no vertex of the region has |K| above the threshold {threshold:.3g} "
+                  f"(the {params.curvature_percentile:g}th percentile): they all tie at it")
+    if reason is not None:
+        return region.copy(), threshold, "falloff", reason
+    return selected, threshold, "curvature", None
+
+
+def joint_beta(k_abs: np.ndarray, region: np.ndarray, axial: np.ndarray, length: float, params: WeightParams,
+               adj: sp.csr_matrix, weld: sp.csr_matrix,
+               noise: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """(n,) smoothed ``β`` of one twist joint over its region, and what was selected (module docstring).
+
+    ``axial`` (n,) is ``s(v)`` and ``length`` the parent bone's ``L`` (:func:`twist_region`);
+    the dict has ``selected_vertices``, ``threshold``, ``selection`` and ``selection_reason``.
+    """
+    if not region.any():
+        return np.zeros(len(region)), {"selected_vertices": 0, "threshold": None, "selection": "curvature",
+                                       "selection_reason": None}
+    selected, threshold, selection, reason = select_vertices(k_abs, region, weld, params, noise)
+    beta = np.where(selected, params.strength * falloff(axial / (params.reach * length), params.falloff), 0.0)
+    beta = smooth_in_region(beta, region, adj, weld, params.smooth)
+    return beta, {"selected_vertices": int(selected.sum()), "threshold": threshold, "selection": selection,
+                  "selection_reason": reason}
+
+
 def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarray, weights: np.ndarray,
                      curvature: np.ndarray, twist_joints: list[TwistJoint], rest_global: np.ndarray,
                      skin_joints: np.ndarray, params: WeightParams = DEFAULTS,
@@ -235,7 +352,7 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     twist_joints : list of TwistJoint   applied in order, each on the previous result
     rest_global : (N, 4, 4) float
     skin_joints : (J,) int      node index per skin joint
-    params : WeightParams
+    params : WeightParams, or one per twist joint (``dwskin weights`` tunes each joint's own)
     inverse_bind : (J, 4, 4) float or None   locates the joints in the positions' space
     weld_inverse : (n,) int or None          vertex → welded vertex, so smoothing crosses seams
 
@@ -244,10 +361,13 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     joints2 : (n, k) same dtype as ``joints``
     weights2 : (n, k) float64, rows sum to 1 (rows that summed to 0 stay 0)
     info : list of dict per twist joint: ``joint`` (node), ``name``, ``region_vertices``,
-        ``selected_vertices`` (|K| above threshold), ``changed_vertices``, ``threshold``
-        (|K| value used; None for an empty region)
+        ``selected_vertices`` (|K| above threshold, or the whole region when the selection
+        fell back to the falloff), ``changed_vertices`` (:func:`changed_vertices` of the
+        final weights), ``threshold`` (|K| value used; None for an empty region),
+        ``selection`` (``"curvature"`` / ``"falloff"``) and ``selection_reason`` (why it fell
+        back, or None)
     """
-    params.validate()
+    per_joint = joint_params(params, len(twist_joints))
     positions = np.asarray(positions, dtype=np.float64)
     joints = np.asarray(joints)
     weights = np.asarray(weights, dtype=np.float64)
@@ -258,35 +378,27 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     if k_abs.shape[0] != n:
         raise ValueError(f"curvature has {k_abs.shape[0]} values for {n} vertices")
     adj, weld = vertex_adjacency(faces, n, weld_inverse)
+    noise = None
     j2, w2 = joints.copy(), weights.copy()
-    info = []
-    for tj in twist_joints:
-        region, axial = twist_region(positions, j2, w2, tj, rest_global, skin_joints, params.reach,
-                                     inverse_bind)
+    info, regions = [], []
+    for tj, p in zip(twist_joints, per_joint):
+        region, axial = twist_region(positions, j2, w2, tj, rest_global, skin_joints, p.reach, inverse_bind)
         _, _, length = parent_bone(tj, rest_global, skin_joints, inverse_bind)
         entry = {"joint": int(tj.joint), "name": tj.name, "region_vertices": int(region.sum()),
-                 "selected_vertices": 0, "changed_vertices": 0, "threshold": None}
+                 "selected_vertices": 0, "changed_vertices": 0, "threshold": None, "selection": "curvature",
+                 "selection_reason": None}
         info.append(entry)
+        regions.append(region)
         if not region.any():
             continue
-        if params.curvature_threshold is not None:
-            threshold = float(params.curvature_threshold)
-        else:
-            # one value per welded vertex, so a seam vertex's copies do not count many times
-            copies_in_r = weld.T @ region.astype(np.float64)
-            kw = (weld.T @ np.where(region, k_abs, 0.0)) / np.maximum(copies_in_r, 1.0)
-            in_rw = copies_in_r > 0
-            threshold = float(np.percentile(kw[in_rw], params.curvature_percentile))
-        selected = region & (k_abs > threshold)
-        beta = np.where(selected, params.strength * falloff(axial / (params.reach * length),
-                                                            params.falloff), 0.0)
-        beta = smooth_in_region(beta, region, adj, weld, params.smooth)
+        if noise is None and p.curvature_threshold is None:
+            noise = curvature_noise(positions, faces, weld_inverse)
+        beta, selection = joint_beta(k_abs, region, axial, length, p, adj, weld, noise)
+        entry.update(selection)
         ip, ic = _skin_index(skin_joints, tj.parent), _skin_index(skin_joints, tj.joint)
-        before_j, before_w = j2, w2
         j2, w2 = transfer_weight(j2, w2, ip, ic, beta)
-        changed = np.any((j2 != before_j) | (np.abs(w2 - before_w) > 1e-12), axis=1)
-        entry.update(selected_vertices=int(selected.sum()), changed_vertices=int(changed.sum()),
-                     threshold=threshold)
+    for entry, region in zip(info, regions):
+        entry["changed_vertices"] = changed_vertices(joints, weights, j2, w2, region)
     return j2, w2, info
 
 
@@ -317,6 +429,19 @@ def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray
     a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
     b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
     return 0.5 * np.sum(np.abs(a - b) * first, axis=1)
+
+
+def changed_vertices(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray,
+                     region: np.ndarray | None = None) -> int:
+    """How many vertices (of ``region`` (n,) bool, or all) have weights that differ from the original.
+
+    The one definition the ``weights`` report and a bake's manifest (``regions``) both count:
+    :func:`weight_change` of the original (j0, w0) against the rotation weights (j1, w1), all
+    (n, k), above :data:`CHANGE_TOLERANCE`.
+    """
+    changed = weight_change(np.asarray(j0), np.asarray(w0, dtype=np.float64), np.asarray(j1),
+                            np.asarray(w1, dtype=np.float64)) > CHANGE_TOLERANCE
+    return int(changed.sum() if region is None else changed[np.asarray(region, dtype=bool)].sum())
 
 
 def single_influence(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:

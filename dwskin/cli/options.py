@@ -118,6 +118,13 @@ clip_opts = _stack(
 )
 
 
+#: ``weights`` only: tuning is on unless this is given or any weight option is (:func:`weights_given`)
+no_tune_opt = click.option("--no-tune", is_flag=True,
+                           help="Use the weight options as given (default: the defaults) instead of tuning each "
+                                "twist joint's reach, strength and curvature percentile by measuring dw under twists "
+                                "of 90°, 150° and 180°. Any weight option given also turns tuning off.")
+
+
 def weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff):
     """The WeightParams the options describe (validated; a bad value is an OptionError)."""
     return replace(WEIGHT_DEFAULTS, reach=reach, strength=strength, curvature_threshold=curvature_threshold,

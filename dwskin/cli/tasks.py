@@ -28,7 +28,7 @@ def weights_task(item: dict, progress: Callable[[int, int], None] | None = None)
     from dwskin.annotate import write_rotation_weights
 
     return write_rotation_weights(item["input"], item["output"], item["joints"], weight_params(item["params"]),
-                                  item["force"])
+                                  item["force"], tune=bool(item.get("tune", False)))
 
 
 def bake_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
