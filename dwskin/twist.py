@@ -9,23 +9,48 @@ Detection order (:func:`find_twist_joints`):
 1. ``names`` given (the CLI's ``--joint``): exactly those joints, matched by exact name, else
    case-insensitively; anything else is an :class:`~dwskin.errors.OptionError`.
 2. Otherwise every *limb chain* is looked at. A chain starts at a child joint of a joint with
-   two or more child joints and runs on through joints with exactly one child joint (the last
-   joint of a chain is the first with zero or several child joints). Only skin joints count.
+   two or more child joints (its *branching joint*) and runs on through joints with exactly one
+   child joint (the last joint of a chain is the first with zero or several child joints).
+   Only skin joints count. Each chain, parents' chains first (:func:`classify_chains`):
 
-   * If any joint of the chain has a **lower-limb name**, those joints are the chain's twist
-     joints (names win over position: a Mixamo arm ``Shoulder → Arm → ForeArm → Hand`` has its
-     forearm third, not second).
-   * Else, if the chain has at least three joints and neither of its first two joints (the
-     candidate's parent bone and the candidate) has a name word marking a body part that is not
-     a limb (tail, spine, neck, head, finger, thumb, index, middle, ring, pinky, little,
-     metacarpal, toe, ear, hair, jaw, tongue, eye), its second joint is the twist joint
-     (the elbow or knee). Without that exclusion Fox's tail chain
-     ``b_Tail01 > b_Tail02 > b_Tail03`` would give ``b_Tail02_013``.
+   a. If any joint of the chain has a **lower-limb name**, those joints are the chain's twist
+      joints (names win over position and geometry: a Mixamo arm ``Shoulder → Arm → ForeArm →
+      Hand`` has its forearm third, not second).
+   b. A chain below the end of a limb that holds a twist joint (a hand's fingers, a foot's
+      toes), or below a chain named as a head, neck, tail, hand, foot or digit, is no limb.
+   c. A chain whose first two joints have a name word of a body part that is no limb is none:
+      the trunk (spine, chest, torso, pelvis, abdomen, belly, waist, stomach; ``hip`` without a
+      side, as in ``Hips``) or an end (tail, neck, head, jaw, tongue, teeth, eye, eyelid, brow,
+      lip, ear, hair, hand, palm, wrist, foot, ankle, heel, ball, finger, thumb, index, middle,
+      ring, pinky, little, metacarpal, toe, breast, skirt, cape, cloth). Fox's tail chain
+      ``b_Tail01 > b_Tail02 > b_Tail03`` and a robot's ``Hips > Abdomen > Torso`` stop here.
+   d. Geometry, in the rest pose, with nothing assumed of the world's up axis, the facing or the
+      unit: the skeleton's **lateral axis** ``L`` is the principal direction of the mirror
+      planes of its sibling chain pairs (:func:`mirror_pairs`: the same joint count and bone
+      lengths within 5 %, leaving their branching joint in directions > 11.5° apart; a left and a
+      right arm or leg); :func:`lateral_axis`. A chain *mirrored* by a sibling across a plane
+      normal to ``L`` (within 30°) is a limb; else one whose first offset ``d`` from its
+      branching joint lies in the mid-plane (``|d̂·L| ≤ 0.25``, ≈ 14.5°) is no limb (a spine,
+      neck or tail, whichever way it points); else it is a limb (it leaves the mid-plane).
+      A skeleton with no such pairs (one limb, a fan of props, a test rig of parallel chains)
+      has no ``L``: then every chain not excluded by (b) or (c) is a limb, as before.
+   e. A limb chain of three or more joints gives one twist joint: the joint between its two
+      longest bones, the ``k ≥ 1`` maximising ``min(|o_k − o_{k−1}|, |o_{k+1} − o_k|)`` (the
+      first on a tie), neither it nor its parent joint having a name word of (c). That is the
+      second joint of an ``upper > lower > end`` chain, and the third where a short clavicle
+      or hip bone comes first (``clavicle > upper arm > forearm > hand``: the forearm).
 
+   The reason names the chain and why: ``limb chain A > B > C: mirrored by D`` (D the twin
+   chain's first joint), ``…: leaves the mid-plane``, ``…: no mirror plane in the skeleton``,
+   plus ``; C joins its two longest bones`` when the pick is not the chain's second joint.
    A name-matched joint outside every chain is taken as well. A joint whose parent is not a
    joint is never a twist joint, and a name-matched joint whose parent joint is also
    name-matched (``DEF-forearm.L.001``, ``forearm.L_end``) is a segment of the same bone, not
    a second twist joint.
+
+Limits of the geometry: a limb split into equal segments with no names (an unnamed rigify arm
+``upper_arm > upper_arm.001 > forearm > forearm.001``) takes its first inner joint; three-joint
+chains below a head that is not named (ears) are taken as limbs.
 
 Lower-limb names (case-insensitive; separators `` _.-:`` ignored): ``forearm``, ``lowerarm``
 (``lower_arm``, VRM ``leftLowerArm``), ``elbow``, ``knee``, ``calf``, ``lowerleg`` (VRM
@@ -53,8 +78,27 @@ _STRONG = ("forearm", "lowerarm", "elbow", "knee", "calf", "lowerleg", "shin")
 _HELPER = ("twist", "roll", "helper")
 _WEAK_LEG = re.compile(r"(left|right)[ _.:\-]?leg(?![a-z0-9])")
 _THIGH = ("upleg", "upperleg", "thigh")
-_NOT_LIMB = {"tail", "spine", "neck", "head", "finger", "thumb", "index", "middle", "ring",
-             "pinky", "little", "metacarpal", "toe", "ear", "hair", "jaw", "tongue", "eye"}
+#: name words of a body part that is no limb and has none below it (a head, tail, hand, digit)
+_NOT_LIMB = {"tail", "neck", "head", "jaw", "tongue", "teeth", "eye", "eyelid", "brow", "lip", "ear",
+             "hair", "hand", "palm", "wrist", "foot", "ankle", "heel", "ball", "finger", "thumb", "index",
+             "middle", "ring", "pinky", "little", "metacarpal", "toe", "breast", "skirt", "cape", "cloth"}
+#: name words of the trunk: no limb itself, the limbs hang below it
+_TRUNK = {"spine", "chest", "torso", "pelvis", "abdomen", "belly", "waist", "stomach"}
+#: name words of a side: ``LeftHip``, ``Hip.L`` is a thigh's top, ``Hips`` the pelvis
+_SIDE = {"l", "r", "left", "right", "lt", "rt"}
+
+#: mirror pairs (:func:`mirror_pairs`): bone lengths equal within this share of the longer
+MIRROR_LENGTH = 0.05
+#: … and first offsets further apart than this share of the longer (≈ 11.5° between them)
+MIRROR_APART = 0.2
+#: … among at most this many chains below one branching joint
+MIRROR_SIBLINGS = 64
+#: the lateral axis must carry this share of the pairs' weighted normals (:func:`lateral_axis`)
+MIRROR_AGREE = 0.6
+#: a pair mirrors across the mid-plane when its normal is within 30° of the lateral axis
+MIRROR_ALIGN = float(np.cos(np.radians(30.0)))
+#: a chain leaves its branching joint within the mid-plane when ``|d̂·L|`` is at most this (≈ 14.5°)
+MID_PLANE = 0.25
 
 
 @dataclass
@@ -277,33 +321,228 @@ def _chain_label(asset: Asset, chain: list[int]) -> str:
     return " > ".join(names[:3]) + f" > … > {names[-1]} ({len(names)} joints)"
 
 
-def _detect(asset: Asset, joints: set[int]) -> list[tuple[int, str]]:
+def _body_word(name: str) -> str | None:
+    """The word of ``name`` that marks a body part other than a limb (``"tail"``, ``"spine"``),
+    or None. ``hip`` counts only without a side (``Hips``, not ``LeftHip``: a thigh's top)."""
+    words = _tokens(name)
+    hit = sorted(words & (_NOT_LIMB | _TRUNK))
+    if hit:
+        return hit[0]
+    return "hip" if "hip" in words and not words & _SIDE else None
+
+
+def _closing_word(name: str) -> bool:
+    """Whether ``name`` says that nothing below it is a limb (a head, tail, hand, finger …)."""
+    word = _body_word(name)
+    return word is not None and word not in _TRUNK and word != "hip"
+
+
+@dataclass
+class LimbChain:
+    """One chain of :func:`limb_chains` and what detection made of it.
+
+    joints : list of int    node indices, top to bottom
+    branch : int            the branching joint above it (the parent of ``joints[0]``)
+    limb : bool             whether it is a limb (arm, leg, or the like)
+    why : str               the reason: ``"mirrored by b_RightLeg01_019"``, ``"on the mid-plane"``,
+                            ``"name: tail"``, ``"below limb chain …"``
+    pick : int              the twist joint the chain rule takes from it (-1: none)
+    """
+
+    joints: list[int]
+    branch: int
+    limb: bool
+    why: str
+    pick: int = -1
+
+
+def mirror_pairs(chains: list[list[int]], branch: list[int], origins: np.ndarray,
+                 tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of sibling chains that are mirror images of each other (a left and a right limb).
+
+    Two chains below the same branching joint pair up when they have the same number of joints
+    (at least 2), the same bone lengths (each within :data:`MIRROR_LENGTH` of the longer,
+    the first bone counted from the branching joint) and leave the branching joint in
+    different directions (their first offsets ``d`` from it further apart than
+    :data:`MIRROR_APART` times the longer ``|d|``). All of it is pose-invariant: bone lengths and the offsets of siblings
+    from their common parent do not change as joints turn. A branching joint with more than
+    :data:`MIRROR_SIBLINGS` such chains (a fan of props, a hair rig) gives no pairs.
+
+    origins : (N, 3) float64   rest joint positions; ``tolerance``: the zero-bone length.
+    Returns (P, 2) int64 chain indices, (P, 3) unit normals ``(d_i − d_j)/|d_i − d_j|`` of the
+    plane that swaps them, (P,) weights (the product of the two chains' lengths).
+    """
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, (c, b) in enumerate(zip(chains, branch)):
+        if len(c) >= 2:
+            groups.setdefault((b, len(c)), []).append(i)
+    pairs, normals, weights = [], [], []
+    for (b, m), members in groups.items():
+        if not 2 <= len(members) <= MIRROR_SIBLINGS:
+            continue
+        idx = np.asarray(members)
+        pts = origins[np.asarray([[b] + chains[i] for i in members])]            # (k, m+1, 3)
+        bones = np.linalg.norm(np.diff(pts, axis=1), axis=2)                     # (k, m)
+        reach = np.linalg.norm(pts[:, 1:] - pts[:, :1], axis=2)                  # (k, m) from b
+        first = np.argmax(reach > tolerance, axis=1)                            # first joint off b
+        d = pts[np.arange(len(idx)), first + 1] - pts[:, 0]                      # (k, 3)
+        length = bones.sum(axis=1)
+        same = np.all(np.abs(bones[:, None] - bones[None]) <=
+                      MIRROR_LENGTH * np.maximum(bones[:, None], bones[None]) + tolerance, axis=2)
+        gap = np.linalg.norm(d[:, None] - d[None], axis=2)
+        size = np.linalg.norm(d, axis=1)
+        apart = gap > MIRROR_APART * np.maximum(size[:, None], size[None])
+        sound = np.all(np.isfinite(pts), axis=(1, 2)) & (reach.max(axis=1) > tolerance)
+        i, j = np.nonzero(np.triu(same & apart & sound[:, None] & sound[None], 1))
+        pairs.append(np.stack([idx[i], idx[j]], axis=1))
+        normals.append((d[i] - d[j]) / gap[i, j][:, None])
+        weights.append(length[i] * length[j])
+    if not pairs:
+        return np.zeros((0, 2), np.int64), np.zeros((0, 3)), np.zeros(0)
+    return np.concatenate(pairs), np.concatenate(normals), np.concatenate(weights)
+
+
+def lateral_axis(normals: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
+    """(3,) unit axis across the body (left–right), or None where the skeleton has no clear one.
+
+    The principal direction of the mirror pairs' normals (:func:`mirror_pairs`), weighted: the
+    unit ``L`` maximising ``Σ w (n·L)²``. None without pairs, or where that direction carries
+    less than :data:`MIRROR_AGREE` of the total (pairs that disagree: no one mirror plane).
+    """
+    if not len(weights) or not np.all(np.isfinite(normals)) or weights.sum() <= 0:
+        return None
+    m = (normals * weights[:, None]).T @ normals
+    vals, vecs = np.linalg.eigh(m)
+    if vals[-1] < MIRROR_AGREE * vals.sum():
+        return None
+    return vecs[:, -1]
+
+
+def _lateral_share(points: np.ndarray, axis: np.ndarray, tolerance: float) -> float:
+    """``|d̂·L|`` of a chain: ``points`` (m+1, 3) its branching joint then its joints, ``d`` the
+    offset of the first joint farther than ``tolerance`` from the branching joint (1.0 if none
+    is: a chain at one point has no direction to call axial)."""
+    reach = np.linalg.norm(points[1:] - points[0], axis=1)
+    off = np.flatnonzero(reach > tolerance)
+    if not off.size or not np.isfinite(reach[off[0]]):
+        return 1.0
+    return abs(float((points[1 + off[0]] - points[0]) @ axis)) / float(reach[off[0]])
+
+
+def _elbow(origins: np.ndarray, chain: list[int], usable: list[bool]) -> int:
+    """Index in ``chain`` of the joint between its two longest bones: the ``k`` (1 ≤ k ≤ len−2)
+    maximising min(|o_k − o_{k−1}|, |o_{k+1} − o_k|); the first on a tie; -1 if none is usable
+    (``usable[k]``: neither it nor its parent joint has a non-limb name)."""
+    if len(chain) < 3:
+        return -1
+    bones = np.linalg.norm(np.diff(origins[np.asarray(chain)], axis=0), axis=1)  # (len-1,)
+    score = np.minimum(bones[:-1], bones[1:])                                      # joints 1..len-2
+    usable = np.asarray(usable, dtype=bool)
+    ok = usable[1:-1] & usable[:-2]
+    if not ok.any():
+        return -1
+    score = np.where(ok, np.nan_to_num(score, nan=-1.0, posinf=-1.0), -np.inf)
+    return 1 + int(np.argmax(score))
+
+
+def classify_chains(asset: Asset, joints: set[int], rest_global: np.ndarray,
+                    named: dict[int, str] | None = None) -> list[LimbChain]:
+    """Every chain of :func:`limb_chains`, marked limb or not, with the chain rule's pick.
+
+    The rule (module docstring) top to bottom: a chain with a name-matched twist joint
+    (``named``: node -> reason) is a limb by name; one below a limb that holds a twist joint,
+    or below a head, tail, hand or digit by name, is not a limb (a hand's fingers, a foot's toes);
+    one whose first two joints have a non-limb name word is not a limb; then geometry, with the
+    skeleton's lateral axis ``L`` (:func:`lateral_axis`): a chain mirrored by a sibling across
+    the plane normal to ``L`` is a limb; one that leaves its branching joint within the
+    mid-plane (``|d̂·L| ≤`` :data:`MID_PLANE`) is not (spine, neck, tail); any other is. Without
+    an ``L`` geometry excludes nothing.
+    """
+    named = named or {}
+    chains = limb_chains(asset, joints)
+    if not chains:
+        return []
+    origins = np.asarray(rest_global, dtype=np.float64)[:, :3, 3]
+    tolerance = zero_bone_tolerance(asset, rest_global, joints)
+    branch = [asset.nodes[c[0]].parent for c in chains]
+    pairs, normals, weights = mirror_pairs(chains, branch, origins, tolerance)
+    axis = lateral_axis(normals, weights)
+    twin: dict[int, int] = {}
+    if axis is not None:
+        for (i, j), n in zip(pairs.tolist(), normals):
+            if abs(float(n @ axis)) >= MIRROR_ALIGN:
+                twin.setdefault(i, j)
+                twin.setdefault(j, i)
+    from dwskin.poses import topological_order
+
+    rank = np.empty(len(asset.nodes), dtype=np.int64)
+    rank[topological_order(asset.parents())] = np.arange(len(asset.nodes))
+    ending = {c[-1]: i for i, c in enumerate(chains)}
+    closing: dict[int, str] = {}  # chain index -> why nothing below its last joint is a limb
+    out: list[LimbChain] = [None] * len(chains)  # type: ignore[list-item]
+    for i in sorted(range(len(chains)), key=lambda k: rank[chains[k][0]]):
+        chain, b = chains[i], branch[i]
+        words = [_body_word(asset.nodes[j].name) for j in chain]
+        above = closing.get(ending.get(b, -1), "")
+        hits = [j for j in chain if j in named]
+        if hits:
+            entry = LimbChain(chain, b, True, named[hits[0]])
+        elif above:
+            entry = LimbChain(chain, b, False, f"below {asset.nodes[b].name}, {above}")
+        elif any(words[:2]):
+            entry = LimbChain(chain, b, False, f"name: {next(w for w in words[:2] if w)}")
+        elif i in twin:
+            entry = LimbChain(chain, b, True, f"mirrored by {asset.nodes[chains[twin[i]][0]].name}")
+        elif axis is not None:
+            entry = (LimbChain(chain, b, False, "on the mid-plane")
+                     if _lateral_share(origins[[b] + chain], axis, tolerance) <= MID_PLANE
+                     else LimbChain(chain, b, True, "leaves the mid-plane"))
+        else:
+            entry = LimbChain(chain, b, True, "no mirror plane in the skeleton")
+        if entry.limb and not hits:
+            k = _elbow(origins, chain, [w is None for w in words])
+            entry.pick = chain[k] if k >= 0 else -1
+        if above:
+            closing[i] = above
+        elif entry.limb and (hits or entry.pick >= 0):
+            closing[i] = "the end of a limb"
+        elif any(w for w in words[:2] if w in _NOT_LIMB):
+            closing[i] = f"a {next(w for w in words[:2] if w in _NOT_LIMB)} by name"
+        out[i] = entry
+    return out  # type: ignore[return-value]
+
+
+def _detect(asset: Asset, joints: set[int], rest_global: np.ndarray) -> list[tuple[int, str]]:
     """(node, reason) per detected twist joint, by names and limb chains."""
     parent_of = {j: asset.nodes[j].parent for j in joints}
-    chains = limb_chains(asset, joints)
-    chain_pick = {c[1] for c in chains if len(c) >= 3}
     named: dict[int, str] = {}
+    weak = []
     for j in sorted(joints):
         name = asset.nodes[j].name
         word = strong_limb_name(name)
         if word:
             named[j] = f"name: {word}"
-            continue
-        p = parent_of[j]
-        if weak_leg_name(name) and (j in chain_pick or (p in joints and any(
-                t in _compact(asset.nodes[p].name) for t in _THIGH))):
-            named[j] = "name: leg"
+        elif weak_leg_name(name):
+            p = parent_of[j]
+            if p in joints and any(t in _compact(asset.nodes[p].name) for t in _THIGH):
+                named[j] = "name: leg"
+            else:
+                weak.append(j)  # a bare Leg counts only if the chain rule takes the same joint
     # a named joint below a named joint is a further segment of the same bone
     named = {j: r for j, r in named.items() if parent_of[j] not in named}
+    chains = classify_chains(asset, joints, rest_global, named)
+    picks = {c.pick for c in chains if c.pick >= 0}
+    named.update({j: "name: leg" for j in weak if j in picks and parent_of[j] not in named})
     taken: dict[int, str] = {}
     in_chain = set()
-    for chain in chains:
-        in_chain.update(chain)
-        hits = [j for j in chain if j in named]
+    for c in chains:
+        in_chain.update(c.joints)
+        hits = [j for j in c.joints if j in named]
         if hits:
             taken.update({j: named[j] for j in hits})
-        elif len(chain) >= 3 and not any(_tokens(asset.nodes[j].name) & _NOT_LIMB for j in chain[:2]):
-            taken[chain[1]] = f"limb chain {_chain_label(asset, chain)}"
+        elif c.pick >= 0:
+            why = c.why if c.pick == c.joints[1] else f"{c.why}; {asset.nodes[c.pick].name} joins its two longest bones"
+            taken[c.pick] = f"limb chain {_chain_label(asset, c.joints)}: {why}"
     taken.update({j: r for j, r in named.items() if j not in in_chain})
     return sorted(taken.items())
 
@@ -361,7 +600,7 @@ def detect_twist_joints(asset: Asset, names: list[str] | None = None,
                 raise OptionError(f"--joint {asset.nodes[j].name!r}: its parent is not a joint", path=asset.path,
                                   hint="a twist joint needs a parent bone; name the lower joint")
     else:
-        picked = [(j, r) for j, r in _detect(asset, joints) if asset.nodes[j].parent in joints]
+        picked = [(j, r) for j, r in _detect(asset, joints, rest_global) if asset.nodes[j].parent in joints]
     out, skipped = [], []
     tolerance = zero_bone_tolerance(asset, rest_global, joints)
     for j, reason in picked:

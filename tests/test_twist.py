@@ -130,7 +130,7 @@ def test_limb_chain_rule_on_synthetic_humanoid():
     a = humanoid_unnamed()
     names = {tj.name: tj.reason for tj in find_twist_joints(a)}
     assert sorted(names) == ["aL2", "aR2", "lL2", "lR2"]
-    assert names["aL2"] == "limb chain aL1 > aL2 > aL3"
+    assert names["aL2"] == "limb chain aL1 > aL2 > aL3: mirrored by aR1"
     chains = [[a.nodes[j].name for j in c] for c in limb_chains(a)]
     # torso_2 > torso_3 ends at the branching joint: two joints, no twist joint
     assert ["t2", "t3"] in chains and ["n1", "n2"] in chains
@@ -164,8 +164,10 @@ def test_fox_like_rig_names_then_chains_and_tail_excluded():
     a = make_asset(spec, non_joints=("root",))
     tjs = {t.name: t.reason for t in find_twist_joints(a)}
     assert tjs == {"b_RightForeArm_07": "name: forearm", "b_LeftForeArm_010": "name: forearm",
-                   "b_LeftLeg02_016": "limb chain b_LeftLeg01_015 > b_LeftLeg02_016 > b_LeftFoot01_017 > b_LeftFoot02_018",
-                   "b_RightLeg02_020": "limb chain b_RightLeg01_019 > b_RightLeg02_020 > b_RightFoot01_021 > b_RightFoot02_022"}
+                   "b_LeftLeg02_016": "limb chain b_LeftLeg01_015 > b_LeftLeg02_016 > b_LeftFoot01_017 > "
+                                      "b_LeftFoot02_018: mirrored by b_RightLeg01_019",
+                   "b_RightLeg02_020": "limb chain b_RightLeg01_019 > b_RightLeg02_020 > b_RightFoot01_021 > "
+                                       "b_RightFoot02_022: mirrored by b_LeftLeg01_015"}
 
 
 def test_bare_leg_name_yields_to_the_chain():
