@@ -20,8 +20,10 @@ from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_compare
+from dwskin.framing import sheet_view
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
+from dwskin.twist import find_twist_joints
 from dwskin.weights import WeightParams, weight_change
 from dwskin.weld import first_copies
 
@@ -29,8 +31,12 @@ DEFAULT_METHODS = ("lbs", "dw", "dw-twist")
 HEATMAPS = ("curvature", "weights", "displacement")
 VIEWS = ("front", "side", "top", "three-quarter")
 THUMBNAIL = 320
-#: the twist region fills the middle of a thumbnail, with the limb around it for context
-FOCUS_MARGIN = 1.5
+#: below this twist of the focus joint in a frame (degrees) its collapse is not shown: LBS
+#: then keeps cos(5°) > 99.6% of the radius, so the ratio would measure a bend, not a twist
+MIN_TWIST_DEG = 10.0
+#: the sheet's note on what the captions' collapse measures (SPEC §4)
+COLLAPSE_NOTE = (f"collapse: the thinnest slab's mean radius about the bone over its rest value "
+                 f"(1 = kept, 0 = collapsed), where the joint twists {MIN_TWIST_DEG:.0f}° or more")
 #: default columns of a twist clip, degrees (clipped to the clip's own range)
 DEFAULT_TWIST_COLUMNS = (0.0, 90.0, 150.0, 180.0)
 
@@ -143,13 +149,47 @@ def all_faces(plan: Plan) -> np.ndarray:
 
 
 def focus_vertices(plan: Plan, joint: int) -> np.ndarray:
-    """(V,) bool: the twist joint's region, or its limb when the region is empty."""
-    region = np.concatenate([pr.regions[:, joint] for pr in plan.rig.primitives])
-    if region.sum() >= 8:
-        return region
-    mask = np.zeros(plan.asset.vertex_count, dtype=bool)
+    """(V,) bool: the twist joint's region and its limb (the vertices of the collapse metric's
+    slabs, from the parent joint to the child's child: the parent bone and the child bone)."""
+    mask = np.concatenate([pr.regions[:, joint] for pr in plan.rig.primitives])
     mask[plan.limbs[joint].slabs.vertices] = True
     return mask
+
+
+def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray, joint: int | None) -> np.ndarray:
+    """(p, 3) what every cell shows whole: the focus vertices of every method in every frame
+    shown, and the limb's joints there (parent, twist joint, the child's child)."""
+    pts = [p[focus] for rows in cells.positions.values() for p in rows]
+    if joint is not None:
+        pts.append(plan.limbs[joint].chain[frames].reshape(-1, 3))
+    return np.concatenate(pts)
+
+
+def frame_cells(plan: Plan, cells: Cells, frames: list[int], view: str = "front", size: int = THUMBNAIL,
+                whole: bool = False):
+    """The one camera (and cell size) of every cell: :func:`dwskin.framing.sheet_view` of the
+    first twist joint's region and limb in every frame and method shown (the whole model with
+    ``whole`` or without a twist joint), from the character's ``view`` side."""
+    joint = None if whole or not plan.rig.twist_joints else 0
+    shown = [p for rows in cells.positions.values() for p in rows]
+    focus = np.ones(len(shown[0]), dtype=bool) if joint is None else focus_vertices(plan, joint)
+    return sheet_view(focus_points(plan, cells, frames, focus, joint), view, size, *skeleton(plan, frames),
+                      all_points=np.concatenate(shown))
+
+
+def skeleton(plan: Plan, frames: list[int]) -> tuple[list[str], np.ndarray]:
+    """The skin joints' names and world positions (f, j, 3) in ``frames``: who faces where."""
+    joints = np.array(sorted({int(j) for s in plan.asset.skins for j in s.joints}), dtype=np.int64)
+    names = [plan.asset.nodes[j].name for j in joints]
+    return names, plan.pose.world[np.asarray(frames)][:, joints][..., :3, 3]
+
+
+def limb_twist_joint(plan: Plan, joint: int) -> bool:
+    """Whether twist joint ``joint`` (an index into ``plan.rig.twist_joints``) is one detection
+    finds without ``--joint`` (a lower-limb name or a limb chain), the joints the collapse
+    ratio is about; a spine joint named with ``--joint`` is not."""
+    node = plan.rig.twist_joints[joint].joint
+    return node in {t.joint for t in find_twist_joints(plan.asset)}
 
 
 def heat_values(kind: str, plan: Plan, positions: np.ndarray, rest: np.ndarray) -> np.ndarray:
@@ -181,7 +221,7 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
     with deferred_signals():
         # OpenImageIO's nanobind module interrupted while it loads crashed the process
         import OpenImageIO  # noqa: F401
-    from dwskin.render import frame_camera, render
+    from dwskin.render import render
     from dwskin.sheet import colormap, compose_sheet, write_image, writable_extensions
 
     methods = parse_methods(methods)
@@ -209,15 +249,9 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
     rest = np.concatenate(plan.rest).astype(np.float64)
 
     focus_joint = 0 if plan.rig.twist_joints else None
-    if whole or focus_joint is None:
-        focus = np.ones(len(rest), dtype=bool)
-    else:
-        focus = focus_vertices(plan, focus_joint)
-    # one camera for every cell: the focus vertices at rest and in every chosen frame
-    pts = [rest[focus]] + [cells.positions[m][j][focus] for m in methods for j in range(len(chosen))]
-    everything = np.concatenate([rest] + [cells.positions[m][j] for m in methods for j in range(len(chosen))])
-    camera = frame_camera(np.concatenate(pts), view=view, all_points=everything,
-                          margin=1.15 if whole else FOCUS_MARGIN)
+    shot = frame_cells(plan, cells, chosen, view, size, whole)
+    camera = shot.camera
+    show_collapse = focus_joint is not None and limb_twist_joint(plan, focus_joint)
 
     heat_range = None
     if heatmap:
@@ -232,24 +266,29 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
         row, row_labels = [], []
         for j, k in enumerate(chosen):
             colors = colormap(values[(m, j)], *heat_range, name=_cmap(heatmap)) if heatmap else None
-            image = render(cells.positions[m][j], faces, camera, size=(size, size), normals=cells.normals[m][j],
+            image = render(cells.positions[m][j], faces, camera, size=shot.size, normals=cells.normals[m][j],
                            colors=colors)
             row.append(image)
             collapse[m].append(cell_collapse(plan, cells.positions[m][j], k, focus_joint))
-            row_labels.append(_caption(plan, k, collapse[m][-1]))
+            row_labels.append(_caption(plan, k, collapse[m][-1], show_collapse))
         grid.append(row)
         labels.append(row_labels)
     name = plan.rig.twist_joints[focus_joint].name if focus_joint is not None else "whole model"
     title = f"{input_path.name} · {clip} · {name} · {view} view"
     colorbar = (heatmap, heat_range[0], heat_range[1], _cmap(heatmap)) if heatmap else None
-    sheet = compose_sheet(grid, methods, labels, title=title, colorbar=colorbar)
+    note = _note(plan, focus_joint, show_collapse, labels)
+    sheet = compose_sheet(grid, methods, labels, title=title, colorbar=colorbar, note=note)
     write_image(output, sheet, force=force, protect=protect)
     return {
         "input": str(input_path), "output": str(output), "clip": clip, "methods": methods, "frames": chosen,
         "times": [float(plan.times[k]) for k in chosen], "view": view, "heatmap": heatmap,
         "focus": name, "size": [int(sheet.shape[1]), int(sheet.shape[0])],
-        "camera": {"eye": [float(x) for x in camera.eye], "target": [float(x) for x in camera.target]},
-        "collapse": collapse,
+        "camera": {"eye": [float(x) for x in camera.eye], "target": [float(x) for x in camera.target],
+                   "up": [float(x) for x in camera.up]},
+        "cell_size": [int(x) for x in shot.size], "front": [float(x) for x in shot.front],
+        "front_from": shot.front_from,
+        "collapse": collapse, "captions": {m: [list(c) for c in r] for m, r in zip(methods, labels)},
+        "note": note,
     }
 
 
@@ -280,11 +319,36 @@ def cell_collapse(plan: Plan, positions: np.ndarray, k: int, joint: int | None) 
     return value if np.isfinite(value) else None
 
 
-def _caption(plan: Plan, k: int, collapse: float | None) -> tuple[str, str]:
+def _caption(plan: Plan, k: int, collapse: float | None, show_collapse: bool) -> tuple[str, str]:
+    """("frame k  angle", "collapse c"): the second line is empty where the collapse does not
+    apply (no limb twist joint in focus, or the joint twists less than :data:`MIN_TWIST_DEG`)."""
+    from dwskin.sheet import degrees_label
+
     if plan.twist_target_deg is not None:
-        angle = f"{plan.twist_target_deg[k]:.0f}°"
+        angle = degrees_label(plan.twist_target_deg[k])
     elif plan.rig.twist_joints:
-        angle = f"{np.degrees(plan.motion.twist[k, 0]):.0f}° twist"
+        angle = f"{degrees_label(np.degrees(plan.motion.twist[k, 0]))} twist"
     else:
         angle = ""
-    return (f"frame {k}  {angle}".strip(), "collapse -" if collapse is None else f"collapse {collapse:.2f}")
+    line = ""
+    if show_collapse and twisted(plan, k, 0):
+        line = "collapse -" if collapse is None else f"collapse {collapse:.2f}"
+    return f"frame {k}  {angle}".strip(), line
+
+
+def twisted(plan: Plan, k: int, joint: int) -> bool:
+    """Whether twist joint ``joint`` is turned by :data:`MIN_TWIST_DEG` or more from the bind
+    pose about its bone in frame ``k`` (a NaN twist is not)."""
+    return bool(np.abs(np.degrees(plan.motion.twist[k, joint])) >= MIN_TWIST_DEG)
+
+
+def _note(plan: Plan, joint: int | None, show_collapse: bool, captions: list[list[tuple]]) -> str:
+    """The line under the title that says what the collapse numbers are, or why there are none."""
+    if joint is None:
+        return ""
+    name = plan.rig.twist_joints[joint].name
+    if not show_collapse:
+        return f"no collapse shown: {name} is not a limb's twist joint (by name or limb chain)"
+    if not any(c[1] for row in captions for c in row):
+        return f"no collapse shown: {name} twists less than {MIN_TWIST_DEG:.0f}° in every frame shown"
+    return COLLAPSE_NOTE

@@ -168,29 +168,48 @@ class Camera:
         return np.c_[(ndc[:, 0] + 1.0) * 0.5 * w, (1.0 - ndc[:, 1]) * 0.5 * h]
 
 
-def _view_basis(view, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(direction from target to eye, camera up) for a named view or a (3,) direction."""
-    u = _unit(up)
-    # "front" looks along −Z at the model (eye on +Z) when +Y is up; for another up,
-    # the part of +Z across it (or −Y, Blender's front, when up is ±Z)
-    front = np.array([0.0, 0.0, 1.0])
-    front = front - u * (front @ u)
-    if np.linalg.norm(front) < 1e-6:
-        front = np.array([0.0, -1.0, 0.0]) - u * (-u[1])
-    front = _unit(front)
-    side = np.cross(u, front)  # +X when up is +Y and front is +Z
+def camera_basis(view, up=(0.0, 1.0, 0.0), front=None, side=None) -> tuple[np.ndarray, np.ndarray]:
+    """(direction from the target to the eye, camera up), both unit (3,), for a named view.
+
+    Parameters
+    ----------
+    view : str or (3,) float
+        ``"front"`` (eye on the ``front`` side), ``"side"`` (eye on the ``side`` side),
+        ``"top"`` (eye above, image up = −front, so the front is at the bottom),
+        ``"three-quarter"`` (between front and side, a little above), or a direction.
+    up : (3,) float
+        World up.
+    front : (3,) float or None
+        The side the model faces; its part across ``up`` is used. None: glTF's +Z (an
+        asset's front faces +Z), or −Y (Blender's front) when ``up`` is ±Z.
+    side : (3,) float or None
+        The side a ``"side"`` view looks from; its part across ``up`` and ``front``, sign
+        kept. None: ``up × front`` (+X for +Y up and +Z front: the model's left).
+    """
+    u = _unit(np.asarray(up, dtype=np.float64).reshape(3))
+    f = np.array([0.0, 0.0, 1.0]) if front is None else np.asarray(front, dtype=np.float64).reshape(3)
+    f = f - u * (f @ u)
+    if np.linalg.norm(f) < 1e-6:
+        # a front along up says nothing: the convention's front, and Blender's when up is ±Z
+        f = np.array([0.0, 0.0, 1.0]) - u * u[2]
+        if np.linalg.norm(f) < 1e-6:
+            f = np.array([0.0, -1.0, 0.0]) - u * (-u[1])
+    f = _unit(f)
+    left = np.cross(u, f)  # +X when up is +Y and front is +Z
+    if side is not None and float(np.asarray(side, dtype=np.float64).reshape(3) @ left) < 0.0:
+        left = -left
     if isinstance(view, str):
         if view == "front":
-            return front, u
+            return f, u
         if view == "side":
-            return side, u
+            return left, u
         if view == "top":
-            return u, -front
+            return u, -f
         if view == "three-quarter":
-            return _unit(front + side + 0.5 * u), u
+            return _unit(f + left + 0.5 * u), u
         raise ValueError(f"view must be one of {', '.join(VIEWS)} or a (3,) direction, not {view!r}")
     d = _unit(np.asarray(view, dtype=np.float64).reshape(3))
-    cam_up = u if abs(d @ u) < 0.999 else -front
+    cam_up = u if abs(d @ u) < 0.999 else -f
     return d, cam_up
 
 
@@ -240,7 +259,7 @@ def frame_camera(
     radius = float(np.linalg.norm(pts - centre, axis=1).max())
     if radius <= 1e-9 * max(1.0, float(np.abs(centre).max())):
         radius = 1e-3 * max(1.0, float(np.abs(centre).max()))
-    direction, cam_up = _view_basis(view, np.asarray(up, dtype=np.float64))
+    direction, cam_up = camera_basis(view, up)
     half_y = np.radians(fov_y) / 2.0
     half = min(half_y, np.arctan(np.tan(half_y) * aspect))
     dist = margin * radius / np.sin(half)
@@ -254,6 +273,139 @@ def frame_camera(
     far = max(float(depth.max()) * 1.05, dist + margin * radius) if len(depth) else dist + radius
     near = min(near, max(dist - margin * radius, near_min))
     return Camera(eye=eye, target=centre, up=cam_up, fov_y=fov_y, near=near, far=far)
+
+
+def content_aspect(points: np.ndarray, direction, cam_up, margin: float = DEFAULTS["margin"]) -> float:
+    """Width / height of ``points`` (p, 3) seen along ``direction`` with image up ``cam_up``.
+
+    Measured orthographically in the image plane (``s = cam_up × direction`` right, ``u``
+    up), each extent padded by ``(margin − 1)·`` the larger one, so a thin limb keeps a
+    border above and below it like the one at its ends.
+    """
+    pts = _finite_points(points)
+    s, u = _image_axes(direction, cam_up)
+    ex, ey = float(np.ptp(pts @ s)), float(np.ptp(pts @ u))
+    pad = (float(margin) - 1.0) * max(ex, ey)
+    if ex + pad <= 0.0 or ey + pad <= 0.0:
+        return 1.0
+    return (ex + pad) / (ey + pad)
+
+
+def tile_size(long_side: int, aspect: float, max_aspect: float) -> tuple[int, int]:
+    """(width, height) pixels: the longer side ``long_side``, the other ``long_side / aspect``
+    (or ``· aspect``), the ratio clamped to [1 / max_aspect, max_aspect]."""
+    a = float(np.clip(aspect, 1.0 / max_aspect, max_aspect)) if np.isfinite(aspect) else 1.0
+    n = int(long_side)
+    if a >= 1.0:
+        return n, max(1, int(round(n / a)))
+    return max(1, int(round(n * a))), n
+
+
+def fit_camera(
+    points: np.ndarray,
+    direction,
+    cam_up,
+    aspect: float,
+    margin: float = DEFAULTS["margin"],
+    fov_y: float = DEFAULTS["fov_y"],
+    all_points: np.ndarray | None = None,
+) -> Camera:
+    """The nearest perspective camera looking along ``−direction`` that shows every point.
+
+    Parameters
+    ----------
+    points : (p, 3) float
+        What must be in the image (a limb's vertices and joints over the frames shown).
+    direction, cam_up : (3,) float
+        From the target to the eye, and the image's up (:func:`camera_basis`).
+    aspect : float
+        Image width / height.
+    margin : float
+        Every point lies within ``1 / margin`` of the half-width and half-height in tangent
+        units: ``|x| ≤ z·tan(hx) / margin``, ``|y| ≤ z·tan(hy) / margin`` in view space (z the
+        depth, hx and hy the half fields of view).
+    fov_y : float
+        Field of view of the image's longer side, degrees (the vertical one of a tall or
+        square image; a wide image's vertical field is narrower, so a wide cell is not a
+        wide-angle lens that enlarges what is near the eye).
+    all_points : (q, 3) float or None
+        Everything that will be drawn; near and far are set so none of it in front of the eye
+        is clipped in depth.
+
+    Returns
+    -------
+    Camera
+        With the eye at ``a·s + b·u + c·d`` (``s``, ``u``, ``d`` the image right, up and
+        ``direction``), each point ``p`` needs ``c ≥ p_d ± (p_s − a) / tx`` (and the same in
+        ``u``, ``ty``); with ``A = max(p_d + p_s/tx)``, ``B = max(p_d − p_s/tx)`` the smallest
+        ``c`` is ``(A + B) / 2`` at ``a = tx·(A − B) / 2``: the extreme points touch the narrowed
+        frustum on opposite sides at equal angles, so the content is centred and as large as
+        the margin allows. The target is on the view line at the points' mean depth.
+    """
+    pts = _finite_points(points)
+    s, u = _image_axes(direction, cam_up)
+    d = np.cross(s, u)
+    half_long = np.radians(fov_y) / 2.0
+    half_y = np.arctan(np.tan(half_long) / max(float(aspect), 1.0))
+    ty = np.tan(half_y) / float(margin)
+    tx = np.tan(half_y) * float(aspect) / float(margin)
+    ps, pu, pd = pts @ s, pts @ u, pts @ d
+    ax, bx = float(np.max(pd + ps / tx)), float(np.max(pd - ps / tx))
+    ay, by = float(np.max(pd + pu / ty)), float(np.max(pd - pu / ty))
+    c = max((ax + bx) / 2.0, (ay + by) / 2.0)
+    # one point (or a point-like cluster): stand off by its size, or a unit, not on top of it
+    extent = float(np.linalg.norm(np.ptp(pts, axis=0)))
+    scale = extent if extent > 0.0 else max(1.0, float(np.abs(pts).max()))
+    c = max(c, float(pd.max()) + 1e-3 * scale)
+    # the axis that sets c is centred by the closed form; the other one has room, and a shift
+    # that centres its projected extremes keeps them inside
+    z = c - pd
+    eye = _centred(ps, z) * s + _centred(pu, z) * u + c * d
+    dist = c - float(pd.mean())
+    target = eye - dist * d
+
+    depth_pts = pts if all_points is None else _finite_points(all_points, allow_empty=True)
+    depth = c - depth_pts @ d
+    # what is closer than 1% of the distance to the content would fill the image anyway, and
+    # a nearer near plane spends the depth buffer's precision on nothing
+    near_min = 0.01 * dist
+    ahead = depth[depth > near_min]
+    near = max(float(ahead.min()) * 0.95, near_min) if len(ahead) else near_min
+    far = max(float(depth.max()) * 1.05, 2.0 * near) if len(depth) else 2.0 * dist
+    near = min(near, max(c - float(pd.max()), near_min) * 0.95)
+    return Camera(eye=eye, target=target, up=u, fov_y=float(np.degrees(2.0 * half_y)), near=near, far=far)
+
+
+def _centred(coord: np.ndarray, depth: np.ndarray, steps: int = 64) -> float:
+    """The eye's offset ``b`` along one image axis that centres points ``coord`` (p,) at
+    ``depth`` (p,) > 0: ``max((coord − b) / depth) = −min((coord − b) / depth)``.
+
+    Both sides fall as ``b`` grows, so bisection on [min coord, max coord] finds it.
+    """
+    lo, hi = float(coord.min()), float(coord.max())
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        t = (coord - mid) / depth
+        if t.max() + t.min() > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _finite_points(points: np.ndarray, allow_empty: bool = False) -> np.ndarray:
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) == 0 and not allow_empty:
+        raise ValueError("points has no finite point")
+    return pts
+
+
+def _image_axes(direction, cam_up) -> tuple[np.ndarray, np.ndarray]:
+    """(right, up) unit (3,) of an image seen along ``−direction``: the view matrix's rows."""
+    d = _unit(np.asarray(direction, dtype=np.float64).reshape(3))
+    s = _unit(np.cross(np.asarray(cam_up, dtype=np.float64).reshape(3), d))
+    return s, np.cross(d, s)
 
 
 def vertex_normals(positions: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -36,6 +36,10 @@ class SheetLayout:
     label_size : int        font size of row labels and the colour bar's text
     caption_size : int      largest font size of the two caption lines under each tile
                             (smaller when a caption would be wider than its tile)
+    min_caption_size : int  smallest caption font size: a column narrower than its widest
+                            caption at this size is widened to it (0: captions shrink to
+                            fit the tile, down to 8)
+    note_size : int         font size of the note line under the title
     row_label_width : int or None   width of the row-label column; None: the widest label + 2·gap
     colorbar_height : int   height of the colour bar strip
     background : (3,) float sheet colour; text : (3,) float   text colour
@@ -46,6 +50,8 @@ class SheetLayout:
     title_size: int = 22
     label_size: int = 16
     caption_size: int = 14
+    min_caption_size: int = 11
+    note_size: int = 13
     row_label_width: int | None = None
     colorbar_height: int = 16
     background: tuple = (1.0, 1.0, 1.0)
@@ -59,9 +65,11 @@ class SheetLayout:
         """Caption block under a tile: ``gap // 2 + 2·line_height(caption_size)``."""
         return self.gap // 2 + 2 * self.line_height(self.caption_size)
 
-    def title_height(self, title: str) -> int:
-        """Title band: ``round(1.6·title_size)``, 0 without a title."""
-        return int(round(1.6 * self.title_size)) if title else 0
+    def title_height(self, title: str, note_lines: int = 0) -> int:
+        """Title band: ``round(1.6·title_size)`` (0 without a title), plus
+        ``note_lines·line_height(note_size) + gap // 2`` with a note."""
+        band = int(round(1.6 * self.title_size)) if title else 0
+        return band + (note_lines * self.line_height(self.note_size) + self.gap // 2 if note_lines else 0)
 
     def colorbar_band(self) -> int:
         """Colour-bar band: ``gap + colorbar_height + line_height(label_size)``."""
@@ -125,6 +133,33 @@ def _as_float_image(image: np.ndarray, name: str) -> np.ndarray:
     return np.clip(np.nan_to_num(arr.astype(np.float32)), 0.0, 1.0)
 
 
+def degrees_label(value: float, digits: int = 0) -> str:
+    """``value`` degrees as a caption writes it: ``"150°"``; ``"-"`` when not a number.
+
+    A value that rounds to zero is ``"0°"``, never ``"-0°"``: ``-0.0`` and small negatives
+    (a twist of −0.2° read back from a quaternion) print a sign Python's format keeps.
+    """
+    v = float(value)
+    if not np.isfinite(v):
+        return "-"
+    text = f"{v:.{int(digits)}f}"
+    if text.lstrip("-").strip("0.") == "":
+        text = text.lstrip("-")
+    return f"{text}°"
+
+
+def _wrap(text: str, size: int, width: int) -> list[str]:
+    """``text`` as one line, or two split at the space that makes the wider one narrowest
+    when one line is wider than ``width`` pixels; [] for no text."""
+    if not text:
+        return []
+    words = text.split(" ")
+    if _text_width(text, size) <= width or len(words) < 2:
+        return [text]
+    splits = [(" ".join(words[:i]), " ".join(words[i:])) for i in range(1, len(words))]
+    return list(min(splits, key=lambda ab: max(_text_width(ab[0], size), _text_width(ab[1], size))))
+
+
 def _caption_lines(label) -> list[str]:
     if label is None:
         return []
@@ -140,6 +175,7 @@ def compose_sheet(
     title: str = "",
     colorbar: tuple | None = None,
     layout: SheetLayout = DEFAULT_LAYOUT,
+    note: str = "",
 ) -> np.ndarray:
     """Lay thumbnails out in a labelled grid: one row per method, one column per frame.
 
@@ -159,13 +195,17 @@ def compose_sheet(
         A colour bar under the grid, with ``name`` in the middle and ``vmin`` / ``vmax``
         at its ends (formatted with ``.3g``); ``cmap`` is one of :data:`COLORMAPS`.
     layout : SheetLayout
+    note : str
+        Smaller text under the title (what the captions' numbers measure): one line, or two
+        split at a space when one is wider than the sheet, set smaller if still too wide.
 
     Returns
     -------
     (H, W, 3) uint8
-        ``W = 2·margin + row_label_width + cols·tile_w + (cols − 1)·gap``,
-        ``H = 2·margin + title_height + rows·(tile_h + caption_height) + (rows − 1)·gap
-        + (colorbar_band if colorbar)``.
+        ``W = 2·margin + row_label_width + cols·slot_w + (cols − 1)·gap``,
+        ``H = 2·margin + title_height(title, note lines) + rows·(tile_h + caption_height)
+        + (rows − 1)·gap + (colorbar_band if colorbar)``; ``slot_w`` is ``tile_w``, or the
+        widest caption at ``min_caption_size`` when that is wider (tiles centred in it).
     """
     import OpenImageIO as oiio
 
@@ -182,9 +222,14 @@ def compose_sheet(
     label_w = lay.row_label_width
     if label_w is None:
         label_w = max(_text_width(s, lay.label_size) for s in row_labels) + 2 * lay.gap
-    title_h = lay.title_height(title)
     cap_h = lay.caption_height()
-    width = 2 * lay.margin + label_w + cols * tile_w + (cols - 1) * lay.gap
+    captions = [[_caption_lines(c) for c in r] for r in (cell_labels or [])]
+    widest = max((_text_width(s, lay.caption_size) for r in captions for c in r for s in c), default=0)
+    # a narrow tile (a standing leg) gets a column its captions can be read in
+    slot_w = max(tile_w, -(-widest * lay.min_caption_size // lay.caption_size))
+    width = 2 * lay.margin + label_w + cols * slot_w + (cols - 1) * lay.gap
+    note_lines = _wrap(note, lay.note_size, width - 2 * lay.margin)
+    title_h = lay.title_height(title, len(note_lines))
     height = 2 * lay.margin + title_h + rows * (tile_h + cap_h) + (rows - 1) * lay.gap
     if colorbar is not None:
         height += lay.colorbar_band()
@@ -196,13 +241,20 @@ def compose_sheet(
     if title and _text_width(title, title_size) > width - 2 * lay.margin:
         title_size = max(8, int(title_size * (width - 2 * lay.margin) / _text_width(title, title_size)))
     _text(buf, width // 2, lay.margin, title, title_size, lay.text, alignx="center")
+    if note_lines:
+        note_size, room = lay.note_size, width - 2 * lay.margin
+        wide = max(_text_width(line, note_size) for line in note_lines)
+        if wide > room:
+            note_size = max(8, int(note_size * room / wide))
+        top = lay.margin + lay.title_height(title) + lay.gap // 2 * bool(title)
+        for k, line in enumerate(note_lines):
+            _text(buf, width // 2, top + k * lay.line_height(lay.note_size), line, note_size, lay.text,
+                  alignx="center")
 
-    captions = [[_caption_lines(c) for c in r] for r in (cell_labels or [])]
-    widest = max((_text_width(s, lay.caption_size) for r in captions for c in r for s in c), default=0)
     # shrink the captions together (not one by one) so the sheet reads evenly
     cap_size = lay.caption_size
-    if widest > tile_w:
-        cap_size = max(8, int(lay.caption_size * tile_w / widest))
+    if widest > slot_w:
+        cap_size = max(8, int(lay.caption_size * slot_w / widest))
     line_h = lay.line_height(lay.caption_size)
 
     x0 = lay.margin + label_w
@@ -211,20 +263,20 @@ def compose_sheet(
         label_top = y + (tile_h - lay.line_height(lay.label_size)) // 2
         _text(buf, lay.margin, label_top, row_labels[i], lay.label_size, lay.text)
         for j, tile in enumerate(row):
-            x = x0 + j * (tile_w + lay.gap)
+            x = x0 + j * (slot_w + lay.gap)
             src = oiio.ImageBuf(np.ascontiguousarray(tile))
             ok = oiio.ImageBufAlgo.paste(
-                buf, x + (tile_w - tile.shape[1]) // 2, y + (tile_h - tile.shape[0]) // 2, 0, 0, src
+                buf, x + (slot_w - tile.shape[1]) // 2, y + (tile_h - tile.shape[0]) // 2, 0, 0, src
             )
             if not ok:
                 raise RenderError(f"OpenImageIO cannot paste a tile: {buf.geterror()}")
             lines = captions[i][j] if i < len(captions) and j < len(captions[i]) else []
             for k, line in enumerate(lines):
                 top = y + tile_h + lay.gap // 2 + k * line_h
-                _text(buf, x + tile_w // 2, top, line, cap_size, lay.text, alignx="center")
+                _text(buf, x + slot_w // 2, top, line, cap_size, lay.text, alignx="center")
 
     if colorbar is not None:
-        _draw_colorbar(buf, colorbar, x0, cols * tile_w + (cols - 1) * lay.gap,
+        _draw_colorbar(buf, colorbar, x0, cols * slot_w + (cols - 1) * lay.gap,
                        height - lay.margin - lay.colorbar_band() + lay.gap, lay)
 
     pixels = buf.get_pixels(oiio.FLOAT)

@@ -289,7 +289,8 @@ def _solid_tiles(rows, cols, w, h):
 def test_sheet_size_and_tile_places():
     rows, cols, w, h = 2, 3, 40, 30
     cells, colours = _solid_tiles(rows, cols, w, h)
-    layout = sh.SheetLayout(row_label_width=50)
+    # min_caption_size 0: the captions shrink into the 40-pixel tiles, columns stay tile-wide
+    layout = sh.SheetLayout(row_label_width=50, min_caption_size=0)
     labels = [[f"frame {j}  {90 * j}°\ncollapse 0.{j}" for j in range(cols)] for _ in range(rows)]
     img = sh.compose_sheet(cells, ["lbs", "dw-twist"], labels, title="arm twist180", layout=layout)
     # the docstring's formula, with margin 16, gap 8, title 22, caption 14:
