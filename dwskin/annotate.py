@@ -51,7 +51,8 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
     rig = build_rig(asset, joints, chosen, recompute=True)
     if not rig.twist_joints:
         names = ", ".join(asset.nodes[j].name for s in asset.skins for j in s.joints)
-        raise OptionError("no twist joint found by name or limb chain", path=str(input_path),
+        from dwskin.twist import none_found_note  # why: the zero-length bones skipped, if any
+        raise OptionError("no twist joint found by name or limb chain" + none_found_note(asset), path=str(input_path),
                           hint=f"name one with --joint; the joints are: {names}")
     attributes, changed = {}, {}
     for pr in rig.primitives:

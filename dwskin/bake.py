@@ -112,7 +112,9 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
     tj = rig.twist_joints
     if clip in CLIP_NAMES and not tj:
         names = ", ".join(dict.fromkeys(asset.nodes[j].name for s in asset.skins for j in s.joints))
-        raise OptionError(f"clip {clip} turns twist joints, and none was found by name or limb chain",
+        from dwskin.twist import none_found_note  # why: the zero-length bones skipped, if any
+        raise OptionError(f"clip {clip} turns twist joints, and none was found by name or limb chain"
+                          f"{none_found_note(asset, rig.rest_global)}",
                           path=asset.path, hint=f"name one with --joint; the joints are: {names}")
     animation = resolve_clip(asset, clip, [t.joint for t in tj], {t.joint: t.axis_local for t in tj},
                              duration=duration, keys=keys)

@@ -364,9 +364,10 @@ def mirror_pairs(chains: list[list[int]], branch: list[int], origins: np.ndarray
     (at least 2), the same bone lengths (each within :data:`MIRROR_LENGTH` of the longer,
     the first bone counted from the branching joint) and leave the branching joint in
     different directions (their first offsets ``d`` from it further apart than
-    :data:`MIRROR_APART` times the longer ``|d|``). All of it is pose-invariant: bone lengths and the offsets of siblings
-    from their common parent do not change as joints turn. A branching joint with more than
-    :data:`MIRROR_SIBLINGS` such chains (a fan of props, a hair rig) gives no pairs.
+    :data:`MIRROR_APART` times the longer ``|d|``). All of it is pose-invariant: bone lengths,
+    and the offsets of siblings from their common parent, do not change as joints turn. A
+    branching joint with more than :data:`MIRROR_SIBLINGS` such chains (a fan of props, a hair
+    rig) gives no pairs.
 
     origins : (N, 3) float64   rest joint positions; ``tolerance``: the zero-bone length.
     Returns (P, 2) int64 chain indices, (P, 3) unit normals ``(d_i − d_j)/|d_i − d_j|`` of the
@@ -639,3 +640,14 @@ def find_twist_joints(asset: Asset, names: list[str] | None = None,
         parent joint or a zero-length bone (:func:`bone_problem`).
     """
     return detect_twist_joints(asset, names, rest_global)[0]
+
+
+def none_found_note(asset: Asset, rest_global: np.ndarray | None = None) -> str:
+    """What to add to a "no twist joint found" error: the joints detection skipped, with why
+    (:func:`detect_twist_joints`; a zero-length bone), e.g. ``"; skipped: 'forearm' (not a twist
+    joint (name: forearm): it lies at the same position as its parent 'upperarm' (a zero-length
+    bone))"``; ``""`` when none was."""
+    skipped = detect_twist_joints(asset, None, rest_global)[1]
+    if not skipped:
+        return ""
+    return "; skipped: " + ", ".join(f"{s['name']!r} ({s['reason']})" for s in skipped)

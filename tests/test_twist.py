@@ -8,8 +8,8 @@ import pytest
 from dwskin.asset import Asset, Node, Skin
 from dwskin.errors import OptionError
 from dwskin.transforms import quat_from_axis_angle, trs_to_matrix
-from dwskin.twist import (bone_axis, find_twist_joints, limb_chains, rest_global_matrices,
-                          subtree_skin_indices)
+from dwskin.twist import (bone_axis, classify_chains, find_twist_joints, limb_chains, rest_global_matrices,
+                          skin_joint_set, subtree_skin_indices)
 
 from tests.paths import ASSETS as SHARED_ASSETS
 
@@ -272,3 +272,244 @@ def test_explicit_joint_on_rigged_simple():
     tj = find_twist_joints(a, ["NODE3"])[0]
     assert (tj.name, a.nodes[tj.parent].name, tj.axis_child) == ("node3", "node2", -1)
     np.testing.assert_allclose(tj.axis_local, [0, 1, 0])
+
+
+# --- the limb-chain rule on the rig shapes users bring (issue 13 item 3) ---------------------
+
+from tests import skeletons as S  # noqa: E402
+
+STYLES = {"robot": S.robot, "robot_legs_on_root": lambda: S.robot(legs_on_root=True), "mixamo": S.mixamo,
+          "vrm": S.vrm, "rigify": S.rigify, "blender_humanoid": S.blender_humanoid, "quadruped": S.quadruped}
+#: the name each named style's elbows and knees are found by
+NAME_REASON = {"robot": "name: lowerarm", "mixamo": "name: forearm", "vrm": "name: lowerarm",
+               "rigify": "name: forearm"}
+
+
+def _swap_side(name: str) -> str:
+    """The other side's name of a semantic joint (``thigh.L`` ↔ ``thigh.R``, ``Left`` ↔ ``Right``)."""
+    for a, b in ((".L", ".R"), ("Left", "Right"), ("left", "right")):
+        if a in name:
+            return name.replace(a, b)
+        if b in name:
+            return name.replace(b, a)
+    raise AssertionError(name)
+
+
+def _spec_chain(spec, first: str) -> list[str]:
+    """The chain of ``spec`` from ``first`` down through single children (the truth, from the spec)."""
+    kids: dict[str, list[str]] = {}
+    for n, p, _o in spec:
+        kids.setdefault(p, []).append(n)
+    chain = [first]
+    while len(kids.get(chain[-1], [])) == 1:
+        chain.append(kids[chain[-1]][0])
+    return chain
+
+
+def _chain_of(spec, joint: str) -> list[str]:
+    """The spec's limb chain holding ``joint``: walk up while the parent has one child."""
+    parent = {n: p for n, p, _o in spec}
+    kids: dict[str, int] = {}
+    for _n, p, _o in spec:
+        kids[p] = kids.get(p, 0) + 1
+    top = joint
+    while kids[parent[top]] == 1:
+        top = parent[top]
+    return _spec_chain(spec, top)
+
+
+@pytest.mark.parametrize("style", ["robot", "robot_legs_on_root", "mixamo", "vrm", "rigify"])
+def test_named_rigs_give_their_elbows_and_knees_by_name(style):
+    spec = STYLES[style]()
+    tjs = {t.name: t.reason for t in find_twist_joints(S.asset_of(spec))}
+    truth = S.ELBOWS_KNEES[style.removesuffix("_legs_on_root")]
+    assert sorted(tjs) == sorted(truth)
+    arm_reason = NAME_REASON[style.removesuffix("_legs_on_root")]
+    for name, reason in tjs.items():
+        assert reason in (arm_reason, "name: lowerleg", "name: leg", "name: shin"), (name, reason)
+
+
+def test_robot_spine_chain_is_not_a_limb():
+    """RobotExpressive's shape: Root > {Hips > Abdomen > Torso, UpperLeg.L, UpperLeg.R}. The chain
+    rule once took Abdomen (the second joint of Hips > Abdomen > Torso); by names the chain is the
+    trunk, and by geometry (names removed) it leaves Root in the mid-plane that mirrors the legs."""
+    spec = S.robot(legs_on_root=True)
+    a = S.asset_of(spec)
+    chains = {a.nodes[c.joints[0]].name: c for c in classify_chains(a, skin_joint_set(a), rest_global_matrices(a))}
+    assert [a.nodes[j].name for j in chains["Hips"].joints] == ["Hips", "Abdomen", "Torso"]
+    assert (chains["Hips"].limb, chains["Hips"].why) == (False, "name: hip")
+    assert "Abdomen" not in found(a)
+    anon, back = S.renamed(spec)
+    b = S.asset_of(anon)
+    trunk = next(c for c in classify_chains(b, skin_joint_set(b), rest_global_matrices(b))
+                 if back[b.nodes[c.joints[0]].name] == "Hips")
+    assert (trunk.limb, trunk.why, trunk.pick) == (False, "on the mid-plane", -1)
+    assert sorted(back[n] for n in found(b)) == sorted(S.ELBOWS_KNEES["robot"])
+
+
+@pytest.mark.parametrize("style", ["robot", "robot_legs_on_root", "mixamo", "vrm", "blender_humanoid", "quadruped"])
+@pytest.mark.parametrize("names", ["joint", "blender"])
+def test_geometry_alone_finds_the_elbows_and_knees(style, names):
+    """Names replaced by ``joint1`` … or Blender's ``Bone.001`` …: the same joints, by geometry, in
+    metres or centimetres, Y-up, Z-up, facing −Z or lying along −X, with or without an Armature
+    node above the joints carrying the turn. Each reason names the chain and its mirror twin."""
+    spec = STYLES[style]()
+    anon, back = S.renamed(spec, names)
+    new = {v: k for k, v in back.items()}
+    truth = S.ELBOWS_KNEES[style.removesuffix("_legs_on_root")]
+    for turn_name, turn in S.TURNS.items():
+        for unit in (1.0, 100.0):
+            for armature in (False, True):
+                where = (turn_name, unit, armature)
+                tjs = find_twist_joints(S.asset_of(anon, unit, turn, armature))
+                assert sorted(back[t.name] for t in tjs) == sorted(truth), where
+                for t in tjs:
+                    chain = _chain_of(spec, back[t.name])
+                    label = " > ".join(new[n] for n in chain)
+                    expect = f"limb chain {label}: mirrored by {new[_swap_side(chain[0])]}"
+                    if t.name != new[chain[1]]:  # a clavicle first: the pick is the third joint
+                        expect += f"; {t.name} joins its two longest bones"
+                    assert t.reason == expect, where
+
+
+def test_quadruped_spine_neck_and_tail_lie_in_the_mid_plane():
+    """joint1 … (names meaning nothing), in centimetres, Z-up, facing −Z: the four legs are mirrored
+    pairs; spine, neck and tail leave their branching joint in the mid-plane, whichever way."""
+    spec = S.quadruped()
+    anon, back = S.renamed(spec)
+    from dwskin.transforms import quat_multiply, quat_rotate
+
+    turn = quat_multiply(S.quat([0, 0, 1], 180.0), S.TURNS["z_up"])  # Z-up, then turned to face −Z
+    a = S.asset_of(anon, 100.0, turn, armature=True)
+    got = {back[a.nodes[c.joints[0]].name]: (c.limb, c.why) for c in
+           classify_chains(a, skin_joint_set(a), rest_global_matrices(a))}
+    assert got == {"spine1": (False, "on the mid-plane"), "neck1": (False, "on the mid-plane"),
+                   "tail1": (False, "on the mid-plane"),
+                   "front1.L": (True, f"mirrored by {[k for k, v in back.items() if v == 'front1.R'][0]}"),
+                   "front1.R": (True, f"mirrored by {[k for k, v in back.items() if v == 'front1.L'][0]}"),
+                   "hind1.L": (True, f"mirrored by {[k for k, v in back.items() if v == 'hind1.R'][0]}"),
+                   "hind1.R": (True, f"mirrored by {[k for k, v in back.items() if v == 'hind1.L'][0]}")}
+    # the lateral axis is the animal's left–right: its +X, turned
+    from dwskin.twist import lateral_axis, mirror_pairs
+
+    chains = limb_chains(a)
+    g = rest_global_matrices(a)
+    _, normals, weights = mirror_pairs(chains, [a.nodes[c[0]].parent for c in chains], g[:, :3, 3], 0.0)
+    left = quat_rotate(turn, np.array([1.0, 0, 0]))
+    assert abs(lateral_axis(normals, weights) @ left) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_fingers_toes_and_eyes_are_not_limbs():
+    """Below the end of a limb that holds a twist joint nothing is a limb (the hand's fingers, a
+    foot's toes), even unnamed and mirrored; eyes are single joints (no chain of three)."""
+    spec = S.blender_humanoid()
+    anon, back = S.renamed(spec)
+    a = S.asset_of(anon)
+    chains = classify_chains(a, skin_joint_set(a), rest_global_matrices(a))
+    fingers = [c for c in chains if back[a.nodes[c.joints[0]].name].startswith("finger")]
+    assert len(fingers) == 4
+    for c in fingers:
+        hand = a.nodes[c.branch].name
+        assert back[hand] in ("hand.L", "hand.R") and (c.limb, c.pick) == (False, -1)
+        assert c.why == f"below {hand}, the end of a limb"
+
+
+def test_a_skeleton_without_mirror_pairs_keeps_the_plain_chain_rule():
+    """One arm (no left/right pair, so no mid-plane): geometry excludes nothing, names still do.
+    An unnamed spine chain is then taken too: the limit the module docstring states."""
+    spec = [("root", None, (0, 1, 0), None)]
+    spec += limb(["Spine", "Spine1", "Chest"], "root", (0, 0.15, 0))
+    spec += limb(["a1", "a2", "a3"], "root", (0.3, 0, 0))
+    a = make_asset(spec)
+    assert {t.name: t.reason for t in find_twist_joints(a)} == {
+        "a2": "limb chain a1 > a2 > a3: no mirror plane in the skeleton"}
+    spec[1:4] = limb(["s1", "s2", "s3"], "root", (0, 0.15, 0))
+    assert found(make_asset(spec)) == ["s2", "a2"]
+
+
+def test_names_win_over_geometry():
+    """A forearm in a chain that geometry calls the mid-plane (an arm drawn in front of the body)
+    is still taken by name."""
+    p = "mixamorig:"
+    spec = [(p + "Hips", None, (0, 1, 0), None)]
+    spec += limb([p + "L1", p + "L2"], p + "Hips", (0.1, -0.4, 0))  # a mirrored pair: the mid-plane is x = 0
+    spec += limb([p + "R1", p + "R2"], p + "Hips", (-0.1, -0.4, 0))
+    spec += limb([p + "Arm", p + "ForeArm", p + "Hand"], p + "Hips", (0, 0.2, 0.3))  # in the mid-plane
+    a = make_asset(spec)
+    assert {t.name: t.reason for t in find_twist_joints(a)} == {p + "ForeArm": "name: forearm"}
+
+
+def test_inspect_says_why_on_saved_skeletons(tmp_path):
+    """The CLI on files: the robot (by names, Abdomen unmarked) and the unnamed quadruped in cm
+    under a Z-up Armature (by geometry): exactly four marked joints each, with the reason."""
+    from click.testing import CliRunner
+
+    from dwskin.cli.main import cli
+
+    def marked(path):
+        """{joint name: reason} of the inspect tree's lines marked ``* twist``; the index is the node's."""
+        result = CliRunner().invoke(cli, ["inspect", str(path)])
+        assert result.exit_code == 0, result.output
+        rows = [line.split("* twist (") for line in result.stdout.splitlines() if "* twist" in line]
+        return {head.strip(" │└├─").rsplit(" [", 1)[0]: (int(head.rsplit("[", 1)[1].split("]")[0]), why[:-1])
+                for head, why in rows}
+
+    spec = S.robot(legs_on_root=True)
+    index = {n: i for i, (n, _p, _o) in enumerate(spec)}
+    got = marked(S.save_glb(spec, tmp_path, "robot"))
+    assert got == {n: (index[n], "name: " + ("lowerarm" if "Arm" in n else "lowerleg"))
+                   for n in S.ELBOWS_KNEES["robot"]}
+    anon, back = S.renamed(S.quadruped())
+    path = S.save_glb(anon, tmp_path, "animal", unit=100.0, turn=S.TURNS["z_up"], armature=True)
+    got = marked(path)
+    assert sorted(back[n] for n in got) == sorted(S.ELBOWS_KNEES["quadruped"])
+    new = {v: k for k, v in back.items()}
+    for n, (i, reason) in got.items():
+        side, leg = back[n][-1], back[n][:-3]  # front / hind, L / R
+        chain = " > ".join(new[f"{leg}{k}.{side}"] for k in (1, 2, 3, 4))
+        other = new[f"{leg}1.{'R' if side == 'L' else 'L'}"]
+        assert (i, reason) == (1 + anon.index(next(r for r in anon if r[0] == n)),
+                               f"limb chain {chain}: mirrored by {other}")
+
+
+@pytest.mark.parametrize("rel", ["RiggedFigure/RiggedFigure.glb", "CesiumMan/CesiumMan.glb", "Fox/Fox.glb"])
+def test_real_assets_without_names_by_geometry(rel):
+    """Every joint renamed ``joint{index}``: geometry alone gives the same four joints as the
+    names do (Fox's forearms by name otherwise), each leg and arm mirrored by its twin; Fox's
+    spine, neck and tail chains, and each figure's torso and neck, lie in the mid-plane."""
+    a = _load(rel)
+    joints = skin_joint_set(a)
+    old = {j: a.nodes[j].name for j in joints}
+    for j in joints:
+        a.nodes[j].name = f"joint{j}"
+    tjs = find_twist_joints(a)
+    assert sorted(old[t.joint] for t in tjs) == sorted(EXPECTED[rel])
+    for t in tjs:
+        assert t.reason.startswith("limb chain ") and ": mirrored by joint" in t.reason
+    for c in classify_chains(a, joints, rest_global_matrices(a)):
+        first = old[c.joints[0]].lower()
+        axial = any(w in first for w in ("spine", "tail", "neck", "torso"))
+        assert (c.limb, c.why) == ((False, "on the mid-plane") if axial else (True, c.why)), old[c.joints[0]]
+        assert axial or c.why.startswith("mirrored by joint")
+
+
+def test_no_twist_joint_error_names_the_skipped_zero_length_bones(tmp_path):
+    """The forearm lies on its parent (a zero-length bone): detection skips it, and the "no twist
+    joint found" errors of weights and bake say so (before: only "no twist joint found")."""
+    from click.testing import CliRunner
+
+    from dwskin.cli.main import cli
+    from dwskin.twist import none_found_note
+
+    spec = [("upperarm", None, (0, 0, 0)), ("forearm", "upperarm", (0, 0, 0)), ("hand", "forearm", (0, 1, 0))]
+    why = ("'forearm' (not a twist joint (name: forearm): it lies at the same position as its parent "
+           "'upperarm' (a zero-length bone))")
+    assert none_found_note(S.asset_of(spec)) == "; skipped: " + why
+    assert none_found_note(S.asset_of(S.robot())) == ""
+    path = S.save_glb(spec, tmp_path, "flat")
+    for args in (["weights", path, "-o", tmp_path / "o.glb"],
+                 ["bake", path, "--clip", "twist90", "--outputs", "positions", "-o", tmp_path / "o.bake"]):
+        result = CliRunner().invoke(cli, [str(a) for a in args])
+        assert result.exit_code != 0
+        (line,) = [x for x in result.output.splitlines() if x.strip()]
+        assert "no" in line and "found by name or limb chain; skipped: " + why in line, line
