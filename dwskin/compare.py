@@ -20,7 +20,7 @@ from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_compare
-from dwskin.framing import sheet_view
+from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
 from dwskin.twist import find_twist_joints
@@ -166,7 +166,7 @@ def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray,
 
 
 def frame_cells(plan: Plan, cells: Cells, frames: list[int], view: str = "front", size: int = THUMBNAIL,
-                whole: bool = False):
+                whole: bool = False) -> SheetView:
     """The one camera (and cell size) of every cell: :func:`dwskin.framing.sheet_view` of the
     first twist joint's region and limb in every frame and method shown (the whole model with
     ``whole`` or without a twist joint), from the character's ``view`` side."""
