@@ -16,8 +16,9 @@ Detection order (:func:`find_twist_joints`):
    a. If any joint of the chain has a **lower-limb name**, those joints are the chain's twist
       joints (names win over position and geometry: a Mixamo arm ``Shoulder → Arm → ForeArm →
       Hand`` has its forearm third, not second).
-   b. A chain below the end of a limb that holds a twist joint (a hand's fingers, a foot's
-      toes), or below a chain named as a head, neck, tail, hand, foot or digit, is no limb.
+   b. A chain whose branching joint ends a limb chain that holds a twist joint (a hand's
+      fingers, a foot's toes), or ends a chain excluded by an *end* word of (c) (a head's jaw
+      and eyes), or ends a chain excluded by this rule, is no limb.
    c. A chain whose first two joints have a name word of a body part that is no limb is none:
       the trunk (spine, chest, torso, pelvis, abdomen, belly, waist, stomach; ``hip`` without a
       side, as in ``Hips``) or an end (tail, neck, head, jaw, tongue, teeth, eye, eyelid, brow,
@@ -25,18 +26,21 @@ Detection order (:func:`find_twist_joints`):
       ring, pinky, little, metacarpal, toe, breast, skirt, cape, cloth). Fox's tail chain
       ``b_Tail01 > b_Tail02 > b_Tail03`` and a robot's ``Hips > Abdomen > Torso`` stop here.
    d. Geometry, in the rest pose, with nothing assumed of the world's up axis, the facing or the
-      unit: the skeleton's **lateral axis** ``L`` is the principal direction of the mirror
-      planes of its sibling chain pairs (:func:`mirror_pairs`: the same joint count and bone
-      lengths within 5 %, leaving their branching joint in directions > 11.5° apart; a left and a
-      right arm or leg); :func:`lateral_axis`. A chain *mirrored* by a sibling across a plane
-      normal to ``L`` (within 30°) is a limb; else one whose first offset ``d`` from its
-      branching joint lies in the mid-plane (``|d̂·L| ≤ 0.25``, ≈ 14.5°) is no limb (a spine,
-      neck or tail, whichever way it points); else it is a limb (it leaves the mid-plane).
-      A skeleton with no such pairs (one limb, a fan of props, a test rig of parallel chains)
-      has no ``L``: then every chain not excluded by (b) or (c) is a limb, as before.
+      unit: the skeleton's **lateral axis** ``L`` (:func:`lateral_axis`) is the principal
+      direction of the normals of its mirror pairs (:func:`mirror_pairs`: two sibling chains of
+      at least two joints with the same joint count and bone lengths within 5 %, the first bone
+      counted from the branching joint, whose first offsets ``d`` from it are > 11.5° apart: a
+      left and a right arm or leg; at most 64 such chains per branching joint), weighted by the
+      product of the two chains' lengths, when it carries ≥ 60 % of that weight. A chain
+      *mirrored* by a sibling across a plane normal to ``L`` (within 30°) is a limb; else one
+      whose ``d`` (the offset of its first joint not at the branching joint) lies in the
+      mid-plane (``|d̂·L| ≤ 0.25``, ≈ 14.5°) is no limb (a spine, neck or tail, whichever way it
+      points); else it is a limb (it leaves the mid-plane). A skeleton with no mirror pairs (one
+      limb, a fan of props, a test rig of parallel chains) has no ``L``: then every chain not
+      excluded by (b) or (c) is a limb, as before.
    e. A limb chain of three or more joints gives one twist joint: the joint between its two
       longest bones, the ``k ≥ 1`` maximising ``min(|o_k − o_{k−1}|, |o_{k+1} − o_k|)`` (the
-      first on a tie), neither it nor its parent joint having a name word of (c). That is the
+      first within 1 % of the largest), neither it nor its parent joint having a name word of (c). That is the
       second joint of an ``upper > lower > end`` chain, and the third where a short clavicle
       or hip bone comes first (``clavicle > upper arm > forearm > hand``: the forearm).
 
@@ -97,6 +101,8 @@ MIRROR_SIBLINGS = 64
 MIRROR_AGREE = 0.6
 #: a pair mirrors across the mid-plane when its normal is within 30° of the lateral axis
 MIRROR_ALIGN = float(np.cos(np.radians(30.0)))
+#: chain-rule picks scoring within this share of the best are a tie, the first one taken
+ELBOW_TIE = 0.01
 #: a chain leaves its branching joint within the mid-plane when ``|d̂·L|`` is at most this (≈ 14.5°)
 MID_PLANE = 0.25
 
@@ -432,8 +438,9 @@ def _lateral_share(points: np.ndarray, axis: np.ndarray, tolerance: float) -> fl
 
 def _elbow(origins: np.ndarray, chain: list[int], usable: list[bool]) -> int:
     """Index in ``chain`` of the joint between its two longest bones: the ``k`` (1 ≤ k ≤ len−2)
-    maximising min(|o_k − o_{k−1}|, |o_{k+1} − o_k|); the first on a tie; -1 if none is usable
-    (``usable[k]``: neither it nor its parent joint has a non-limb name)."""
+    maximising min(|o_k − o_{k−1}|, |o_{k+1} − o_k|), the first within :data:`ELBOW_TIE` of the
+    largest (equal bones: rounding must not move the pick down the chain); -1 if none is
+    usable (``usable[i]``: joint ``i`` has no non-limb name; ``k`` needs it for ``k`` and ``k−1``)."""
     if len(chain) < 3:
         return -1
     bones = np.linalg.norm(np.diff(origins[np.asarray(chain)], axis=0), axis=1)  # (len-1,)
@@ -443,7 +450,7 @@ def _elbow(origins: np.ndarray, chain: list[int], usable: list[bool]) -> int:
     if not ok.any():
         return -1
     score = np.where(ok, np.nan_to_num(score, nan=-1.0, posinf=-1.0), -np.inf)
-    return 1 + int(np.argmax(score))
+    return 1 + int(np.argmax(score >= (1.0 - ELBOW_TIE) * score.max()))
 
 
 def classify_chains(asset: Asset, joints: set[int], rest_global: np.ndarray,

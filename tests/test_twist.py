@@ -11,6 +11,7 @@ from dwskin.transforms import quat_from_axis_angle, trs_to_matrix
 from dwskin.twist import (bone_axis, classify_chains, find_twist_joints, limb_chains, rest_global_matrices,
                           skin_joint_set, subtree_skin_indices)
 
+from tests import skeletons as S
 from tests.paths import ASSETS as SHARED_ASSETS
 
 
@@ -135,6 +136,10 @@ def test_limb_chain_rule_on_synthetic_humanoid():
     # torso_2 > torso_3 ends at the branching joint: two joints, no twist joint
     assert ["t2", "t3"] in chains and ["n1", "n2"] in chains
     assert ["lL1", "lL2", "lL3", "lL5"] in chains
+    # equal bones down the legs: a tie, whose first joint stays the pick when turned and scaled
+    spec = [(n.name, a.nodes[n.parent].name if n.parent >= 0 else None, tuple(n.translation)) for n in a.nodes]
+    for turn in S.TURNS.values():
+        assert sorted(found(S.asset_of(spec, 100.0, turn))) == ["aL2", "aR2", "lL2", "lR2"]
 
 
 def test_non_joint_children_do_not_count_and_root_joint_needs_joint_parent():
@@ -275,8 +280,6 @@ def test_explicit_joint_on_rigged_simple():
 
 
 # --- the limb-chain rule on the rig shapes users bring (issue 13 item 3) ---------------------
-
-from tests import skeletons as S  # noqa: E402
 
 STYLES = {"robot": S.robot, "robot_legs_on_root": lambda: S.robot(legs_on_root=True), "mixamo": S.mixamo,
           "vrm": S.vrm, "rigify": S.rigify, "blender_humanoid": S.blender_humanoid, "quadruped": S.quadruped}
