@@ -65,13 +65,25 @@ def character_front(names: list[str], positions: np.ndarray, up=UP) -> np.ndarra
     u = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     lateral = (pos[:, sides > 0].mean(axis=1) - pos[:, sides < 0].mean(axis=1)).sum(axis=0)
     lateral = lateral - u * (lateral @ u)
-    flat = pos.reshape(-1, 3)
-    extent = float(np.linalg.norm(np.ptp(flat[np.isfinite(flat).all(axis=1)], axis=0))) if flat.size else 0.0
     length = float(np.linalg.norm(lateral))
-    if not np.isfinite(length) or length <= MIN_LATERAL * extent * len(pos):
+    if not np.isfinite(length) or length <= MIN_LATERAL * _extent(pos) * len(pos):
         return None
     front = np.cross(lateral, u)
     return front / np.linalg.norm(front)
+
+
+def _extent(points: np.ndarray) -> float:
+    """The diagonal of the finite points' bounding box (0 for none)."""
+    flat = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    flat = flat[np.isfinite(flat).all(axis=1)]
+    return float(np.linalg.norm(np.ptp(flat, axis=0))) if len(flat) else 0.0
+
+
+def _centre(points: np.ndarray) -> np.ndarray:
+    """(3,) the mean of the finite points, NaN for none."""
+    flat = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    flat = flat[np.isfinite(flat).all(axis=1)]
+    return flat.mean(axis=0) if len(flat) else np.full(3, np.nan)
 
 
 @dataclass
@@ -115,11 +127,9 @@ def sheet_view(points: np.ndarray, view: str, long_side: int, names: list[str], 
     basis_front = front if front is not None else np.array([0.0, 0.0, 1.0])
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     # the limb's side of the body, so a side view of a right forearm is not through the torso
-    centre = np.nanmean(np.asarray(joints, dtype=np.float64).reshape(-1, 3), axis=0)
     left = np.cross(UP, basis_front)
-    offset = float((np.nanmean(pts, axis=0) - centre) @ left) / np.linalg.norm(left)
-    reach = float(np.linalg.norm(np.ptp(np.asarray(joints, dtype=np.float64).reshape(-1, 3), axis=0)))
-    side = left * np.sign(offset) if abs(offset) > MIN_LATERAL * reach else None
+    offset = float((_centre(pts) - _centre(joints)) @ left) / np.linalg.norm(left)
+    side = left * np.sign(offset) if abs(offset) > MIN_LATERAL * _extent(joints) else None
     direction, cam_up = camera_basis(view, UP, basis_front, side)
     w, h = tile_size(long_side, content_aspect(pts, direction, cam_up, margin), MAX_TILE_ASPECT)
     camera = fit_camera(pts, direction, cam_up, w / h, margin, all_points=all_points)

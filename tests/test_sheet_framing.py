@@ -205,6 +205,7 @@ def test_front_from_left_and_right_joint_names():
     np.testing.assert_allclose(character_front(["arm.L", "arm.R"], [[0, 0, -5.0], [0, 0, 5.0]]), [1.0, 0.0, 0.0])
     assert character_front(["UpperArm", "ForeArm"], [left, right]) is None  # no side in the names
     assert character_front(["LeftArm", "RightArm"], [[0, 1.0, 0], [0, -1.0, 0]]) is None  # apart along up only
+    assert character_front(["LeftArm", "RightArm"], np.full((2, 3), np.nan)) is None  # a frame that is not finite
     cases = {"mixamorig:LeftForeArm": 1, "b_RightForeArm_07": -1, "leg_joint_L_2": 1, "calf_r": -1,
              "Bip01 L Forearm": 1, "LArm": 1, "Leg": 0, "LOWERARM": 0, "ROOT": 0, "b_Root_00": 0, "Hips": 0}
     assert {n: side_of(n) for n in cases} == cases
