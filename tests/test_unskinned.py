@@ -368,3 +368,33 @@ def test_weights_output_keeps_the_rigid_meshes_and_annotates_only_the_skinned(ro
     manifest = bake(out, "twist90", ["dw"], fps=FPS, outdir=tmp_path / "again", outputs=["positions"])
     assert manifest["parameters"]["rotation_weights"] == "file"
     assert [r["skinned"] for r in manifest["primitives"]] == [False] * 4 + [True]
+
+
+def test_the_sheet_gathers_every_mesh_with_neutral_heat_on_the_rigid_ones(robot_file, tmp_path):
+    from dwskin.bake import plan_bake
+    from dwskin.compare import all_faces, compare, heat_values, skin_selected
+
+    asset = load_asset(robot_file[0])
+    plan = plan_bake(asset, "twist180", fps=FPS, joints=["Lower"])
+    last = len(plan.times) - 1
+    cells = skin_selected(plan, ["lbs", "dw-twist"], [0, last])
+    rigid = 4 * BOX_VERTICES
+    g = globals_by_hand(lower_twist_deg=180.0)
+    for method in ("lbs", "dw-twist"):
+        drawn = cells.positions[method][1]
+        assert drawn.shape == (asset.vertex_count, 3)
+        # the Hand's box sits on the hand in the cell, not where it was at rest
+        np.testing.assert_allclose(drawn[BOX_VERTICES:2 * BOX_VERTICES], expected_rigid(g, HAND, 1, 0), atol=2e-6)
+    faces = all_faces(plan)
+    offsets = asset.vertex_offsets()
+    assert len(faces) == 4 * 12 + len(asset.primitives[-1].faces)
+    for k in range(4):  # each box's 12 triangles index its own 8 vertices
+        np.testing.assert_array_equal(np.unique(faces[12 * k:12 * (k + 1)]), offsets[k] + np.arange(BOX_VERTICES))
+    rest = np.concatenate(plan.rest).astype(np.float64)
+    for kind in ("curvature", "weights"):
+        values = heat_values(kind, plan, cells.positions["dw-twist"][1], rest)
+        assert values.shape == (asset.vertex_count,) and np.all(values[:rigid] == 0)
+    assert np.any(heat_values("curvature", plan, rest, rest)[rigid:] != 0)  # the body's own K
+    drawn = compare(robot_file[0], "twist180", ["lbs", "dw-twist"], "0,180", tmp_path / "robot.png", size=64, fps=FPS,
+                    joints=["Lower"], heatmap="curvature")
+    assert (tmp_path / "robot.png").is_file() and drawn["frames"] == [0, last]
