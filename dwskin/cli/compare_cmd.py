@@ -52,12 +52,13 @@ def check_ext(ext: str) -> str:
 @click.option("--ext", default="png", show_default=True,
               help="Image type of the default names (several inputs, or one without -o): png, exr, tif, jpg.")
 @click.option("--view", type=click.Choice(["front", "side", "top", "three-quarter"]), default="front",
-              show_default=True, help="Camera direction.")
-@click.option("--whole", is_flag=True, help="Frame the whole model instead of the twist joint.")
+              show_default=True,
+              help="Camera direction, from the character's front (its Left/Right joints; else glTF's +Z).")
+@click.option("--whole", is_flag=True, help="Frame the whole model instead of the twist joint and its limb.")
 @click.option("--heatmap", type=click.Choice(["curvature", "weights", "displacement"]), default=None,
               help="Colour the mesh by curvature, the weight change, or the distance to rest.")
 @click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True,
-              help="Thumbnail size in pixels.")
+              help="Thumbnail size in pixels: each cell's longer side (the other follows the content).")
 @pipeline_opts
 @click.pass_context
 def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, output, ext, view, whole, heatmap,
@@ -65,8 +66,9 @@ def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, out
                     scheduler, force, as_json, quiet):
     """Render a grid of thumbnails: one row per method, one column per frame.
 
-    Every cell uses the same camera, framed on the first twist joint (or --joint), and is
-    labelled with its frame, angle and collapse ratio. Several INPUTs (or a quoted glob) make
+    Every cell uses the same camera, framed on the first twist joint (or --joint) and its limb,
+    and is labelled with its frame, angle and, where that joint twists, its collapse ratio.
+    Several INPUTs (or a quoted glob) make
     a batch: -o is then a folder receiving one STEM.compare.EXT per input.
 
     \b
