@@ -398,3 +398,23 @@ def test_the_sheet_gathers_every_mesh_with_neutral_heat_on_the_rigid_ones(robot_
     drawn = compare(robot_file[0], "twist180", ["lbs", "dw-twist"], "0,180", tmp_path / "robot.png", size=64, fps=FPS,
                     joints=["Lower"], heatmap="curvature")
     assert (tmp_path / "robot.png").is_file() and drawn["frames"] == [0, last]
+
+
+@pytest.mark.parametrize("clip", ["twist180", "bend90-twist180"])
+def test_rigid_meshes_below_nested_twist_joints_follow_their_node(robot_file, clip):
+    """Upper and Lower both twist (one below the other): Hand and Prop lie below both, Head below
+    Upper only; each box still moves by its node's global matrix (the pose's, which
+    test_threejs_reference checks against three.js) under every method."""
+    from dwskin.bake import plan_bake
+    from dwskin.deform import morphed, skin_chunk
+
+    asset = load_asset(robot_file[0])
+    plan = plan_bake(asset, clip, fps=FPS, joints=["Upper", "Lower"])
+    assert [tj.name for tj in plan.rig.twist_joints] == ["Upper", "Lower"]
+    world = plan.pose.world
+    for method in METHODS:
+        chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)), with_normals=False)
+        for i, (node, _) in enumerate(DRAWN[:4]):
+            rest, _ = morphed(asset.primitives[i], plan.pose.morph_weights[i])
+            want = np.einsum("fij,fnj->fni", world[:, node, :3, :3], rest) + world[:, node, None, :3, 3]
+            np.testing.assert_allclose(chunk[i][0], want, atol=2e-6, err_msg=f"{method} node {node}")
