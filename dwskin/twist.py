@@ -337,12 +337,6 @@ def _body_word(name: str) -> str | None:
     return "hip" if "hip" in words and not words & _SIDE else None
 
 
-def _closing_word(name: str) -> bool:
-    """Whether ``name`` says that nothing below it is a limb (a head, tail, hand, finger …)."""
-    word = _body_word(name)
-    return word is not None and word not in _TRUNK and word != "hip"
-
-
 @dataclass
 class LimbChain:
     """One chain of :func:`limb_chains` and what detection made of it.
@@ -457,14 +451,11 @@ def classify_chains(asset: Asset, joints: set[int], rest_global: np.ndarray,
                     named: dict[int, str] | None = None) -> list[LimbChain]:
     """Every chain of :func:`limb_chains`, marked limb or not, with the chain rule's pick.
 
-    The rule (module docstring) top to bottom: a chain with a name-matched twist joint
-    (``named``: node -> reason) is a limb by name; one below a limb that holds a twist joint,
-    or below a head, tail, hand or digit by name, is not a limb (a hand's fingers, a foot's toes);
-    one whose first two joints have a non-limb name word is not a limb; then geometry, with the
-    skeleton's lateral axis ``L`` (:func:`lateral_axis`): a chain mirrored by a sibling across
-    the plane normal to ``L`` is a limb; one that leaves its branching joint within the
-    mid-plane (``|d̂·L| ≤`` :data:`MID_PLANE`) is not (spine, neck, tail); any other is. Without
-    an ``L`` geometry excludes nothing.
+    Rules (a)–(e) of the module docstring, each chain after the chain its branching joint ends:
+    ``named`` (node -> reason) are the name-matched twist joints of (a). ``rest_global``
+    (N, 4, 4) the rest global matrices; only their origins are read, so units, the up axis and
+    the facing do not matter. Returns one :class:`LimbChain` per chain, in
+    :func:`limb_chains` order.
     """
     named = named or {}
     chains = limb_chains(asset, joints)
