@@ -17,7 +17,10 @@ mean the same on a laptop and on a loaded 2-core CI box:
   ``massmatrix`` (``dwskin.bench_curvature``), target ≤ 1;
 * peak memory (VmHWM) of ``bake`` in a fresh process, 600 frames over 60 frames, target < 1.2;
 * one 512×512 thumbnail of 50k triangles (``dwskin.bench_render``): milliseconds against a
-  100 ms budget.
+  100 ms budget;
+* ``dwskin weights`` with tuning (:mod:`dwskin.tune`) of a generated 30k-vertex character (four
+  tube limbs, four twist joints), a fresh process each time as a user runs it: seconds against
+  a 10 s budget, beside the same command with ``--no-tune``.
 
 Run ``python -m dwskin.bench [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
 the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
@@ -51,12 +54,14 @@ SIZES = {
                  bake_n=100_000, bake_frames=240, bake_repeats=3,
                  curv_faces=1_000_000, curv_repeats=3,
                  mem_n=20_000, mem_frames=(60, 600),
-                 render_triangles=50_000, render_size=512, render_repeats=15),
+                 render_triangles=50_000, render_size=512, render_repeats=15,
+                 tune_n=30_000, tune_repeats=3),
     "quick": dict(skin_n=2_000, skin_frames=24, skin_k=4, skin_repeats=2,
                   bake_n=2_000, bake_frames=24, bake_repeats=2,
                   curv_faces=20_000, curv_repeats=2,
                   mem_n=1_000, mem_frames=(6, 60),
-                  render_triangles=2_000, render_size=64, render_repeats=2),
+                  render_triangles=2_000, render_size=64, render_repeats=2,
+                  tune_n=2_000, tune_repeats=1),
 }
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
@@ -65,12 +70,15 @@ TARGETS = {
     "lbs_region_sets": ("min", 0.4), "dqs": ("min", 0.1),
     "dw_twist": ("min", 0.1),
     "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
+    "tune": ("max", 1.0),
 }
 #: which SPEC methods each kernel serves
 KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
                   "lbs_region_sets": "dw-blend, vertices in two regions", "dqs": "dqs",
                   "dw_twist": "dw-twist"}
 RENDER_BUDGET_MS = 100.0
+#: seconds ``dwskin weights`` may take to tune a 30k-vertex character with four twist joints (issue 13)
+TUNE_BUDGET_S = 10.0
 #: a bake's clip: a procedural twist on the tube's ForeArm over this many seconds
 CLIP, CLIP_DURATION = "twist180", 2.0
 
@@ -194,6 +202,91 @@ def tube_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
     gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
                                                                           WEIGHTS_0=3), indices=4)])]
     gltf.scenes, gltf.scene = [g.Scene(nodes=[0, 3])], 0
+    gltf.set_binary_blob(bytes(blob))
+    path = Path(path)
+    path.write_bytes(b"".join(gltf.save_to_bytes()))
+    return path
+
+
+#: the character's limbs: (shoulder or hip name, twist joint name, end name, root offset, direction)
+_LIMBS = (("LeftArm", "LeftForeArm", "LeftHand", (0.2, 1.4, 0.0), (1.0, 0.0, 0.0)),
+          ("RightArm", "RightForeArm", "RightHand", (-0.2, 1.4, 0.0), (-1.0, 0.0, 0.0)),
+          ("LeftUpLeg", "LeftLeg", "LeftFoot", (0.12, 0.9, 0.0), (0.0, -1.0, 0.0)),
+          ("RightUpLeg", "RightLeg", "RightFoot", (-0.12, 0.9, 0.0), (0.0, -1.0, 0.0)))
+
+
+_ROTATIONS = {(1.0, 0.0, 0.0): np.eye(3), (-1.0, 0.0, 0.0): np.diag([-1.0, -1.0, 1.0]),
+              (0.0, -1.0, 0.0): np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])}
+
+
+def character_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
+    """Write a character of four tube limbs (the sample arm, 0.9 long) on a ``Hips`` root, one mesh.
+
+    Each limb is the arm of samples/make_samples.py (the elbow bulge, weights blended by a
+    smoothstep over the middle fifth) with about ``n_vertices / 4`` vertices, turned to lie
+    along ±X (arms) or −Y (legs); its joints are named the Mixamo way (``LeftArm > LeftForeArm
+    > LeftHand``, ``LeftUpLeg > LeftLeg > LeftFoot``), so the four twist joints are found by name.
+    """
+    import pygltflib as g
+
+    capped_tube, smoothstep, arm_radius = _capped_tube()
+    scale = 0.45
+    rings = max(3, round((n_vertices / 4 - 2 * (segments + 1)) / segments))
+    pos0, nrm0, faces0, x = capped_tube(2.0, arm_radius, rings=rings, segments=segments)
+    w_fore = smoothstep(x, 0.8, 1.2)
+    positions, normals, faces, joints, weights = [], [], [], [], []
+    nodes = [g.Node(name="Hips", children=[])]
+    origins = [np.zeros(3)]
+    for limb, (upper, lower, end, root, direction) in enumerate(_LIMBS):
+        d = np.asarray(direction, dtype=np.float64)
+        # a rotation taking the tube's +X onto d (a half turn about Z for −X, a quarter for −Y)
+        basis = _ROTATIONS[direction]
+        offset = len(np.concatenate(positions)) if positions else 0
+        positions.append(np.asarray(root) + (pos0 * scale) @ basis.T)
+        normals.append(nrm0 @ basis.T)
+        faces.append(faces0 + offset)
+        base = 1 + 3 * limb
+        j = np.tile(np.array([base, base + 1, 0, 0]), (len(x), 1))
+        w = np.stack([1.0 - w_fore, w_fore, np.zeros_like(x), np.zeros_like(x)], -1)
+        j[w[:, 0] == 0, 0] = base + 1  # no joint carried with zero weight only
+        joints.append(j)
+        weights.append(w)
+        nodes[0].children.append(len(nodes))
+        step = d * scale
+        nodes += [g.Node(name=upper, translation=list(map(float, root)), children=[len(nodes) + 1]),
+                  g.Node(name=lower, translation=list(map(float, step)), children=[len(nodes) + 2]),
+                  g.Node(name=end, translation=list(map(float, step)))]
+        origins += [np.asarray(root), np.asarray(root) + step, np.asarray(root) + 2 * step]
+    pos, nrm = np.concatenate(positions), np.concatenate(normals)
+    ibm = np.tile(np.eye(4, dtype=np.float32), (len(origins), 1, 1))
+    ibm[:, :3, 3] = -np.array(origins, np.float32)
+    arrays = [  # (data, accessor type, componentType, target)
+        (pos.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (nrm.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (np.concatenate(joints).astype(np.uint8), "VEC4", g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
+        (np.concatenate(weights).astype(np.float32), "VEC4", g.FLOAT, g.ARRAY_BUFFER),
+        (np.concatenate(faces).astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
+        (ibm.transpose(0, 2, 1).reshape(len(origins), 16), "MAT4", g.FLOAT, None),  # column-major
+    ]
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
+    blob = bytearray()
+    for data, kind, component, target in arrays:
+        raw = np.ascontiguousarray(data).tobytes()
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw), target=target))
+        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=component, count=len(data), type=kind)
+        if kind == "VEC3" and len(gltf.accessors) == 0:
+            acc.min, acc.max = data.min(axis=0).tolist(), data.max(axis=0).tolist()
+        gltf.accessors.append(acc)
+        blob.extend(raw)
+        blob.extend(b"\0" * (-len(blob) % 4))
+    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
+    mesh_node = len(nodes)
+    nodes.append(g.Node(name="body", mesh=0, skin=0))
+    gltf.nodes = nodes
+    gltf.skins = [g.Skin(joints=list(range(mesh_node)), inverseBindMatrices=5, skeleton=0)]
+    gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
+                                                                          WEIGHTS_0=3), indices=4)])]
+    gltf.scenes, gltf.scene = [g.Scene(nodes=[0, mesh_node])], 0
     gltf.set_binary_blob(bytes(blob))
     path = Path(path)
     path.write_bytes(b"".join(gltf.save_to_bytes()))
@@ -336,6 +429,38 @@ def _rmtree(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
+def bench_tune(n: int, repeats: int, workdir: Path) -> dict:
+    """Median seconds of ``python -m dwskin weights CHARACTER`` (tuned) and of the same with ``--no-tune``.
+
+    Each run is a fresh process, as a user runs it (imports and the kernels' cache included);
+    they alternate. ``ratio`` = tuned seconds / :data:`TUNE_BUDGET_S`. The tuned run's report
+    (twist joints, what each chose, the gain) is kept.
+    """
+    path = character_glb(workdir / "character.glb", n)
+    out = workdir / "character.dw.glb"
+    info = {}
+
+    def weights(*extra):
+        proc = subprocess.run([sys.executable, "-m", "dwskin", "weights", str(path), "-o", str(out), "--force",
+                               "--json", *extra], capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise RuntimeError(f"dwskin weights failed: {proc.stderr.strip()}")
+        return json.loads(proc.stdout)
+
+    def run_tuned():
+        info["report"] = weights()
+
+    med = alternating_medians({"tuned": run_tuned, "untuned": lambda: weights("--no-tune")}, repeats)
+    report = info["report"]
+    joints = [{"name": tj["name"], "chosen": tj["tuning"]["chosen"], "gain": tj["tuning"]["gain"],
+               "objective": tj["tuning"]["best"]["objective"] if tj["tuning"]["chosen"] == "tuned"
+               else tj["tuning"]["baseline"]["objective"]} for tj in report["twist_joints"]]
+    from dwskin.gltf_io import load_asset
+
+    return {"vertices": load_asset(path).vertex_count, "twist_joints": joints, "tuned_s": med["tuned"],
+            "untuned_s": med["untuned"], "budget_s": TUNE_BUDGET_S, "ratio": med["tuned"] / TUNE_BUDGET_S}
+
+
 def bench_curvature_case(faces: int, repeats: int) -> dict:
     from dwskin.bench_curvature import bench_curvature
 
@@ -416,6 +541,11 @@ def table_rows(results: dict) -> list[dict]:
         rows.append(_row(f"render {render['size']}px, {render['triangles'] // 1000}k tris (normals inside)", "render",
                          f"{render['render_auto_normals_ms']:.1f} ms", f"budget {RENDER_BUDGET_MS:g} ms",
                          render["render_auto_normals_ms"] / RENDER_BUDGET_MS))
+    tune = results.get("tune")
+    if tune:
+        rows.append(_row(f"weights with tuning, {tune['vertices'] // 1000}k v, {len(tune['twist_joints'])} twist "
+                         "joints (fresh process): time / budget", "tune", _ms(tune["tuned_s"]),
+                         f"budget {tune['budget_s']:g} s; --no-tune {_ms(tune['untuned_s'])}", tune["ratio"]))
     return rows
 
 
@@ -449,7 +579,7 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-SECTIONS = ("skinning", "bake", "curvature", "memory", "render")
+SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune")
 
 
 def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats: int | None = None,
@@ -479,6 +609,7 @@ def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats
             "memory": lambda: bench_memory(size["mem_n"], size["mem_frames"], tmp),
             "render": lambda: bench_render_case(size["render_triangles"], size["render_size"],
                                                 size["render_repeats"]),
+            "tune": lambda: bench_tune(size["tune_n"], size["tune_repeats"], tmp),
         }
         for name in sections:
             t0 = time.perf_counter()

@@ -34,6 +34,7 @@ from dwskin.clips import procedural_clip
 from dwskin.curvature import gaussian_curvature
 from dwskin.deform import rest_frame
 from dwskin.errors import DwskinError
+from dwskin.kernel_switch import one_kernel_thread
 from dwskin.metrics import LimbSlabs, collapse_ratio, enclosed_volume_frames
 from dwskin.poses import pose, primitive_joint_matrices
 from dwskin.skinning import lbs
@@ -144,6 +145,7 @@ class JointSweep:
         offsets = asset.vertex_offsets()
         # the vertices a candidate may change (the largest region, as the original weights give it)
         self.rows: dict[int, np.ndarray] = {}
+        self.graph: dict[int, tuple] = {}
         self.axial: dict[int, np.ndarray] = {}
         self.length: dict[int, float] = {}
         for t in terms:
@@ -157,16 +159,25 @@ class JointSweep:
                 influenced[:] = False
             self.rows[t.index] = np.flatnonzero(influenced & (np.abs(axial) <= max_reach * length))
             self.axial[t.index], self.length[t.index] = axial, length
-        # the compact vertex set: the limb's, the changeable ones and the corners of their faces
+        # the compact vertex set: the changeable rows first (each primitive's in turn, so a
+        # candidate's positions go in as one slice), then the rest of the limb's and the other
+        # corners of the faces they touch
         touched_faces = {}
-        keep = [limb.slabs.vertices]
+        first = [self.rows[t.index] + t.offset for t in terms]
+        others = [limb.slabs.vertices]
         for t in terms:
             mark = np.zeros(asset.primitives[t.index].vertex_count, dtype=bool)
             mark[self.rows[t.index]] = True
             touched = t.volume_faces[mark[t.volume_faces].any(axis=1)]
             touched_faces[t.index] = touched
-            keep += [self.rows[t.index] + t.offset, touched.reshape(-1) + t.offset]
-        compact = np.unique(np.concatenate(keep)).astype(np.int64)
+            others.append(touched.reshape(-1) + t.offset)
+        first = np.concatenate(first).astype(np.int64) if first else np.zeros(0, np.int64)
+        rest_of = np.setdiff1d(np.concatenate(others), first)
+        compact = np.concatenate([first, rest_of]).astype(np.int64)
+        self.slices, at = {}, 0
+        for t in terms:
+            self.slices[t.index] = slice(at, at + self.rows[t.index].size)
+            at += self.rows[t.index].size
         where = np.full(int(offsets[-1]), -1, dtype=np.int64)
         where[compact] = np.arange(compact.size)
         sl = limb.slabs
@@ -197,27 +208,49 @@ class JointSweep:
         (:func:`dwskin.weights.twist_region`: within ``reach · L`` of the joint along the parent bone)."""
         return np.abs(self.axial[index][self.rows[index]]) <= reach * self.length[index]
 
-    def region(self, index: int, reach: float) -> np.ndarray:
-        """(n,) bool the region of ``reach`` over all of primitive ``index``'s vertices."""
-        out = np.zeros(self.asset.primitives[index].vertex_count, dtype=bool)
-        out[self.rows[index][self.in_region(index, reach)]] = True
-        return out
+    def unit_beta(self, t: PrimitiveTerms, params: WeightParams) -> np.ndarray:
+        """(r,) :func:`dwskin.weights.joint_beta` of ``params`` with strength 1 on the rows of ``t``.
 
-    def measure(self, weights: dict[int, tuple[np.ndarray, np.ndarray]]) -> Measured:
-        """``dw`` at the sweep with ``weights[i]`` = (joints, weights) (r, k) on the rows :attr:`rows` of primitive i."""
-        frames = self.base.copy()
-        volume = self.untouched_volume.copy()
+        Computed on the rows and their welded vertices alone: the smoothing reads neighbours
+        inside the region only, and the region lies within the rows.
+        """
+        rows = self.rows[t.index]
+        if not rows.size:
+            return np.zeros(0)
+        if t.index not in self.graph:
+            weld = t.weld[rows].tocsc()
+            cols = np.flatnonzero(np.diff(weld.indptr))
+            self.graph[t.index] = (t.adj[cols][:, cols].tocsr(), weld[:, cols].tocsr())
+        adj, weld = self.graph[t.index]
+        beta, _ = joint_beta(t.k_abs[rows], self.in_region(t.index, params.reach), self.axial[t.index][rows],
+                             self.length[t.index], replace(params, strength=1.0), adj, weld, t.noise[rows])
+        return beta
+
+    def measure(self, weights: dict[int, tuple[np.ndarray, np.ndarray]]) -> list[Measured]:
+        """``dw`` at the sweep for C candidates at once: ``weights[i]`` = (joints, weights), each
+        (C, r, k), on the rows :attr:`rows` of primitive i; one skinning and one pass of each
+        metric over the C × (sweep angles) frames."""
+        a = len(SWEEP_DEG)
+        count = next(iter(weights.values()))[0].shape[0] if weights else 1
+        frames = np.empty((count,) + self.base.shape, np.float32)  # (C, a, m, 3)
+        frames[:] = self.base[None]
         for t in self.terms:
             rows = self.rows[t.index]
             if rows.size:
                 j, w = weights[t.index]
                 prim = self.asset.primitives[t.index]
-                frames[:, self.where[rows + t.offset]] = lbs(prim.positions[rows], j, w, self.mats[t.index])
-            volume += enclosed_volume_frames(frames, self.touched[t.index])
-        collapse, _ = collapse_ratio(frames, self.chain, self.slabs)
-        ratio = None if self.rest_volume is None else volume / self.rest_volume
-        change = None if ratio is None else float(np.max(np.abs(1.0 - ratio)))
-        return Measured(float(np.min(collapse)), change, collapse, ratio)
+                skinned = lbs(np.tile(prim.positions[rows], (count, 1)), j.reshape(count * rows.size, -1),
+                              w.reshape(count * rows.size, -1), self.mats[t.index])
+                frames[:, :, self.slices[t.index]] = skinned.reshape(a, count, rows.size, 3).swapaxes(0, 1)
+        flat = frames.reshape(count * a, -1, 3)
+        collapse, _ = collapse_ratio(flat, np.tile(self.chain, (count, 1, 1)), self.slabs)
+        volume = np.tile(self.untouched_volume, count)
+        for t in self.terms:
+            volume = volume + enclosed_volume_frames(flat, self.touched[t.index])
+        collapse = collapse.reshape(count, a)
+        ratio = None if self.rest_volume is None else (volume / self.rest_volume).reshape(count, a)
+        return [Measured(float(np.min(collapse[c])), None if ratio is None else float(np.max(np.abs(1.0 - ratio[c]))),
+                         collapse[c], None if ratio is None else ratio[c]) for c in range(count)]
 
 
 def tune_joint(asset: Asset, tj: TwistJoint, terms: list[PrimitiveTerms], current: dict[int, tuple],
@@ -226,40 +259,35 @@ def tune_joint(asset: Asset, tj: TwistJoint, terms: list[PrimitiveTerms], curren
 
     ``current[i]`` (joints, weights) (n, k) of primitive i: the rotation weights so far (the
     joints before this one applied, as :func:`dwskin.weights.rotation_weights` applies them).
+    The first of the measured sets is the original weights (no transfer for this joint).
     """
     cands = candidates(base)
     sweep = JointSweep(asset, tj, terms, rest_global, max(c.reach for c in cands))
-    originals = {t.index: (asset.primitives[t.index].joints[sweep.rows[t.index]],
-                           asset.primitives[t.index].weights[sweep.rows[t.index]]) for t in terms}
-
-    def dw_weights(t, reach, j, w):
-        # dw under this joint's twist: the rotation weights in its region, the original elsewhere
-        inside = sweep.in_region(t.index, reach)[:, None]
-        oj, ow = originals[t.index]
-        return np.where(inside, j, oj), np.where(inside, w, ow)
-
-    # the original weights: no transfer for this joint
-    baseline = sweep.measure({t.index: dw_weights(t, base.reach, *(a[sweep.rows[t.index]] for a in current[t.index]))
-                              for t in terms})
-    results: list[Measured] = []
     # β is linear in the strength: smooth once per (reach, percentile), scale per strength
     unit: dict[tuple, dict[int, np.ndarray]] = {}
     for c in cands:
         key = (c.reach, c.curvature_percentile)
         if key not in unit:
-            unit[key] = {}
-            for t in terms:
-                beta, _ = joint_beta(t.k_abs, sweep.region(t.index, c.reach), sweep.axial[t.index],
-                                     sweep.length[t.index], replace(c, strength=1.0), t.adj, t.weld, t.noise)
-                unit[key][t.index] = beta[sweep.rows[t.index]]
-        weights = {}
-        for t in terms:
-            skin = asset.skins[asset.primitives[t.index].skin]
-            ip, ic = _skin_index(skin.joints, tj.parent), _skin_index(skin.joints, tj.joint)
-            j, w = (a[sweep.rows[t.index]] for a in current[t.index])
-            j, w = transfer_weight(j, w, ip, ic, c.strength * unit[key][t.index])
-            weights[t.index] = dw_weights(t, c.reach, j, w)
-        results.append(sweep.measure(weights))
+            unit[key] = {t.index: sweep.unit_beta(t, c) for t in terms}
+    weights = {}
+    for t in terms:
+        rows = sweep.rows[t.index]
+        prim = asset.primitives[t.index]
+        skin = asset.skins[prim.skin]
+        ip, ic = _skin_index(skin.joints, tj.parent), _skin_index(skin.joints, tj.joint)
+        j, w = (a[rows] for a in current[t.index])
+        beta = np.stack([np.zeros(rows.size)] + [c.strength * unit[(c.reach, c.curvature_percentile)][t.index]
+                                                 for c in cands])
+        count = beta.shape[0]
+        j2, w2 = transfer_weight(np.tile(j, (count, 1)), np.tile(w, (count, 1)), ip, ic, beta.reshape(-1))
+        # dw under this joint's twist: the rotation weights in its region, the original elsewhere
+        reach = np.array([base.reach] + [c.reach for c in cands])
+        inside = (np.abs(sweep.axial[t.index][rows])[None, :] <= reach[:, None] * sweep.length[t.index])[..., None]
+        shape = (count, rows.size, -1)
+        weights[t.index] = (np.where(inside, j2.reshape(shape), prim.joints[rows][None]),
+                            np.where(inside, w2.reshape(shape), prim.weights[rows][None]))
+    measured = sweep.measure(weights)
+    baseline, results = measured[0], measured[1:]
     best = max(range(len(cands)), key=lambda i: results[i].key())  # the first of equals: the defaults
     chosen = results[best].objective >= baseline.objective + MARGIN
     params = cands[best] if chosen else replace(base, strength=0.0)
@@ -282,9 +310,10 @@ def tune_joint(asset: Asset, tj: TwistJoint, terms: list[PrimitiveTerms], curren
     after = dict(current)
     if chosen:
         for t in terms:
+            rows = sweep.rows[t.index]
             skin = asset.skins[asset.primitives[t.index].skin]
-            beta, _ = joint_beta(t.k_abs, sweep.region(t.index, params.reach), sweep.axial[t.index],
-                                 sweep.length[t.index], params, t.adj, t.weld, t.noise)
+            beta = np.zeros(asset.primitives[t.index].vertex_count)
+            beta[rows] = params.strength * unit[(params.reach, params.curvature_percentile)][t.index]
             after[t.index] = transfer_weight(*current[t.index], _skin_index(skin.joints, tj.parent),
                                              _skin_index(skin.joints, tj.joint), beta)
     return JointTuning(tj, params, record), after
@@ -308,6 +337,14 @@ def tune(asset: Asset, twist_joints: list[TwistJoint], base: WeightParams = DEFA
         each joint's entry ``{"joint", "name", "chosen": "tuned" | "original", "baseline",
         "defaults", "best" (objective, collapse and volume ratio per angle), "gain", "reason", ...}``
     """
+    with one_kernel_thread():
+        # each candidate's metrics are a few thousand vertices: a parallel region's start-up, and
+        # its wait for the slowest thread on a shared machine, cost more than the work
+        return _tune(asset, twist_joints, base, curvatures)
+
+
+def _tune(asset: Asset, twist_joints: list[TwistJoint], base: WeightParams,
+          curvatures: list[np.ndarray | None] | None) -> tuple[list[WeightParams], dict]:
     rest_global = rest_global_matrices(asset)
     terms = primitive_terms(asset, curvatures or [None] * len(asset.primitives))
     current = {t.index: (asset.primitives[t.index].joints, asset.primitives[t.index].weights) for t in terms}

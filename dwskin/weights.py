@@ -439,9 +439,12 @@ def changed_vertices(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndar
     :func:`weight_change` of the original (j0, w0) against the rotation weights (j1, w1), all
     (n, k), above :data:`CHANGE_TOLERANCE`.
     """
-    changed = weight_change(np.asarray(j0), np.asarray(w0, dtype=np.float64), np.asarray(j1),
-                            np.asarray(w1, dtype=np.float64)) > CHANGE_TOLERANCE
-    return int(changed.sum() if region is None else changed[np.asarray(region, dtype=bool)].sum())
+    j0, j1 = np.asarray(j0), np.asarray(j1)
+    w0, w1 = np.asarray(w0, dtype=np.float64), np.asarray(w1, dtype=np.float64)
+    rows = np.arange(len(j0)) if region is None else np.flatnonzero(region)
+    if j0.shape == j1.shape:  # rows equal slot by slot have no change: only the others are measured
+        rows = rows[np.any((j0[rows] != j1[rows]) | (w0[rows] != w1[rows]), axis=1)]
+    return int(np.count_nonzero(weight_change(j0[rows], w0[rows], j1[rows], w1[rows]) > CHANGE_TOLERANCE))
 
 
 def single_influence(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:

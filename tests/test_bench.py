@@ -47,7 +47,8 @@ def test_quick_bench_report(tmp_path, capsys):
     assert set(report["results"]) == set(bench.SECTIONS)
     rows = report["rows"]
     # four kernels, bake, curvature, two memory cases, render
-    assert len(rows) == 12  # six kernels, bake against a save and a synced save, curvature, two memory cases, render
+    assert len(rows) == 13  # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
+    # weights with tuning
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")
@@ -57,6 +58,8 @@ def test_quick_bench_report(tmp_path, capsys):
     bake = report["results"]["bake"]
     assert bake["frames"] == report["sizes"]["bake_frames"]
     assert bake["positions_shape"] == [bake["frames"], bake["vertices"], 3]
+    tune = report["results"]["tune"]
+    assert tune["vertices"] >= report["sizes"]["tune_n"] * 0.9 and len(tune["twist_joints"]) == 4
     for case in report["results"]["memory"]["cases"].values():
         few, many = (case["runs"][str(f)] for f in report["sizes"]["mem_frames"])
         assert (few["frames"], many["frames"]) == tuple(report["sizes"]["mem_frames"])
