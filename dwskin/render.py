@@ -307,7 +307,7 @@ def fit_camera(
     cam_up,
     aspect: float,
     margin: float = DEFAULTS["margin"],
-    fov_y: float = DEFAULTS["fov_y"],
+    fov: float = DEFAULTS["fov_y"],
     all_points: np.ndarray | None = None,
 ) -> Camera:
     """The nearest perspective camera looking along ``−direction`` that shows every point.
@@ -324,7 +324,7 @@ def fit_camera(
         Every point lies within ``1 / margin`` of the half-width and half-height in tangent
         units: ``|x| ≤ z·tan(hx) / margin``, ``|y| ≤ z·tan(hy) / margin`` in view space (z the
         depth, hx and hy the half fields of view).
-    fov_y : float
+    fov : float
         Field of view of the image's longer side, degrees (the vertical one of a tall or
         square image; a wide image's vertical field is narrower, so a wide cell is not a
         wide-angle lens that enlarges what is near the eye).
@@ -340,12 +340,13 @@ def fit_camera(
         ``u``, ``ty``); with ``A = max(p_d + p_s/tx)``, ``B = max(p_d − p_s/tx)`` the smallest
         ``c`` is ``(A + B) / 2`` at ``a = tx·(A − B) / 2``: the extreme points touch the narrowed
         frustum on opposite sides at equal angles, so the content is centred and as large as
-        the margin allows. The target is on the view line at the points' mean depth.
+        the margin allows. The other axis has room to spare and is centred on its projected
+        extremes (:func:`_centred`). The target is on the view line at the points' mean depth.
     """
     pts = _finite_points(points)
     s, u = _image_axes(direction, cam_up)
     d = np.cross(s, u)
-    half_long = np.radians(fov_y) / 2.0
+    half_long = np.radians(fov) / 2.0
     half_y = np.arctan(np.tan(half_long) / max(float(aspect), 1.0))
     ty = np.tan(half_y) / float(margin)
     tx = np.tan(half_y) * float(aspect) / float(margin)
