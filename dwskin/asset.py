@@ -223,12 +223,6 @@ class Asset:
         """The primitives drawn by skinned nodes, in ``primitives`` order."""
         return [p for p in self.primitives if p.skinned]
 
-    def skinned_mask(self) -> np.ndarray:
-        """(vertex_count,) bool: the vertices of skinned primitives in the concatenation (the
-        ones the metrics read)."""
-        return np.repeat([p.skinned for p in self.primitives],
-                         [p.vertex_count for p in self.primitives]).astype(bool)
-
     def mesh_name(self, mesh: int) -> str:
         return self.mesh_names[mesh] if mesh < len(self.mesh_names) else f"mesh{mesh}"
 

@@ -418,3 +418,16 @@ def test_rigid_meshes_below_nested_twist_joints_follow_their_node(robot_file, cl
             rest, _ = morphed(asset.primitives[i], plan.pose.morph_weights[i])
             want = np.einsum("fij,fnj->fni", world[:, node, :3, :3], rest) + world[:, node, None, :3, 3]
             np.testing.assert_allclose(chunk[i][0], want, atol=2e-6, err_msg=f"{method} node {node}")
+
+
+def test_an_unskinned_mesh_counts_against_the_memory_limit(tmp_path, monkeypatch):
+    from dwskin.errors import LimitError
+
+    b = robot()
+    # the Prop's box declares 2^24 positions (zeros without a bufferView): 200 MB from a few bytes
+    b.gltf["meshes"][3]["primitives"][0]["attributes"]["POSITION"] = b.add_accessor(None, FLOAT, type="VEC3",
+                                                                                     count=2 ** 24)
+    path = b.save(tmp_path, "huge")
+    monkeypatch.setenv("DWSKIN_MAX_MEMORY", "64MiB")
+    with pytest.raises(LimitError, match="mesh 3 primitive 0"):
+        load_asset(path)
