@@ -20,8 +20,8 @@ Detection order (:func:`find_twist_joints`):
       fingers, a foot's toes), or ends a chain excluded by an *end* word of (c) (a head's jaw
       and eyes), or ends a chain excluded by this rule, is no limb.
    c. A chain whose first two joints have a name word of a body part that is no limb is none:
-      the trunk (spine, chest, torso, pelvis, abdomen, belly, waist, stomach; ``hip`` without a
-      side, as in ``Hips``) or an end (tail, neck, head, jaw, tongue, teeth, eye, eyelid, brow,
+      the trunk (spine, chest, torso, pelvis, abdomen, belly, waist, stomach, neck; ``hip``
+      without a side, as in ``Hips``) or an end (tail, head, jaw, tongue, teeth, eye, eyelid, brow,
       lip, ear, hair, hand, palm, wrist, foot, ankle, heel, ball, finger, thumb, index, middle,
       ring, pinky, little, metacarpal, toe, breast, skirt, cape, cloth). Fox's tail chain
       ``b_Tail01 > b_Tail02 > b_Tail03`` and a robot's ``Hips > Abdomen > Torso`` stop here.
@@ -83,11 +83,12 @@ _HELPER = ("twist", "roll", "helper")
 _WEAK_LEG = re.compile(r"(left|right)[ _.:\-]?leg(?![a-z0-9])")
 _THIGH = ("upleg", "upperleg", "thigh")
 #: name words of a body part that is no limb and has none below it (a head, tail, hand, digit)
-_NOT_LIMB = {"tail", "neck", "head", "jaw", "tongue", "teeth", "eye", "eyelid", "brow", "lip", "ear",
+_NOT_LIMB = {"tail", "head", "jaw", "tongue", "teeth", "eye", "eyelid", "brow", "lip", "ear",
              "hair", "hand", "palm", "wrist", "foot", "ankle", "heel", "ball", "finger", "thumb", "index",
              "middle", "ring", "pinky", "little", "metacarpal", "toe", "breast", "skirt", "cape", "cloth"}
-#: name words of the trunk: no limb itself, the limbs hang below it
-_TRUNK = {"spine", "chest", "torso", "pelvis", "abdomen", "belly", "waist", "stomach"}
+#: name words of the trunk: no limb itself, the limbs hang below it (some rigs hang the clavicles
+#: on the neck)
+_TRUNK = {"spine", "chest", "torso", "pelvis", "abdomen", "belly", "waist", "stomach", "neck"}
 #: name words of a side: ``LeftHip``, ``Hip.L`` is a thigh's top, ``Hips`` the pelvis
 _SIDE = {"l", "r", "left", "right", "lt", "rt"}
 
