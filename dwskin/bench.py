@@ -543,7 +543,7 @@ def table_rows(results: dict) -> list[dict]:
                          render["render_auto_normals_ms"] / RENDER_BUDGET_MS))
     tune = results.get("tune")
     if tune:
-        rows.append(_row(f"weights with tuning, {tune['vertices'] // 1000}k v, {len(tune['twist_joints'])} twist "
+        rows.append(_row(f"weights with tuning, {round(tune['vertices'] / 1000)}k v, {len(tune['twist_joints'])} twist "
                          "joints (fresh process): time / budget", "tune", _ms(tune["tuned_s"]),
                          f"budget {tune['budget_s']:g} s; --no-tune {_ms(tune['untuned_s'])}", tune["ratio"]))
     return rows

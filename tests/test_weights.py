@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -256,3 +258,106 @@ def test_weight_change_is_total_variation_over_the_union_of_joints():
     w1 = np.array([[0.7, 0.3], [1.0, 0.0]])
     # row 0: {0: .5, 1: .5} vs {1: .7, 2: .3} -> (.5 + .2 + .3) / 2; row 1: joint 3 listed twice sums to 1
     np.testing.assert_allclose(weight_change(j0, w0, j1, w1), [0.5, 0.0])
+
+
+# --------------------------------------------------------------------------------------------
+# issue 13 item 4: a region the curvature does not separate; item 7: one "changed" count
+
+
+def rounded_tube(offset: float = 1000.0, bump: float = 0.0):
+    """:func:`tube` turned off the axes, moved ``offset`` away and stored as float32 (exactly, its
+    quads are rectangles, so K is 0 at every vertex that is not on a rim; turned, the rounding
+    differs from vertex to vertex); with ``bump`` a radial bulge at the elbow. Also the axial x."""
+    pos, faces, joints, weights, _ = tube()
+    x = pos[:, 0].copy()
+    if bump:
+        pos[:, 1:] *= (1.0 + bump * np.exp(-((x - 1.0) / 0.1) ** 2))[:, None]
+    a, b = np.radians(30.0), np.radians(20.0)
+    turn = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]) @ \
+        np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    return (pos @ turn.T + offset).astype(np.float32).astype(np.float64), faces, x
+
+
+def test_curvature_noise_bounds_what_float32_rounding_gives_a_flat_tube():
+    from dwskin.curvature import gaussian_curvature
+    from dwskin.weights import FLOAT32_EPS, curvature_noise
+
+    exact, faces, _, _, _ = tube()
+    assert np.abs(gaussian_curvature(exact, faces, weld=False)[SEGMENTS:-SEGMENTS]).max() < 1e-9
+    pos, faces, _ = rounded_tube()
+    inner = slice(SEGMENTS, -SEGMENTS)  # the open rims are boundaries
+    k = np.abs(gaussian_curvature(pos, faces, weld=False))[inner]
+    noise = curvature_noise(pos, faces)[inner]
+    assert k.max() > 0  # rounding to float32 far from the origin does bend the tube a little
+    assert np.all(k <= noise)
+    # the bound's scale by hand: δ = ε/2 · max|x|, six triangles' twelve edges at a vertex, A ≈ ring × circle step
+    ring, step = 2.0 / (RINGS - 1), 2 * np.pi * RADIUS / SEGMENTS
+    diagonal = np.hypot(ring, step)
+    hand = 2 * (0.5 * FLOAT32_EPS * np.abs(pos).max()) * (4 / ring + 4 / step + 4 / diagonal) / (ring * step)
+    np.testing.assert_allclose(np.median(noise), hand, rtol=0.1)
+
+
+def test_selection_falls_back_to_the_falloff_where_curvature_does_not_separate():
+    from dwskin.curvature import gaussian_curvature
+    from dwskin.weights import curvature_noise, select_vertices, vertex_adjacency
+
+    pos, faces, x = rounded_tube()
+    n = len(pos)
+    _, weld = vertex_adjacency(faces, n)
+    region = np.abs(x - 1.0) <= 0.5
+    k = np.abs(gaussian_curvature(pos, faces, weld=False))
+    noise = curvature_noise(pos, faces)
+    selected, _, selection, reason = select_vertices(k, region, weld, DEFAULTS, noise)
+    assert selection == "falloff" and "rounding noise" in reason
+    np.testing.assert_array_equal(selected, region)
+    # every vertex tied at the threshold (all 0), no noise test: the tie rule falls back
+    selected, threshold, selection, reason = select_vertices(np.zeros(n), region, weld, DEFAULTS)
+    assert (selection, threshold) == ("falloff", 0.0) and "tie" in reason
+    # asked for nothing (the 100th percentile) or an absolute threshold: as asked, no fallback
+    for p in (WeightParams(curvature_percentile=100.0), WeightParams(curvature_threshold=1.0)):
+        selected, _, selection, reason = select_vertices(np.zeros(n), region, weld, p)
+        assert selection == "curvature" and reason is None and not selected.any()
+    # a real bump separates the region: the percentile rule as SPEC §1.3 says
+    pos, faces, _ = rounded_tube(offset=0.0, bump=0.2)  # near the origin rounding is small beside the bump
+    k = np.abs(gaussian_curvature(pos, faces, weld=False))
+    selected, threshold, selection, reason = select_vertices(k, region, weld, DEFAULTS, curvature_noise(pos, faces))
+    assert selection == "curvature" and reason is None
+    np.testing.assert_array_equal(selected, region & (k > threshold))
+    assert threshold == pytest.approx(np.percentile(k[region], 50))
+
+
+def test_rotation_weights_take_one_parameter_set_per_twist_joint():
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    skin = asset.skins[0]
+    kept = replace(DEFAULTS, strength=0.0)
+    j2, w2, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, [kept],
+                                    inverse_bind=skin.inverse_bind)
+    np.testing.assert_array_equal(w2, weights)
+    assert info[0]["changed_vertices"] == 0 and info[0]["region_vertices"] > 0
+    wide = replace(DEFAULTS, reach=0.8)
+    _, _, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, [wide],
+                                  inverse_bind=skin.inverse_bind)
+    assert info[0]["region_vertices"] == int((np.abs(pos[:, 0] - 1.0) <= 0.8 + 1e-12).sum())
+    with pytest.raises(ValueError):
+        rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, [wide, wide])
+
+
+def test_changed_vertices_ignores_float32_storage_and_counts_a_real_change():
+    from dwskin.weights import CHANGE_TOLERANCE, changed_vertices
+
+    rng = np.random.default_rng(3)
+    w = rng.dirichlet(np.ones(4), size=1000)
+    j = np.tile(np.arange(4), (1000, 1))
+    stored = w.astype(np.float32).astype(np.float64)
+    stored /= stored.sum(axis=1, keepdims=True)
+    assert changed_vertices(j, w, j, stored) == 0
+    moved = w.copy()
+    moved[:10, 0] -= 10 * CHANGE_TOLERANCE
+    moved[:10, 1] += 10 * CHANGE_TOLERANCE
+    assert changed_vertices(j, w, j, moved) == 10
+    region = np.zeros(1000, dtype=bool)
+    region[5:500] = True
+    assert changed_vertices(j, w, j, moved, region) == 5
+    # the same weights in other slots are no change
+    assert changed_vertices(j, w, j[:, ::-1], w[:, ::-1]) == 0
