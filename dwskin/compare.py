@@ -23,7 +23,8 @@ from dwskin.estimate import check_compare
 from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
-from dwskin.twist import find_twist_joints
+from dwskin.rig import is_below
+from dwskin.twist import find_twist_joints, subtree_skin_indices
 from dwskin.weights import WeightParams, weight_change
 from dwskin.weld import first_copies
 
@@ -149,11 +150,31 @@ def all_faces(plan: Plan) -> np.ndarray:
 
 
 def focus_vertices(plan: Plan, joint: int) -> np.ndarray:
-    """(V,) bool: the twist joint's region and its limb (the vertices of the collapse metric's
-    slabs, from the parent joint to the child's child: the parent bone and the child bone)."""
-    mask = np.concatenate([pr.regions[:, joint] for pr in plan.rig.primitives])
-    mask[plan.limbs[joint].slabs.vertices] = True
-    return mask
+    """(V,) bool: the twist joint's region and its limb (:func:`limb_vertices`)."""
+    return np.concatenate([pr.regions[:, joint] for pr in plan.rig.primitives]) | limb_vertices(plan, joint)
+
+
+def limb_vertices(plan: Plan, joint: int) -> np.ndarray:
+    """(V,) bool: the limb of twist joint ``joint`` (an index into ``plan.rig.twist_joints``).
+
+    A skinned vertex with more than half its weight on the parent joint, the twist joint or a
+    joint below it (the upper arm, the forearm and the hand: the collapse metric's members,
+    not cut at the child's child); an unskinned mesh whose node is the parent joint or lies
+    below the twist joint (a robot's forearm part, a prop in the hand).
+    """
+    tj, asset = plan.rig.twist_joints[joint], plan.asset
+    masks = []
+    for pr in plan.rig.primitives:
+        prim = pr.prim
+        if not prim.skinned:
+            masks.append(np.full(prim.vertex_count, prim.node == tj.parent or is_below(asset, prim.node, tj.joint)))
+            continue
+        skin = asset.skins[prim.skin]
+        member = np.zeros(len(skin.joints), dtype=bool)
+        member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
+        member[skin.joints == tj.parent] = True
+        masks.append(np.sum(np.where(member[prim.joints], prim.weights, 0.0), axis=1) > 0.5)
+    return np.concatenate(masks)
 
 
 def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray, joint: int | None) -> np.ndarray:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from dwskin.bake import plan_bake
-from dwskin.compare import COLLAPSE_NOTE, MIN_TWIST_DEG, all_faces, compare, frame_cells, skin_selected
+from dwskin.compare import (COLLAPSE_NOTE, MIN_TWIST_DEG, all_faces, compare, frame_cells, limb_vertices,
+                            skin_selected)
 from dwskin.framing import FOCUS_MARGIN, MAX_TILE_ASPECT, character_front, side_of
 from dwskin.gltf_io import load_asset
 from dwskin.render import camera_basis, content_aspect, fit_camera, render, tile_size
@@ -60,12 +61,14 @@ def humanoid(facing: int = 1, forearm: float = 26.0, radius: float = 5.0, animat
     Meshes (one skinned primitive, two influences per vertex): a torso tube from the hips to
     the neck on Hips/Spine, each arm a tube from the shoulder joint ``Arm`` to ``Hand`` with
     the weight on ``ForeArm`` rising by a smoothstep over ±15% of the forearm around the
-    elbow, and a 1.5 cm cube on the front of the right upper arm (the marker), on ``RightArm``.
+    elbow, a hand (an 8 cm cube 2 to 10 cm past the ``Hand`` joint, on it) and a 1.5 cm cube
+    on the front of the right upper arm (the marker), on ``RightArm``.
     ``animation_twist_deg``: an animation "Idle" holding the right forearm turned that much
     about its bone (a static pose).
 
     Returns the builder and the truth: ``joints`` {name: world (3,)}, ``front`` (3,),
-    ``marker`` (vertex indices of the cube), ``names`` in node order.
+    ``marker`` (vertex indices of the cube), ``hand`` (the right hand's vertex indices),
+    ``names`` in node order.
     """
     turn = np.diag([float(facing), 1.0, float(facing)])  # 180° about Y, or the identity
     upper = 28.0
@@ -102,7 +105,7 @@ def humanoid(facing: int = 1, forearm: float = 26.0, radius: float = 5.0, animat
     # built facing +Z, then turned: positions below are before the turn
     pos, faces, t = tube((0.0, 95.0, 0.0), (0.0, 145.0, 0.0), 10.0, 11)
     add(pos, faces, "Hips", "Spine", np.clip((t - 0.2) / 0.3, 0.0, 1.0))
-    marker = None
+    marker = hand = None
     for side, sign in (("Right", -1.0), ("Left", 1.0)):
         start, elbow = 18.0 * sign, (18.0 + upper) * sign
         end = (18.0 + upper + forearm) * sign
@@ -110,6 +113,9 @@ def humanoid(facing: int = 1, forearm: float = 26.0, radius: float = 5.0, animat
         x = np.abs(pos[:, 0]) - abs(elbow)
         s = np.clip((x + 0.15 * forearm) / (0.3 * forearm), 0.0, 1.0)
         add(pos, faces, f"{side}Arm", f"{side}ForeArm", s * s * (3 - 2 * s))
+        cube, cube_faces = box((end + 6.0 * sign, 140.0, 0.0), 4.0)
+        palm = add(cube, cube_faces, f"{side}Hand", f"{side}Hand", np.zeros(8))
+        hand = palm if side == "Right" else hand
         if side == "Right":
             cube, cube_faces = box((start + 0.6 * (elbow - start), 140.0, radius + 1.6), 1.5)
             marker = add(cube, cube_faces, "RightArm", "RightArm", np.zeros(8))
@@ -144,7 +150,7 @@ def humanoid(facing: int = 1, forearm: float = 26.0, radius: float = 5.0, animat
         q = np.r_[axis * np.sin(half), np.cos(half)]
         b.add_animation([{"node": index["RightForeArm"], "path": "rotation", "times": [0.0, 1.0],
                           "values": np.stack([q, q])}], name="Idle")
-    truth = {"joints": world, "front": turn @ np.array([0.0, 0.0, 1.0]), "marker": marker,
+    truth = {"joints": world, "front": turn @ np.array([0.0, 0.0, 1.0]), "marker": marker, "hand": hand,
              "names": [PREFIX + n for n in names]}
     return b, truth
 
@@ -243,11 +249,11 @@ def test_a_long_forearm_projects_inside_the_cell_with_the_margin(figures):
     # as large as the margin allows, and centred along the arm
     assert np.abs(ndc[:, 0]).max() == pytest.approx(limit, abs=1e-6)
     assert ndc[:, 0].max() == pytest.approx(-ndc[:, 0].min(), abs=1e-6)
-    # the hand's end of the tube (90 cm out) is drawn, in the cell, not cut at its edge
-    hand_end = cells.positions["lbs"][0][np.abs(cells.positions["lbs"][0][:, 0] - truth["joints"]["RightHand"][0]) < 0.5]
-    assert len(hand_end) > 0
-    end_px = shot.camera.project(hand_end, (w, h))
-    assert (end_px[:, 0] > 0).all() and (end_px[:, 0] < w).all()
+    # the hand past the forearm's end (90 cm out) is in the cell too, inside the margin
+    hand = np.concatenate([p[truth["hand"]] for rows in cells.positions.values() for p in rows])
+    hand_px = shot.camera.project(hand, (w, h))
+    assert np.abs(2 * hand_px[:, 0] / w - 1).max() <= limit + 1e-9
+    assert np.abs(1 - 2 * hand_px[:, 1] / h).max() <= limit + 1e-9
 
 
 # ---------------------------------------------------------------- the cell's aspect
@@ -258,9 +264,9 @@ def test_cell_aspect_follows_the_content_with_even_borders(figures):
     w, h = shot.size
     # the arm lies across a front view: a wide cell, its long side the thumbnail size
     assert w == size and h < size / 2
-    # the right arm alone (its tube from x = −18 to −72 cm, radius 5, and the marker on it)
-    arm = np.zeros(len(cells.positions["lbs"][0]), dtype=bool)
-    arm[plan.limbs[0].slabs.vertices] = True
+    # the right arm alone (its tube from x = −18 to −72 cm, radius 5, the marker, the hand)
+    arm = limb_vertices(plan, 0)
+    assert arm[truth["hand"]].all() and arm[truth["marker"]].all()
     faces = all_faces(plan)
     faces = faces[arm[faces].all(axis=1)]
     _, alpha = render(cells.positions["lbs"][0], faces, shot.camera, size=(w, h), return_alpha=True)
