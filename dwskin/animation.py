@@ -170,11 +170,17 @@ def sample_local_trs(
 TIME_RESOLUTION = 4 * 2.0 ** -24
 
 
-def time_tolerance(start: float, end: float) -> float:
+#: the slack never exceeds this share of a frame: it forgives rounding, it adds no frame
+MAX_FRAME_SLACK = 1e-3
+
+
+def time_tolerance(start: float, end: float, fps: float) -> float:
     """Seconds within which two clip times are the same time: 1e-9 s, or the float32
     resolution of the larger end (an animation ending at float32(125/30) = 4.1666665 s ends on
-    frame 125 at 30 fps, not a hair before it)."""
-    return max(1e-9, TIME_RESOLUTION * max(abs(float(start)), abs(float(end))))
+    frame 125 at 30 fps, not a hair before it), at most :data:`MAX_FRAME_SLACK` of a frame
+    (a clip of days, where float32 cannot tell frames apart, gets no frame past its end)."""
+    resolution = TIME_RESOLUTION * max(abs(float(start)), abs(float(end)))
+    return min(max(1e-9, resolution), MAX_FRAME_SLACK / float(fps))
 
 
 def frame_count(start: float, end: float, fps: float) -> float:
@@ -184,7 +190,7 @@ def frame_count(start: float, end: float, fps: float) -> float:
     span = (float(end) - float(start)) * float(fps)
     if not math.isfinite(span):
         return math.inf
-    return float(math.floor(span + time_tolerance(start, end) * float(fps)) + 1)
+    return float(math.floor(span + time_tolerance(start, end, fps) * float(fps)) + 1)
 
 
 def frame_times(start: float, end: float, fps: float) -> np.ndarray:
@@ -209,6 +215,6 @@ def frame_times(start: float, end: float, fps: float) -> np.ndarray:
     check_limit("frames", count, f"the clip ({end - start:g} s at {fps:g} fps)", hint="lower --fps or --duration")
     count = int(count)
     t = start + np.arange(count, dtype=np.float64) / fps
-    if abs(t[-1] - end) <= time_tolerance(start, end):
+    if abs(t[-1] - end) <= time_tolerance(start, end, fps):
         t[-1] = end
     return t

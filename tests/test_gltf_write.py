@@ -560,10 +560,13 @@ def test_atomic_output_refuses_an_existing_file_without_force(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out.glb"]
 
 
-def test_atomic_output_refuses_missing_folder_and_protected_input(tmp_path):
-    with pytest.raises(OutputError, match="folder"):
+def test_atomic_output_takes_back_the_folder_it_made_and_refuses_a_protected_input(tmp_path):
+    # a missing folder is made for the output (as a batch makes its -o), and removed again
+    # when the output fails: here nothing was written
+    with pytest.raises(OutputError, match="nothing was written"):
         with atomic_output(tmp_path / "no" / "out.glb"):
             pass
+    assert not (tmp_path / "no").exists()
     source = tmp_path / "in.glb"
     source.write_bytes(b"input")
     with pytest.raises(OutputError, match="input"):

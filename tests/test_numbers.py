@@ -135,8 +135,12 @@ def test_a_sound_tube_keeps_its_twist_joint(tmp_path):
     assert result.exit_code == 0 and result.stderr == "", result.output
     summary = strict_json(result.stdout)
     assert [tj["name"] for tj in summary["twist_joints"]] == ["forearm"]
+    # a number, not a reason; a plain cylinder's rotation weights now come from the falloff alone
+    # (curvature does not separate a developable tube), so dw loses volume as lbs does, a little more
+    lbs = summary["metrics"]["lbs"]["volume_ratio"]["min"]
+    assert 0.9 < lbs <= 1.0 + 1e-6
     for m in summary["metrics"].values():
-        assert "reason" not in m["volume_ratio"] and 0.9 < m["volume_ratio"]["min"] <= 1.0 + 1e-6
+        assert "reason" not in m["volume_ratio"] and 0.85 < m["volume_ratio"]["min"] <= 1.0 + 1e-6
 
 
 def test_coincident_joints_used_by_an_animation_bake_without_warnings(tmp_path):
