@@ -311,8 +311,12 @@ def test_degrees_label_never_reads_minus_zero():
 
 
 def test_collapse_captions_only_where_the_joint_twists(figures, tmp_path):
-    path, _ = figures[1]
+    path, truth = figures[-1]
     report = compare(path, "twist180", ["lbs", "dw-twist"], "0,5,90,180", tmp_path / "s.png", size=96)
+    # the report says where the camera stands: in front of the −Z-facing figure
+    eye, target = np.array(report["camera"]["eye"]), np.array(report["camera"]["target"])
+    np.testing.assert_allclose((eye - target) / np.linalg.norm(eye - target), truth["front"], atol=1e-9)
+    assert report["front"] == pytest.approx(list(truth["front"])) and report["cell_size"][0] == 96
     angles = [90.0 * t for t in report["times"]]  # twist180 turns 0° to 180° in 2 s
     assert angles[1] < MIN_TWIST_DEG and angles[2] == pytest.approx(90.0)
     assert report["note"] == COLLAPSE_NOTE and "radius" in COLLAPSE_NOTE and "rest" in COLLAPSE_NOTE
