@@ -131,7 +131,7 @@ def classify_motion(directions: np.ndarray, twist_angles: np.ndarray,
 
 
 #: radians of rotation from the bind pose over which ``dw-blend``'s factor ramps in from 0
-BLEND_RAMP = np.radians(10.0)
+BLEND_RAMP = np.radians(1.0)
 
 
 def blend_factor(swing_angle: np.ndarray, twist_angle: np.ndarray, ramp: float = BLEND_RAMP) -> np.ndarray:
