@@ -17,6 +17,7 @@ import numpy as np
 from dwskin.atomic import check_output, is_stream, protected_files
 from dwskin.bake import DEFAULT_FPS, Plan, chunk_frames, plan_bake
 from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
+from dwskin.clips import procedural_bend_angles
 from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_compare
@@ -345,7 +346,13 @@ def _caption(plan: Plan, k: int, collapse: float | None, show_collapse: bool) ->
     apply (no limb twist joint in focus, or the joint twists less than :data:`MIN_TWIST_DEG`)."""
     from dwskin.sheet import degrees_label
 
-    if plan.twist_target_deg is not None:
+    bend = procedural_bend_angles(plan.clip, plan.times)
+    if bend is not None and np.ptp(bend) > 0:
+        # a bend clip's frame is its bend; then the twist, when the clip also twists
+        angle = f"{degrees_label(bend[k])} bend"
+        if np.ptp(plan.twist_target_deg) > 0:
+            angle += f" {degrees_label(plan.twist_target_deg[k])} twist"
+    elif plan.twist_target_deg is not None:
         angle = degrees_label(plan.twist_target_deg[k])
     elif plan.rig.twist_joints:
         angle = f"{degrees_label(np.degrees(plan.motion.twist[k, 0]))} twist"

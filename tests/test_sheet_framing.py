@@ -363,3 +363,10 @@ def test_narrow_tiles_get_columns_their_captions_fit_and_a_note_wraps():
     two = compose_sheet(tiles, ["lbs"], labels, title="t", layout=lay, note=COLLAPSE_NOTE)
     assert one.shape[0] - sheet.shape[0] == lay.title_height("t", 1) == 35 + 17 + 4
     assert two.shape[0] - one.shape[0] == lay.line_height(lay.note_size)
+
+
+def test_a_bend_clip_is_captioned_by_its_bend_and_shows_no_collapse(figures, tmp_path):
+    path, _ = figures[1]
+    report = compare(path, "bend90", ["lbs"], "first,last", tmp_path / "bend.png", size=96)
+    last = report["frames"][1]
+    assert report["captions"]["lbs"] == [["frame 0  0° bend", ""], [f"frame {last}  90° bend", ""]]
