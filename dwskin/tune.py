@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
 import numpy as np
+import scipy.sparse as sp
 
 from dwskin.asset import Asset
 from dwskin.bake import _limb
@@ -92,8 +93,8 @@ class PrimitiveTerms:
     offset: int
     k_abs: np.ndarray
     noise: np.ndarray
-    adj: object
-    weld: object
+    adj: sp.csr_matrix  # (u, u) welded neighbours (:func:`dwskin.weights.vertex_adjacency`)
+    weld: sp.csr_matrix  # (n, u) vertex → welded vertex
     volume_faces: np.ndarray  # (m, 3) int64, indices into the primitive's vertices
 
 
@@ -130,7 +131,7 @@ class JointSweep:
 
     def __init__(self, asset: Asset, tj: TwistJoint, terms: list[PrimitiveTerms], rest_global: np.ndarray,
                  max_reach: float):
-        self.asset, self.tj, self.terms = asset, tj, terms
+        self.asset, self.terms = asset, terms
         clip = procedural_clip("twist180", asset, [tj.joint], {tj.joint: tj.axis_local})
         # the clip's angle is linear in time through its keys: the times where it reaches each angle
         times = np.interp(SWEEP_DEG, clip.twist_deg, clip.key_times)
@@ -194,7 +195,8 @@ class JointSweep:
             base[:, t.offset:t.offset + prim.vertex_count] = lbs(prim.positions, prim.joints, prim.weights,
                                                                  self.mats[t.index])
             frames = base[:, t.offset:t.offset + prim.vertex_count]
-            volume += enclosed_volume_frames(frames, t.volume_faces) - enclosed_volume_frames(frames, touched_faces[t.index])
+            volume += (enclosed_volume_frames(frames, t.volume_faces)
+                       - enclosed_volume_frames(frames, touched_faces[t.index]))
             rest_volume += float(enclosed_volume_frames(all_rest[None, t.offset:t.offset + prim.vertex_count],
                                                         t.volume_faces)[0])
         self.base = np.ascontiguousarray(base[:, compact])
