@@ -188,7 +188,7 @@ def arm() -> bytes:
 def leg() -> bytes:
     positions, normals, faces, x = capped_tube(1.0, leg_radius, rings=101)
     # the tube was built along +X; turn it to run from the hip (y = 1) down to y = 0
-    to_leg = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x -> -y, y -> x
+    to_leg = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # x -> -y, y -> x
     positions = positions @ to_leg.T + np.array([0.0, 1.0, 0.0])
     normals = normals @ to_leg.T
     depth = x  # distance below the hip
