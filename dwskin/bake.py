@@ -31,10 +31,9 @@ from dwskin.jsonio import readable_json, rounded
 from dwskin.kernel_switch import one_kernel_thread
 from dwskin.metrics import LimbSlabs, limb_slabs
 from dwskin.poses import Pose, pose
-from dwskin.rig import Rig, build_rig
+from dwskin.rig import Rig, build_rig, limb_masks
 from dwskin.skinning import frame_chunks
 from dwskin.transforms import transform_points
-from dwskin.twist import subtree_skin_indices
 from dwskin.weights import WeightParams
 
 OUTPUTS = ("frames", "baked", "positions")
@@ -133,22 +132,11 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
 def _limb(plan: Plan, rest_pose: Pose, i: int) -> Limb:
     """Slabs from the parent joint to the child's child (or one parent length past the joint)."""
     rig, tj = plan.rig, plan.rig.twist_joints[i]
-    asset = rig.asset
     rest_chain = _chain(rest_pose.world, tj, None)
     length = float(np.linalg.norm(rest_chain[0, 1] - rest_chain[0, 0]))
     chain = _chain(plan.pose.world, tj, length)
     rest_chain = _chain(rest_pose.world, tj, length)
-    masks = []
-    for pr in rig.primitives:
-        if not pr.prim.skinned:  # the metrics read the skinned vertices only
-            masks.append(np.zeros(pr.prim.vertex_count, dtype=bool))
-            continue
-        skin = asset.skins[pr.prim.skin]
-        member = np.zeros(len(skin.joints), dtype=bool)
-        member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
-        member[skin.joints == tj.parent] = True
-        share = np.sum(np.where(member[pr.prim.joints], pr.prim.weights, 0.0), axis=1)
-        masks.append(share > 0.5)
+    masks = limb_masks(rig, tj)
     rest = np.concatenate(plan.rest).astype(np.float64)
     owners = np.array([tj.parent, tj.joint])
     rigid = np.array([_moves_rigidly(plan.pose.world[:, o], rest_pose.world[0, o], chain[:, s:s + 2],

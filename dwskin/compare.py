@@ -24,8 +24,8 @@ from dwskin.estimate import check_compare
 from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf_io import load_asset
 from dwskin.metrics import collapse_ratio
-from dwskin.rig import is_below
-from dwskin.twist import find_twist_joints, subtree_skin_indices
+from dwskin.rig import limb_masks
+from dwskin.twist import find_twist_joints
 from dwskin.weights import WeightParams, weight_change
 from dwskin.weld import first_copies
 
@@ -163,19 +163,7 @@ def limb_vertices(plan: Plan, joint: int) -> np.ndarray:
     not cut at the child's child); an unskinned mesh whose node is the parent joint or lies
     below the twist joint (a robot's forearm part, a prop in the hand).
     """
-    tj, asset = plan.rig.twist_joints[joint], plan.asset
-    masks = []
-    for pr in plan.rig.primitives:
-        prim = pr.prim
-        if not prim.skinned:
-            masks.append(np.full(prim.vertex_count, prim.node == tj.parent or is_below(asset, prim.node, tj.joint)))
-            continue
-        skin = asset.skins[prim.skin]
-        member = np.zeros(len(skin.joints), dtype=bool)
-        member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
-        member[skin.joints == tj.parent] = True
-        masks.append(np.sum(np.where(member[prim.joints], prim.weights, 0.0), axis=1) > 0.5)
-    return np.concatenate(masks)
+    return np.concatenate(limb_masks(plan.rig, plan.rig.twist_joints[joint], rigid_parts=True))
 
 
 def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray, joint: int | None) -> np.ndarray:

@@ -277,3 +277,28 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None,
     source = "file" if carried else ("computed" if rotation and twist_joints else "none")
     return Rig(asset, twist_joints, params, prims, source, rest_global,
                [info[i] for i in sorted(info)])
+
+
+def limb_masks(rig: Rig, tj: TwistJoint, rigid_parts: bool = False) -> list[np.ndarray]:
+    """Per primitive of ``rig`` (``asset.primitives`` order), (n,) bool: the limb of twist joint ``tj``.
+
+    A skinned vertex with more than half its weight on the parent joint, the twist joint or a
+    joint below it (the upper arm, the forearm and the hand): what the collapse metric's slabs
+    measure. ``rigid_parts``: an unskinned mesh whose node is the parent joint or lies below the
+    twist joint (a robot's forearm part, a prop in the hand) belongs to the limb too (the sheet
+    frames it); else unskinned meshes are never in it (the metrics read skinned vertices only).
+    """
+    asset = rig.asset
+    masks = []
+    for pr in rig.primitives:
+        prim = pr.prim
+        if not prim.skinned:
+            inside = rigid_parts and (prim.node == tj.parent or is_below(asset, prim.node, tj.joint))
+            masks.append(np.full(prim.vertex_count, inside))
+            continue
+        skin = asset.skins[prim.skin]
+        member = np.zeros(len(skin.joints), dtype=bool)
+        member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
+        member[skin.joints == tj.parent] = True
+        masks.append(np.sum(np.where(member[prim.joints], prim.weights, 0.0), axis=1) > 0.5)
+    return masks
