@@ -9,6 +9,8 @@ from its construction, not from dwskin.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -370,3 +372,20 @@ def test_a_bend_clip_is_captioned_by_its_bend_and_shows_no_collapse(figures, tmp
     report = compare(path, "bend90", ["lbs"], "first,last", tmp_path / "bend.png", size=96)
     last = report["frames"][1]
     assert report["captions"]["lbs"] == [["frame 0  0° bend", ""], [f"frame {last}  90° bend", ""]]
+
+
+def test_the_text_summary_shows_the_collapse_the_sheet_shows(tmp_path):
+    from click.testing import CliRunner
+
+    from dwskin.cli.main import cli
+
+    arm = Path(__file__).resolve().parents[1] / "samples" / "arm.glb"
+    out = CliRunner().invoke(cli, ["compare", str(arm), "--clip", "bend90", "--methods", "lbs",
+                                   "--size", "64", "-o", str(tmp_path / "b.png")])
+    assert out.exit_code == 0, out.output
+    # a bend: the sheet shows no collapse, and neither does the summary (it says why)
+    assert "collapse at frames [0, 20, 40, 60]: -, -, -, -" in out.stderr
+    assert "twists less than 10°" in out.stderr
+    out = CliRunner().invoke(cli, ["compare", str(arm), "--clip", "twist180", "--methods", "lbs",
+                                   "--size", "64", "-o", str(tmp_path / "t.png")])
+    assert "collapse at frames [0, 30, 50, 60]: -, 0.71, 0.26, 0.00" in out.stderr, out.stderr

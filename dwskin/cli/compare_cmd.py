@@ -21,9 +21,14 @@ def output_name(path: Path, ext: str = "png") -> str:
 
 def text_report(result: dict) -> str:
     lines = [f"wrote {result['output']} ({result['size'][0]}×{result['size'][1]})"]
+    captions = result.get("captions", {})
     for m, values in result["collapse"].items():
-        shown = ", ".join("-" if v is None else f"{v:.2f}" for v in values)
+        # the numbers the sheet's captions show: none where the joint does not twist
+        shown_on_sheet = [bool(c[1]) for c in captions.get(m, [])] or [True] * len(values)
+        shown = ", ".join("-" if v is None or not on else f"{v:.2f}" for v, on in zip(values, shown_on_sheet))
         lines.append(f"  {m:<9} collapse at frames {result['frames']}: {shown}")
+    if result.get("note"):
+        lines.append(f"  {result['note']}")
     return "\n".join(lines)
 
 
