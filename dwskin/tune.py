@@ -285,7 +285,7 @@ def tune_joint(asset: Asset, tj: TwistJoint, terms: list[PrimitiveTerms], curren
         # dw under this joint's twist: the rotation weights in its region, the original elsewhere
         reach = np.array([base.reach] + [c.reach for c in cands])
         inside = (np.abs(sweep.axial[t.index][rows])[None, :] <= reach[:, None] * sweep.length[t.index])[..., None]
-        shape = (count, rows.size, -1)
+        shape = (count, rows.size, j.shape[1])  # explicit: a primitive may have no rows here
         weights[t.index] = (np.where(inside, j2.reshape(shape), prim.joints[rows][None]),
                             np.where(inside, w2.reshape(shape), prim.weights[rows][None]))
     measured = sweep.measure(weights)

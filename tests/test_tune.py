@@ -222,3 +222,14 @@ def test_no_tune_and_explicit_options_are_the_untuned_code_path(tmp_path):
     assert _weights(ARM, tmp_path / "strength.dw.glb", "--strength", "0.6").read_bytes() == other.read_bytes()
     extras = load_asset(library).document.asset.extras["dwskin"]
     assert "tuning" not in extras and "tuning" not in extras["twist_joints"][0]
+
+
+def test_a_character_with_two_skins_and_rigid_parts_tunes_every_joint(tmp_path):
+    from tests.characters import humanoid
+
+    c = humanoid(tmp_path, "robot", style="robot")  # primitives with no rows in a joint's region
+    report = weights_json(c.path, "-o", tmp_path / "robot.dw.glb")
+    assert sorted(t["name"] for t in report["twist_joints"]) == sorted(c.twist_joints)
+    for entry in report["twist_joints"]:
+        assert entry["tuning"]["chosen"] in ("tuned", "original")
+        assert entry["tuning"]["best"]["objective"] >= entry["tuning"]["defaults"]["objective"]
