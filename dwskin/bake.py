@@ -121,27 +121,31 @@ def plan_bake(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
     posed = pose(asset, animation, times)
     motion = analyse_motion(rig, posed)
     rest_pose = pose(asset, None, np.zeros(1))
-    rest = rest_frame(rig, rest_pose)
+    rest = rest_frame(asset, rest_pose)
     plan = Plan(asset, rig, animation, clip, times, posed, motion,
                 [p for p, _ in rest], [n for _, n in rest], float(fps))
-    plan.limbs = [_limb(plan, rest_pose, i) for i in range(len(tj))]
+    plan.limbs = [limb_of(asset, t, posed.world, rest_pose.world, plan.rest) for t in tj]
     plan.twist_target_deg = procedural_twist_angles(animation, times)
     return plan
 
 
-def _limb(plan: Plan, rest_pose: Pose, i: int) -> Limb:
-    """Slabs from the parent joint to the child's child (or one parent length past the joint)."""
-    rig, tj = plan.rig, plan.rig.twist_joints[i]
-    rest_chain = _chain(rest_pose.world, tj, None)
+def limb_of(asset: Asset, tj, world: np.ndarray, rest_world: np.ndarray, rest: list[np.ndarray]) -> Limb:
+    """The collapse metric's view of twist joint ``tj``: slabs from the parent joint to the
+    child's child (or one parent length past the joint), and its bone chain per frame.
+
+    world (f, N, 4, 4) and rest_world (1, N, 4, 4) global matrices; rest: per primitive of
+    ``asset`` its (n, 3) world-space rest positions (:func:`dwskin.deform.rest_frame`).
+    """
+    rest_chain = _chain(rest_world, tj, None)
     length = float(np.linalg.norm(rest_chain[0, 1] - rest_chain[0, 0]))
-    chain = _chain(plan.pose.world, tj, length)
-    rest_chain = _chain(rest_pose.world, tj, length)
-    masks = limb_masks(rig, tj)
-    rest = np.concatenate(plan.rest).astype(np.float64)
+    chain = _chain(world, tj, length)
+    rest_chain = _chain(rest_world, tj, length)
+    masks = limb_masks(asset, asset.primitives, tj)
+    points = np.concatenate(rest).astype(np.float64)
     owners = np.array([tj.parent, tj.joint])
-    rigid = np.array([_moves_rigidly(plan.pose.world[:, o], rest_pose.world[0, o], chain[:, s:s + 2],
+    rigid = np.array([_moves_rigidly(world[:, o], rest_world[0, o], chain[:, s:s + 2],
                                      rest_chain[0, s:s + 2]) for s, o in enumerate(owners)])
-    return Limb(tj.name, limb_slabs(rest, rest_chain[0], np.concatenate(masks)), chain, length, owners, rigid)
+    return Limb(tj.name, limb_slabs(points, rest_chain[0], np.concatenate(masks)), chain, length, owners, rigid)
 
 
 #: relative tolerance of :func:`_moves_rigidly` (rotations from float32 keys are orthonormal to ~1e-7)

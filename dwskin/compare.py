@@ -163,7 +163,8 @@ def limb_vertices(plan: Plan, joint: int) -> np.ndarray:
     not cut at the child's child); an unskinned mesh whose node is the parent joint or lies
     below the twist joint (a robot's forearm part, a prop in the hand).
     """
-    return np.concatenate(limb_masks(plan.rig, plan.rig.twist_joints[joint], rigid_parts=True))
+    return np.concatenate(limb_masks(plan.asset, plan.asset.primitives, plan.rig.twist_joints[joint],
+                                     rigid_parts=True))
 
 
 def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray, joint: int | None) -> np.ndarray:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dwskin import skinning
+from dwskin.asset import Asset
 from dwskin.errors import OptionError
 from dwskin.motion import (bind_local_rotation, blend_factor, classify_motion, joint_swing_twist,
                            parent_frame_directions, remove_twist, twist_axis_world)
@@ -173,17 +174,16 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
     return result
 
 
-def rest_frame(rig: Rig, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray | None]]:
-    """World-space rest positions (n, 3) float32 and normals (or None) of every primitive.
+def rest_frame(asset: Asset, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """World-space rest positions (n, 3) float32 and normals (or None) of every primitive of ``asset``.
 
     ``rest_pose`` is the one-frame pose without animation (morph weights at their defaults).
     LBS in float64 numpy (:func:`dwskin.skinning.lbs_float64`): for one frame a kernel call
     would compute a whole block of frames.
     """
     out = []
-    for i, pr in enumerate(rig.primitives):
-        prim = pr.prim
-        mats = primitive_joint_matrices(rest_pose.world[:1], rig.asset, prim)
+    for i, prim in enumerate(asset.primitives):
+        mats = primitive_joint_matrices(rest_pose.world[:1], asset, prim)
         mw = rest_pose.morph_weights[i][:1] if rest_pose.morph_weights else None
         pos, nrm = prim.positions, prim.normals
         if prim.targets and mw is not None and np.any(mw != 0):

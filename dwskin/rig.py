@@ -279,8 +279,9 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None,
                [info[i] for i in sorted(info)])
 
 
-def limb_masks(rig: Rig, tj: TwistJoint, rigid_parts: bool = False) -> list[np.ndarray]:
-    """Per primitive of ``rig`` (``asset.primitives`` order), (n,) bool: the limb of twist joint ``tj``.
+def limb_masks(asset: Asset, primitives: list[SkinnedPrimitive], tj: TwistJoint,
+               rigid_parts: bool = False) -> list[np.ndarray]:
+    """Per primitive (``asset.primitives`` order), (n,) bool: the limb of twist joint ``tj``.
 
     A skinned vertex with more than half its weight on the parent joint, the twist joint or a
     joint below it (the upper arm, the forearm and the hand): what the collapse metric's slabs
@@ -288,10 +289,8 @@ def limb_masks(rig: Rig, tj: TwistJoint, rigid_parts: bool = False) -> list[np.n
     twist joint (a robot's forearm part, a prop in the hand) belongs to the limb too (the sheet
     frames it); else unskinned meshes are never in it (the metrics read skinned vertices only).
     """
-    asset = rig.asset
     masks = []
-    for pr in rig.primitives:
-        prim = pr.prim
+    for prim in primitives:
         if not prim.skinned:
             inside = rigid_parts and (prim.node == tj.parent or is_below(asset, prim.node, tj.joint))
             masks.append(np.full(prim.vertex_count, inside))

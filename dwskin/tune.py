@@ -23,13 +23,12 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, replace
-from types import SimpleNamespace
 
 import numpy as np
 import scipy.sparse as sp
 
 from dwskin.asset import Asset
-from dwskin.bake import _limb
+from dwskin.bake import limb_of
 from dwskin.bake_metrics import rest_volume_reason
 from dwskin.clips import procedural_clip
 from dwskin.curvature import gaussian_curvature
@@ -137,10 +136,8 @@ class JointSweep:
         times = np.interp(SWEEP_DEG, clip.twist_deg, clip.key_times)
         posed = pose(asset, clip, times)
         rest_pose = pose(asset, None, np.zeros(1))
-        prims = [SimpleNamespace(prim=p) for p in asset.primitives]
-        rig = SimpleNamespace(asset=asset, primitives=prims, twist_joints=[tj])
-        rest = [p for p, _ in rest_frame(rig, rest_pose)]
-        limb = _limb(SimpleNamespace(rig=rig, pose=posed, rest=rest), rest_pose, 0)
+        rest = [p for p, _ in rest_frame(asset, rest_pose)]
+        limb = limb_of(asset, tj, posed.world, rest_pose.world, rest)
         self.chain = limb.chain
         self.mats = {t.index: primitive_joint_matrices(posed.world, asset, asset.primitives[t.index]) for t in terms}
         offsets = asset.vertex_offsets()
