@@ -501,6 +501,25 @@ class _Stream:
         return self.raw.write(data)
 
 
+class _Scratch:
+    """What a writer makes on its way to one output: the temporary and the folders it created
+    (``-o some/new/dir/...``); :meth:`remove` takes both back when the output fails."""
+
+    def __init__(self):
+        self.tmp: Path | None = None
+        self.made: list[Path] = []
+
+    def prepare(self, target: Path) -> None:
+        """Create the output's missing folders and clear stale temporaries beside it."""
+        self.made.extend(make_folders(target.parent))
+        clean_folder_once(target.parent)
+
+    def remove(self) -> None:
+        if self.tmp is not None:
+            remove_path(self.tmp)
+        remove_made_folders(self.made)
+
+
 @contextmanager
 def atomic_file(path, force: bool = False, protect: Iterable = (), kind: str = "file",
                 sync: bool = True) -> Iterator[BinaryIO]:
@@ -533,28 +552,24 @@ def atomic_file(path, force: bool = False, protect: Iterable = (), kind: str = "
             yield stream
             stream.raw.flush()
         return
-    tmp: Path | None = None
+    scratch = _Scratch()
     out = None
-    made: list[Path] = []
 
     def cleanup():
         if out is not None:
             out.close()
-        if tmp is not None:
-            remove_path(tmp)
-        remove_made_folders(made)
+        scratch.remove()
 
     with cleanup_on_failure(path, cleanup):
-        made.extend(make_folders(target.parent))
-        clean_folder_once(target.parent)
-        fd, tmp = temporary_file(target)
+        scratch.prepare(target)
+        fd, scratch.tmp = temporary_file(target)
         out = os.fdopen(fd, "wb")
         yield out
         out.flush()
         _finish(out.fileno(), sync)
         out.close()
-        _publish(tmp, target, sync)
-        tmp = None
+        _publish(scratch.tmp, target, sync)
+        scratch.tmp = None
 
 
 def _finish(fd: int, sync: bool) -> None:
@@ -603,18 +618,11 @@ def atomic_output(path, force: bool = False, protect: Iterable = (), kind: str =
     if kind in _FOLDER_KINDS:
         raise ValueError(f"kind: {kind!r} is a folder kind")
     target = check_output(path, force, protect, kind)
-    tmp: Path | None = None
-    made: list[Path] = []
-
-    def cleanup():
-        if tmp is not None:
-            remove_path(tmp)
-        remove_made_folders(made)
-
-    with cleanup_on_failure(path, cleanup):
-        made.extend(make_folders(target.parent))
-        clean_folder_once(target.parent)
+    scratch = _Scratch()
+    with cleanup_on_failure(path, scratch.remove):
+        scratch.prepare(target)
         fd, tmp = temporary_file(target)
+        scratch.tmp = tmp
         try:
             created = os.fstat(fd)
             yield tmp
@@ -627,7 +635,7 @@ def atomic_output(path, force: bool = False, protect: Iterable = (), kind: str =
         finally:
             os.close(fd)
         _publish(tmp, target, sync)
-        tmp = None
+        scratch.tmp = None
 
 
 @contextmanager
@@ -658,18 +666,10 @@ def atomic_directory(path, force: bool = False, protect: Iterable = (), kind: st
     if kind not in _FOLDER_KINDS:
         raise ValueError(f"kind: {kind!r} is not a folder kind")
     target = check_output(path, force, protect, kind)
-    tmp: Path | None = None
-    made: list[Path] = []
-
-    def cleanup():
-        if tmp is not None:
-            remove_path(tmp)
-        remove_made_folders(made)
-
-    with cleanup_on_failure(path, cleanup):
-        made.extend(make_folders(target.parent))
-        clean_folder_once(target.parent)
-        tmp = temporary_folder(target)
+    scratch = _Scratch()
+    with cleanup_on_failure(path, scratch.remove):
+        scratch.prepare(target)
+        tmp = scratch.tmp = temporary_folder(target)
         try:
             yield tmp
         except OutputError as exc:
@@ -692,10 +692,10 @@ def atomic_directory(path, force: bool = False, protect: Iterable = (), kind: st
             except BaseException:
                 os.rename(old, target)
                 raise
-            tmp = None
+            scratch.tmp = None
             remove_path(old)
         else:
             os.rename(tmp, target)
-            tmp = None
+            scratch.tmp = None
         if sync:
             sync_folder(target.parent)

@@ -158,6 +158,45 @@ def _capped_tube():
     return module.capped_tube, module.smoothstep, module.arm_radius
 
 
+def _write_skinned_glb(path: str | Path, pos: np.ndarray, nrm: np.ndarray, joints: np.ndarray,
+                       weights: np.ndarray, faces: np.ndarray, ibm: np.ndarray, nodes: list) -> Path:
+    """Write one skinned mesh over the joint nodes ``nodes`` (pygltflib Nodes, node 0 the root):
+    POSITION, NORMAL (n, 3), JOINTS_0 (n, 4) as bytes, WEIGHTS_0 (n, 4), uint32 indices of
+    ``faces`` (m, 3), inverse binds ``ibm`` (J, 4, 4); a mesh node is added after the joints."""
+    import pygltflib as g
+
+    arrays = [  # (data, accessor type, componentType, target)
+        (pos.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (nrm.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
+        (joints.astype(np.uint8), "VEC4", g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
+        (weights.astype(np.float32), "VEC4", g.FLOAT, g.ARRAY_BUFFER),
+        (faces.astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
+        (ibm.transpose(0, 2, 1).reshape(len(ibm), 16), "MAT4", g.FLOAT, None),  # column-major
+    ]
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
+    blob = bytearray()
+    for data, kind, component, target in arrays:
+        raw = np.ascontiguousarray(data).tobytes()
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw), target=target))
+        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=component, count=len(data), type=kind)
+        if kind == "VEC3" and len(gltf.accessors) == 0:
+            acc.min, acc.max = data.min(axis=0).tolist(), data.max(axis=0).tolist()
+        gltf.accessors.append(acc)
+        blob.extend(raw)
+        blob.extend(b"\0" * (-len(blob) % 4))
+    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
+    mesh_node = len(nodes)
+    gltf.nodes = list(nodes) + [g.Node(name="body", mesh=0, skin=0)]
+    gltf.skins = [g.Skin(joints=list(range(mesh_node)), inverseBindMatrices=5, skeleton=0)]
+    gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
+                                                                          WEIGHTS_0=3), indices=4)])]
+    gltf.scenes, gltf.scene = [g.Scene(nodes=[0, mesh_node])], 0
+    gltf.set_binary_blob(bytes(blob))
+    path = Path(path)
+    path.write_bytes(b"".join(gltf.save_to_bytes()))
+    return path
+
+
 def tube_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
     """Write the sample arm (UpperArm → ForeArm → Hand, tube along +X) with about ``n_vertices``.
 
@@ -176,36 +215,9 @@ def tube_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
     joints[weights[:, 0] == 0, 0] = 1  # no joint carried with zero weight only
     ibm = np.tile(np.eye(4, dtype=np.float32), (3, 1, 1))
     ibm[:, :3, 3] = -np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32)
-    arrays = [  # (data, accessor type, componentType, target)
-        (pos.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
-        (nrm.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
-        (joints, "VEC4", g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
-        (weights.astype(np.float32), "VEC4", g.FLOAT, g.ARRAY_BUFFER),
-        (faces.astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
-        (ibm.transpose(0, 2, 1).reshape(3, 16), "MAT4", g.FLOAT, None),  # column-major
-    ]
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
-    blob = bytearray()
-    for data, kind, component, target in arrays:
-        raw = np.ascontiguousarray(data).tobytes()
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw), target=target))
-        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=component, count=len(data), type=kind)
-        if kind == "VEC3" and len(gltf.accessors) == 0:
-            acc.min, acc.max = data.min(axis=0).tolist(), data.max(axis=0).tolist()
-        gltf.accessors.append(acc)
-        blob.extend(raw)
-        blob.extend(b"\0" * (-len(blob) % 4))
-    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
-    gltf.nodes = [g.Node(name="UpperArm", children=[1]), g.Node(name="ForeArm", translation=[1.0, 0, 0], children=[2]),
-                  g.Node(name="Hand", translation=[1.0, 0, 0]), g.Node(name="skin_mesh", mesh=0, skin=0)]
-    gltf.skins = [g.Skin(joints=[0, 1, 2], inverseBindMatrices=5, skeleton=0)]
-    gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
-                                                                          WEIGHTS_0=3), indices=4)])]
-    gltf.scenes, gltf.scene = [g.Scene(nodes=[0, 3])], 0
-    gltf.set_binary_blob(bytes(blob))
-    path = Path(path)
-    path.write_bytes(b"".join(gltf.save_to_bytes()))
-    return path
+    nodes = [g.Node(name="UpperArm", children=[1]), g.Node(name="ForeArm", translation=[1.0, 0, 0], children=[2]),
+             g.Node(name="Hand", translation=[1.0, 0, 0])]
+    return _write_skinned_glb(path, pos, nrm, joints, weights, faces, ibm, nodes)
 
 
 #: the character's limbs: (shoulder or hip name, twist joint name, end name, root offset, direction)
@@ -260,37 +272,8 @@ def character_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path
     pos, nrm = np.concatenate(positions), np.concatenate(normals)
     ibm = np.tile(np.eye(4, dtype=np.float32), (len(origins), 1, 1))
     ibm[:, :3, 3] = -np.array(origins, np.float32)
-    arrays = [  # (data, accessor type, componentType, target)
-        (pos.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
-        (nrm.astype(np.float32), "VEC3", g.FLOAT, g.ARRAY_BUFFER),
-        (np.concatenate(joints).astype(np.uint8), "VEC4", g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
-        (np.concatenate(weights).astype(np.float32), "VEC4", g.FLOAT, g.ARRAY_BUFFER),
-        (np.concatenate(faces).astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
-        (ibm.transpose(0, 2, 1).reshape(len(origins), 16), "MAT4", g.FLOAT, None),  # column-major
-    ]
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
-    blob = bytearray()
-    for data, kind, component, target in arrays:
-        raw = np.ascontiguousarray(data).tobytes()
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw), target=target))
-        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=component, count=len(data), type=kind)
-        if kind == "VEC3" and len(gltf.accessors) == 0:
-            acc.min, acc.max = data.min(axis=0).tolist(), data.max(axis=0).tolist()
-        gltf.accessors.append(acc)
-        blob.extend(raw)
-        blob.extend(b"\0" * (-len(blob) % 4))
-    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
-    mesh_node = len(nodes)
-    nodes.append(g.Node(name="body", mesh=0, skin=0))
-    gltf.nodes = nodes
-    gltf.skins = [g.Skin(joints=list(range(mesh_node)), inverseBindMatrices=5, skeleton=0)]
-    gltf.meshes = [g.Mesh(primitives=[g.Primitive(attributes=g.Attributes(POSITION=0, NORMAL=1, JOINTS_0=2,
-                                                                          WEIGHTS_0=3), indices=4)])]
-    gltf.scenes, gltf.scene = [g.Scene(nodes=[0, mesh_node])], 0
-    gltf.set_binary_blob(bytes(blob))
-    path = Path(path)
-    path.write_bytes(b"".join(gltf.save_to_bytes()))
-    return path
+    return _write_skinned_glb(path, pos, nrm, np.concatenate(joints), np.concatenate(weights),
+                              np.concatenate(faces), ibm, nodes)
 
 
 def fps_for(frames: int, duration: float = CLIP_DURATION) -> float:
