@@ -21,32 +21,16 @@ from dwskin.motion import BLEND_RAMP, blend_factor
 from dwskin.transforms import quat_from_axis_angle, quat_multiply
 from dwskin.weights import weight_change
 
+from tests.characters import tube as characters_tube
 from tests.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_SHORT, GltfBuilder
 
 X, Y, Z = np.eye(3)
 
 
-def tube(start, direction, length, radius=0.12, segments=30, ring=16):
-    """Closed capped tube: (positions (n, 3), faces (m, 3), axial coordinate (n,) from ``start``)."""
-    direction = np.asarray(direction, float)
-    side = np.cross(direction, Z if abs(direction @ Z) < 0.9 else X)
-    side /= np.linalg.norm(side)
-    up = np.cross(direction, side)
-    s = np.linspace(0.0, length, segments + 1)
-    a = np.linspace(0, 2 * np.pi, ring, endpoint=False)
-    rings = (np.asarray(start, float) + s[:, None, None] * direction
-             + radius * (np.cos(a)[None, :, None] * side + np.sin(a)[None, :, None] * up))
-    positions = np.concatenate([rings.reshape(-1, 3), [start, np.asarray(start) + length * direction]])
-    axial = np.concatenate([np.repeat(s, ring), [0.0, length]])
-    faces = []
-    for k in range(segments):
-        for r in range(ring):
-            p, q = k * ring + r, k * ring + (r + 1) % ring
-            faces += [[p, q, p + ring], [q, q + ring, p + ring]]
-    b, t = len(positions) - 2, len(positions) - 1
-    for r in range(ring):
-        faces += [[b, (r + 1) % ring, r], [t, segments * ring + r, segments * ring + (r + 1) % ring]]
-    return positions, np.asarray(faces), axial
+def tube(start, direction, length, radius=0.12):
+    """:func:`tests.characters.tube` from ``start`` along ``direction`` for ``length``."""
+    start = np.asarray(start, float)
+    return characters_tube(start, start + length * np.asarray(direction, float), radius, segments=30, ring=16)
 
 
 def blend(axial, at, width=0.6):
