@@ -428,6 +428,9 @@ def _encode(oiio, data: np.ndarray, write_type, fmt: str, path: Path) -> memoryv
         raise OutputError(f"cannot encode the image in memory: {exc.strerror or exc}", path=str(path)) from None
     try:
         buf = oiio.ImageBuf(data)
+        # the EXR and TIFF writers stamp the time of writing (capDate, DateTime) unless told a
+        # date: an empty one keeps two runs byte-identical (docs/cli-json.md, "Determinism")
+        buf.specmod().attribute("DateTime", "")
         if not buf.write(f"/proc/self/fd/{fd}", write_type, fmt):
             raise OutputError(f"cannot encode the image: {buf.geterror() or oiio.geterror()}", path=str(path))
         size = os.fstat(fd).st_size

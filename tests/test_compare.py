@@ -88,3 +88,19 @@ def test_a_cell_collapse_that_is_not_a_number_is_none():
     assert cell_collapse(plan, rest, 0, joint) == pytest.approx(1.0)
     assert cell_collapse(plan, np.full_like(rest, np.nan), 0, joint) is None
     assert cell_collapse(plan, rest, 0, None) is None
+
+
+def test_images_are_byte_identical_a_second_apart(tmp_path):
+    # the EXR and TIFF writers stamp the time of writing (to the second) unless given a date
+    import time
+
+    from dwskin.sheet import write_image
+
+    image = (np.arange(24 * 32 * 3) % 251).astype(np.uint8).reshape(24, 32, 3)
+    exts = (".exr", ".tif", ".png")
+    for ext in exts:
+        write_image(tmp_path / f"a{ext}", image)
+    time.sleep(1.05)
+    for ext in exts:
+        write_image(tmp_path / f"b{ext}", image)
+        assert (tmp_path / f"a{ext}").read_bytes() == (tmp_path / f"b{ext}").read_bytes(), ext
