@@ -1,0 +1,68 @@
+"""The skinning methods (SPEC §2): one record each, the one place that says what a method is.
+
+Numpy-free, so the CLI's choices and help read it without loading the numerical stack.
+Every stage asks a :class:`Method` what it needs instead of comparing names:
+
+* ``weights``: which weight sets it reads — ``"original"`` (the asset's own) or ``"both"``
+  (original and the rotation weights of SPEC §1.3); only the latter make a bake compute
+  curvature and rotation weights.
+* ``bend_fidelity``: the method promises to equal ``lbs`` in frames classified as bends, so the
+  bake measures how far it is from ``lbs`` there (SPEC §4).
+* ``skin``: ``"module:function"`` of the function that skins a primitive's frames with it
+  (:mod:`dwskin.deform`), resolved when first called.
+
+Adding a method is one record here and its skinning function.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Method:
+    """One skinning method.
+
+    name : str            the CLI's and the manifest's name
+    summary : str         one line for ``--help`` and the README
+    weights : str         "original" or "both" (original and rotation weights)
+    bend_fidelity : bool  measured against ``lbs`` in bend frames (must be 0 there)
+    skin : str            ``"module:function"`` that skins a primitive with it
+    """
+
+    name: str
+    summary: str
+    weights: str = "original"
+    bend_fidelity: bool = False
+    skin: str = ""
+
+    @property
+    def uses_rotation_weights(self) -> bool:
+        return self.weights == "both"
+
+
+#: every method, in the order outputs and tables list them
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("lbs", "linear blend skinning with the asset's weights (glTF 2.0 §3.7.3)",
+           skin="dwskin.deform:skin_lbs"),
+    Method("dw", "the paper: LBS with the weights switched per frame by the bend/twist test",
+           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw"),
+    Method("dw-blend", "the two weight sets blended by the pose's twist share from the bind pose",
+           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw_blend"),
+    Method("dw-twist", "the swing by LBS, the twist as a rotation about the bone by τ(v)·θ",
+           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw_twist"),
+    Method("dqs", "dual quaternion skinning (Kavan et al. 2007)", skin="dwskin.deform:skin_dqs"),
+)}
+
+#: the method names, in :data:`METHODS` order
+NAMES: tuple[str, ...] = tuple(METHODS)
+
+
+def method(name: str) -> Method:
+    """The record of ``name``; KeyError for an unknown one (the CLI checks names first)."""
+    return METHODS[name]
+
+
+def uses_rotation_weights(names) -> bool:
+    """Whether any of ``names`` reads rotation weights (a bake then computes them)."""
+    return any(METHODS[n].uses_rotation_weights for n in names)
