@@ -8,8 +8,7 @@ import numpy as np
 
 from dwskin import __version__
 from dwskin.atomic import check_output, protected_files
-from dwskin.gltf_io import load_asset
-from dwskin.gltf_write import write_weights_copy
+from dwskin.gltf import load_asset, write_weights_copy
 from dwskin.errors import OptionError
 from dwskin.rig import build_rig
 from dwskin.twist import find_twist_joints
@@ -89,13 +88,13 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
     }
     if tuning is not None:
         extras["tuning"] = {k: v for k, v in tuning.items() if k != "joints"}
-    write_weights_copy(input_path, output_path, attributes, extras, force=force, protect=protect)
+    write_weights_copy(asset, output_path, attributes, extras, force=force, protect=protect)
     return {"input": str(input_path), "output": str(output_path), **extras}
 
 
 def as_read(weights: np.ndarray) -> np.ndarray:
     """(n, k) float64 weights as a reader of the written file gets them: stored as float32,
-    divided by their per-vertex sum (:mod:`dwskin.gltf_io`)."""
+    divided by their per-vertex sum (:mod:`dwskin.gltf.read`)."""
     w = np.asarray(weights, dtype=np.float32).astype(np.float64)
     total = w.sum(axis=1, keepdims=True)
     return np.divide(w, total, out=w.copy(), where=total > 0)

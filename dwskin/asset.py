@@ -1,7 +1,7 @@
 """Plain arrays of a skinned glTF 2.0 asset: nodes, skins, mesh primitives, animations.
 
 Everything here is numpy arrays and built-in types; pygltflib never leaks past
-`dwskin.gltf_io`. Conventions (glTF): column vectors, quaternions as (x, y, z, w),
+`dwskin.gltf`. Conventions (glTF): column vectors, quaternions as (x, y, z, w),
 metres, seconds. Matrices are float64 (4, 4) with ``M @ [x, y, z, 1]``.
 """
 
@@ -194,8 +194,11 @@ class Asset:
                                       two nodes appears twice): the order of positions.npy
     animations : list[Animation]
     scene_roots : list[int]           root nodes of the default scene
-    document : Any                    the pygltflib.GLTF2 it came from (for writing back);
-                                      only ``dwskin.gltf_io`` may look inside
+    extras : dict                     the file's ``asset.extras`` when it is an object, else
+                                      {}; ``extras["dwskin"]`` is what ``dwskin weights`` recorded
+    gltf : Any                        the file as loaded (`dwskin.gltf.read.Loaded`: its JSON,
+                                      buffers, document), for the writers; only ``dwskin.gltf``
+                                      may look inside
     source_files : list[Path]         realpaths of the input and of every external file it
                                       uses (buffers read by the load, images the writers
                                       read): no output may replace one
@@ -209,7 +212,8 @@ class Asset:
     primitives: list[SkinnedPrimitive]
     animations: list[Animation]
     scene_roots: list[int]
-    document: Any = None
+    extras: dict = field(default_factory=dict)
+    gltf: Any = None
     source_files: list = field(default_factory=list)
     mesh_names: list = field(default_factory=list)
 

@@ -25,8 +25,7 @@ from dwskin.clips import CLIP_NAMES, procedural_twist_angles, resolve_clip
 from dwskin.deform import METHODS, Motion, analyse_motion, parse_choices, parse_methods, rest_frame, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_bake
-from dwskin.gltf_io import load_asset
-from dwskin.gltf_write import BakedGlbWriter, read_frame_source, write_frame_glb
+from dwskin.gltf import BakedGlbWriter, frame_source, load_asset, write_frame_glb
 from dwskin.jsonio import readable_json, rounded
 from dwskin.kernel_switch import one_kernel_thread
 from dwskin.metrics import LimbSlabs, limb_slabs
@@ -272,7 +271,7 @@ def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], f
     """:func:`bake` once the clip is planned, into ``buffers``; ``metrics`` gives each method's
     :class:`MetricsAccumulator`."""
     asset = plan.asset
-    source = read_frame_source(input_path) if ("frames" in outputs or "baked" in outputs) else None
+    source = frame_source(asset) if ("frames" in outputs or "baked" in outputs) else None
     f = len(plan.times)
     manifest = {
         "dwskin": __version__,

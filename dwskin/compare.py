@@ -22,7 +22,7 @@ from dwskin.deform import parse_methods, skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_compare
 from dwskin.framing import SheetView, sheet_view
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.metrics import collapse_ratio
 from dwskin.rig import limb_masks
 from dwskin.twist import find_twist_joints

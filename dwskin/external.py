@@ -1,8 +1,8 @@
 """What an input file may make dwskin read: the one place that resolves and reads its URIs.
 
 A glTF file from anywhere names the files it wants read (``buffers[i].uri``,
-``images[i].uri``), so the rules are applied here, once, for the loader (`dwskin.gltf_io`) and
-the copy writers (`dwskin.gltf_write`) alike:
+``images[i].uri``), so the rules are applied here, once, for the loader (`dwskin.gltf.read`) and
+the writers (`dwskin.gltf.write`, `dwskin.gltf.copy`) alike:
 
 * a relative URI is percent-decoded and resolved with its symlinks (``os.path.realpath``); it
   must land inside the asset's folder (the realpath of the folder holding the .gltf). An
@@ -321,7 +321,7 @@ def referenced_files(path: str | os.PathLike) -> list[Path]:
     InputError
         The file cannot be read or parsed, or one of its URIs is refused.
     """
-    from dwskin.gltf_io import parse_json  # why: gltf_io imports this module
+    from dwskin.gltf.container import parse_json  # why: the container layer imports this module
 
     name = os.fspath(path)
     return files_of(parse_json(_json_part(name), name), name)

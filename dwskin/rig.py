@@ -154,7 +154,7 @@ def is_below(asset: Asset, node: int, ancestor: int) -> bool:
 
 def params_from_file(asset: Asset) -> WeightParams | None:
     """The WeightParams recorded in ``asset.extras.dwskin`` by ``dwskin weights``, if any."""
-    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    extras = asset.extras
     recorded = extras.get("dwskin", {}).get("parameters") if isinstance(extras, dict) else None
     if not isinstance(recorded, dict):
         return None
@@ -167,7 +167,7 @@ def params_from_file(asset: Asset) -> WeightParams | None:
 
 def recorded_twist_joint_names(asset: Asset) -> list[str] | None:
     """Names of the twist joints ``dwskin weights`` recorded, if the file carries the record."""
-    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    extras = asset.extras
     record = extras.get("dwskin", {}) if isinstance(extras, dict) else {}
     joints = record.get("twist_joints") if isinstance(record, dict) else None
     if not isinstance(joints, list):
@@ -179,7 +179,7 @@ def recorded_twist_joint_names(asset: Asset) -> list[str] | None:
 def recorded_joint_params(asset: Asset) -> dict[str, WeightParams]:
     """Each twist joint's own WeightParams (``dwskin weights`` tuned them), by joint name, from
     ``asset.extras.dwskin.twist_joints[i].parameters`` on top of the recorded global ones."""
-    extras = getattr(getattr(asset.document, "asset", None), "extras", None) or {}
+    extras = asset.extras
     record = extras.get("dwskin", {}) if isinstance(extras, dict) else {}
     joints = record.get("twist_joints") if isinstance(record, dict) else None
     base = params_from_file(asset) or DEFAULTS

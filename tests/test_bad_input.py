@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from dwskin.errors import InputError
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 
 from tests import make_corpus
 

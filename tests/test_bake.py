@@ -251,7 +251,7 @@ def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
     from dwskin.bake import plan_bake
     from dwskin.bake_metrics import MetricsAccumulator, asset_measures, single_joints
     from dwskin.deform import skin_chunk
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from dwskin.metrics import enclosed_volume_frames, frame_steps
 
     asset = load_asset(ARM)
@@ -302,7 +302,7 @@ def test_bend_fidelity_equals_the_distance_to_lbs_over_the_bend_frames(tmp_path)
     the method and lbs over each twist joint's region, in the frames classified as bends."""
     from dwskin.bake import plan_bake
     from dwskin.bake_metrics import region_vertices
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from tests.paths import ASSET_FILES
 
     path = next(p for p in ASSET_FILES if p.name == "CesiumMan.glb")
@@ -345,7 +345,7 @@ def test_dw_volume_from_a_cubic_form_per_weight_set_pattern_equals_the_direct_su
     from dwskin.bake import plan_bake
     from dwskin.bake_metrics import MetricsAccumulator
     from dwskin.deform import skin_chunk
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from dwskin.metrics import enclosed_volume_frames
 
     plan = plan_bake(load_asset(ARM), "bend90-twist180", fps=12)

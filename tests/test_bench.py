@@ -9,7 +9,7 @@ import numpy as np
 
 from dwskin import bench
 from dwskin.animation import frame_times
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 
 
 def test_fps_for_gives_the_asked_frame_count():

@@ -10,7 +10,7 @@ import pytest
 from dwskin.bake import plan_bake
 from dwskin.compare import all_faces, cell_collapse, choose_frames, compare, skin_selected
 from dwskin.errors import OptionError
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.render import frame_camera, render
 from dwskin.sheet import silhouette_width_along
 

@@ -313,7 +313,7 @@ def _weld_cases():
     yield "random copies", np.concatenate([base, near, base[:200]])
     yield "chains", np.concatenate([base, chain.reshape(-1, 3)])
     yield "grid", np.concatenate([grid, grid + 3e-7, grid - 6e-7])
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from tests.paths import ASSET_FILES
 
     for path in ASSET_FILES:

@@ -30,7 +30,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dwskin.errors import DwskinError
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 
 from tests import fuzz_strategies as fs
 from tests.test_mutation import flipped_bytes, json_edited

@@ -1,4 +1,4 @@
-"""Tests of dwskin.gltf_write and dwskin.atomic.
+"""Tests of dwskin.gltf.write, dwskin.gltf.copy and dwskin.atomic.
 
 Every file written is read back independently (pygltflib for the JSON and the GLB chunks,
 numpy for the bytes, following the glTF 2.0 accessor rules here in the test; trimesh as a
@@ -23,12 +23,7 @@ import trimesh
 from dwskin.asset import SkinnedPrimitive
 from dwskin.atomic import atomic_directory, atomic_output
 from dwskin.errors import OutputError
-from dwskin.gltf_write import (
-    BakedGlbWriter,
-    read_frame_source,
-    write_frame_glb,
-    write_weights_copy,
-)
+from dwskin.gltf import BakedGlbWriter, frame_source, load_asset, write_frame_glb, write_weights_copy
 from tests.validator import assert_valid, validate_glb
 
 from tests.paths import ASSET_FILES, ASSETS
@@ -240,7 +235,7 @@ def test_frame_keeps_the_inputs_materials_and_textures(tmp_path, name):
     rng = np.random.default_rng(3)
     positions, normals = random_frame(prims, rng)
     path = write_frame_glb(tmp_path / "frame.glb", prims, positions, normals,
-                           materials_source=read_frame_source(source_path))
+                           materials_source=frame_source(load_asset(source_path)))
     report = assert_valid(path)
     assert report["issues"]["numWarnings"] == 0
     gltf, blobs = load(path)
@@ -450,7 +445,7 @@ def check_copy(source, out, attributes):
 @pytest.mark.parametrize("source", ASSET_FILES, ids=lambda p: p.name)
 def test_weights_copy_of_each_asset(tmp_path, source):
     attributes = twist_attributes(source)
-    out = write_weights_copy(source, tmp_path / "copy.glb", attributes, EXTRAS)
+    out = write_weights_copy(load_asset(source), tmp_path / "copy.glb", attributes, EXTRAS)
     report = assert_valid(out)
     original = validate_glb(source)
     # no issue the input did not already have
@@ -459,14 +454,14 @@ def test_weights_copy_of_each_asset(tmp_path, source):
     check_copy(source, out, attributes)
     scene = trimesh.load(out, force="scene", process=False)
     assert sum(len(g.vertices) for g in scene.geometry.values()) > 0
-    again = write_weights_copy(source, tmp_path / "again.glb", attributes, EXTRAS)
+    again = write_weights_copy(load_asset(source), tmp_path / "again.glb", attributes, EXTRAS)
     assert out.read_bytes() == again.read_bytes()
 
 
 def test_weights_copy_uint16_joints(tmp_path):
     source = ASSETS / "RiggedSimple" / "RiggedSimple.glb"
     attributes = twist_attributes(source, joint_top=300)
-    out = write_weights_copy(source, tmp_path / "copy.glb", attributes, EXTRAS)
+    out = write_weights_copy(load_asset(source), tmp_path / "copy.glb", attributes, EXTRAS)
     check_copy(source, out, attributes)
 
 
@@ -501,7 +496,7 @@ def test_weights_copy_of_gltf_with_external_files(tmp_path):
     source = tmp_path / "in dir" / "rig.gltf"
     source.write_text(json.dumps(doc))
     attributes = twist_attributes(source)
-    out = write_weights_copy(source, tmp_path / "copy.glb", attributes, EXTRAS)
+    out = write_weights_copy(load_asset(source), tmp_path / "copy.glb", attributes, EXTRAS)
     assert_valid(out)
     after = glb_json(out)
     assert [n.get("weights") for n in after["nodes"]] == [n.get("weights") for n in doc["nodes"]]
@@ -519,14 +514,14 @@ def test_weights_copy_never_replaces_its_input(tmp_path):
     source.write_bytes((ASSETS / "SimpleSkin" / "SimpleSkin.glb").read_bytes())
     before = source.read_bytes()
     with pytest.raises(OutputError, match="input"):
-        write_weights_copy(source, source, twist_attributes(source), EXTRAS, force=True)
+        write_weights_copy(load_asset(source), source, twist_attributes(source), EXTRAS, force=True)
     assert source.read_bytes() == before
     out = tmp_path / "out.glb"
     out.write_bytes(b"glTF old")  # a GLB by its magic: --force replaces only what dwskin writes
     with pytest.raises(OutputError, match="exists"):
-        write_weights_copy(source, out, twist_attributes(source), EXTRAS)
+        write_weights_copy(load_asset(source), out, twist_attributes(source), EXTRAS)
     assert out.read_bytes() == b"glTF old"
-    write_weights_copy(source, out, twist_attributes(source), EXTRAS, force=True)
+    write_weights_copy(load_asset(source), out, twist_attributes(source), EXTRAS, force=True)
     assert_valid(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.glb", "out.glb"]
 
@@ -618,12 +613,10 @@ def test_validator_reports_what_pygltflib_gets_wrong(tmp_path):
     assert assert_valid(good)["issues"]["numErrors"] == 0
 
 
-# ----------------------------------------------------------------- with dwskin.gltf_io
+# ----------------------------------------------------------------- with dwskin.gltf.read
 
 
 def test_weights_copy_reads_back_through_load_asset(tmp_path):
-    from dwskin.gltf_io import load_asset
-
     source = ASSETS / "CesiumMan" / "CesiumMan.glb"
     asset = load_asset(source)
     rng = np.random.default_rng(2)
@@ -636,7 +629,7 @@ def test_weights_copy_reads_back_through_load_asset(tmp_path):
             "_WEIGHTS_TWIST_0": w / w.sum(axis=1, keepdims=True),
             "_CURVATURE": rng.normal(size=n),
         }
-    out = write_weights_copy(source, tmp_path / "copy.glb", attributes, EXTRAS)
+    out = write_weights_copy(load_asset(source), tmp_path / "copy.glb", attributes, EXTRAS)
     again = load_asset(out)
     for prim, back in zip(asset.primitives, again.primitives, strict=True):
         new = attributes[(prim.mesh, prim.primitive)]
@@ -648,5 +641,5 @@ def test_weights_copy_reads_back_through_load_asset(tmp_path):
     # and a rest-pose frame of the loaded asset, with its materials, is valid
     frame = write_frame_glb(tmp_path / "frame.glb", asset.primitives,
                             np.concatenate([p.positions for p in asset.primitives]),
-                            [p.normals for p in asset.primitives], materials_source=source)
+                            [p.normals for p in asset.primitives], materials_source=asset)
     assert assert_valid(frame)["issues"]["numWarnings"] == 0

@@ -19,7 +19,7 @@ import pytest
 from click.testing import CliRunner
 
 from dwskin.cli.main import cli
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.clips import parse_clip
 from dwskin.errors import LimitError
 from dwskin.estimate import estimate_bake

@@ -16,7 +16,7 @@ import trimesh
 
 from dwskin.annotate import write_rotation_weights
 from dwskin.bake import bake, bake_positions
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.motion import BLEND_RAMP
 
 from tests.validator import assert_valid

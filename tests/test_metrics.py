@@ -129,7 +129,7 @@ def test_split_volume_equals_the_direct_sum(method):
 
     from dwskin.bake import plan_bake
     from dwskin.deform import skin_chunk
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from dwskin.metrics import enclosed_volume_frames, rigid_faces, split_volume
     from dwskin.poses import joint_matrices
     from dwskin.weights import single_influence

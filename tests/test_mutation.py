@@ -49,7 +49,7 @@ from hypothesis import strategies as st
 
 from dwskin.asset import Asset
 from dwskin.errors import DwskinError, InputError, LimitError
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 
 from tests import fuzz_strategies as fs
 from tests import make_corpus
@@ -258,7 +258,7 @@ def _uri_outcome(case: fs.UriCase) -> str:
     frames embed and bake two frames. 'asset' or 'error'; anything else fails the test."""
     from dwskin.annotate import write_rotation_weights
     from dwskin.bake import bake
-    from dwskin.gltf_write import read_frame_source
+    from dwskin.gltf import frame_source
 
     with fs.capped(fs.Caps(seconds=10), f"{case.kind} as {case.target}"):
         try:
@@ -270,7 +270,7 @@ def _uri_outcome(case: fs.UriCase) -> str:
             _no_reads(case, "load_asset")
         steps = {
             "weights (write_rotation_weights)": lambda: write_rotation_weights(case.path, case.out / "model.dw.glb"),
-            "a bake's frame source (read_frame_source)": lambda: read_frame_source(case.path),
+            "a bake's frame source (frame_source)": lambda: frame_source(load_asset(case.path)),
             "bake --outputs frames,baked": lambda: bake(case.path, "twist90", "lbs", fps=1.0, duration=1.0,
                                                         outdir=case.out / "model.bake", outputs="frames,baked"),
         }

@@ -16,7 +16,7 @@ import pytest
 
 from dwskin.bake import bake, plan_bake
 from dwskin.deform import skin_chunk, twist_application_order
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.motion import BLEND_RAMP, blend_factor
 from dwskin.transforms import quat_from_axis_angle, quat_multiply
 from dwskin.weights import weight_change

@@ -156,7 +156,7 @@ CESIUM = str(ASSETS / "CesiumMan" / "CesiumMan.glb")
 def test_cesiumman_rest_joint_matrices_equal_the_mesh_node_transform():
     # CesiumMan's rest pose is its bind pose: every G_joint · IBM is the transform the
     # mesh had when bound, its skinned node's world matrix (a Z-up -> Y-up rotation), not I.
-    gltf_io = pytest.importorskip("dwskin.gltf_io")
+    gltf_io = pytest.importorskip("dwskin.gltf")
     if not os.path.exists(CESIUM):
         pytest.skip("CesiumMan not available")
     asset = gltf_io.load_asset(CESIUM)

@@ -18,7 +18,7 @@ from dwskin.bake import plan_bake
 from dwskin.compare import (COLLAPSE_NOTE, MIN_TWIST_DEG, all_faces, compare, frame_cells, limb_vertices,
                             skin_selected)
 from dwskin.framing import FOCUS_MARGIN, MAX_TILE_ASPECT, character_front, side_of
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.render import camera_basis, content_aspect, fit_camera, render, tile_size
 from dwskin.sheet import SheetLayout, compose_sheet, degrees_label
 from tests.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_INT, UNSIGNED_SHORT, GltfBuilder

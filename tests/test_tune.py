@@ -26,7 +26,7 @@ from click.testing import CliRunner
 
 from dwskin.annotate import write_rotation_weights
 from dwskin.cli.main import cli
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from dwskin.rig import build_rig, recorded_joint_params
 from dwskin.tune import MARGIN, SWEEP_DEG
 from dwskin.weights import DEFAULTS
@@ -128,7 +128,7 @@ def test_flat_cm_tube_falls_back_to_the_falloff(tmp_path):
     # the text report and the record say so too
     text = run("weights", path, "-o", tmp_path / "flat2.dw.glb", "--no-tune", "--force")
     assert "selection: the falloff alone over the region" in text.output
-    extras = load_asset(tmp_path / "flat.dw.glb").document.asset.extras["dwskin"]
+    extras = load_asset(tmp_path / "flat.dw.glb").extras["dwskin"]
     assert extras["twist_joints"][0]["selection"] == "falloff"
 
 
@@ -174,7 +174,7 @@ def test_tuning_beats_the_defaults_on_the_arm_as_the_bake_measures(tmp_path):
     got = tuned["metrics"]["dw"]["collapse"]["ForeArm"]["min"]
     before = default["metrics"]["dw"]["collapse"]["ForeArm"]["min"]
     assert got >= before + MARGIN
-    extras = load_asset(tuned_path).document.asset.extras["dwskin"]
+    extras = load_asset(tuned_path).extras["dwskin"]
     entry = extras["twist_joints"][0]
     record = entry["tuning"]
     assert record["chosen"] == "tuned"
@@ -187,7 +187,7 @@ def test_tuning_beats_the_defaults_on_the_arm_as_the_bake_measures(tmp_path):
     assert extras["tuning"]["sweep_deg"] == list(SWEEP_DEG) and extras["tuning"]["margin"] == MARGIN
     # item 7: one definition of "changed vertices" for the weights report and the bake's manifest
     for path, manifest in ((tuned_path, tuned), (default_path, default)):
-        recorded = load_asset(path).document.asset.extras["dwskin"]["twist_joints"][0]
+        recorded = load_asset(path).extras["dwskin"]["twist_joints"][0]
         assert manifest["regions"][0]["changed_vertices"] == recorded["changed_vertices"] > 0
         assert manifest["regions"][0]["region_vertices"] == recorded["region_vertices"]
 
@@ -195,7 +195,7 @@ def test_tuning_beats_the_defaults_on_the_arm_as_the_bake_measures(tmp_path):
 def test_tuned_record_round_trips(tmp_path):
     out = _weights(ARM, tmp_path / "tuned.dw.glb")
     asset = load_asset(out)
-    entry = asset.document.asset.extras["dwskin"]["twist_joints"][0]
+    entry = asset.extras["dwskin"]["twist_joints"][0]
     own = recorded_joint_params(asset)["ForeArm"]
     assert own.to_json() == entry["parameters"]
     assert own != DEFAULTS  # the arm's tuned parameters differ from the defaults
@@ -220,7 +220,7 @@ def test_no_tune_and_explicit_options_are_the_untuned_code_path(tmp_path):
     other = tmp_path / "other.dw.glb"
     write_rotation_weights(ARM, other, params=replace(DEFAULTS, strength=0.6))
     assert _weights(ARM, tmp_path / "strength.dw.glb", "--strength", "0.6").read_bytes() == other.read_bytes()
-    extras = load_asset(library).document.asset.extras["dwskin"]
+    extras = load_asset(library).extras["dwskin"]
     assert "tuning" not in extras and "tuning" not in extras["twist_joints"][0]
 
 

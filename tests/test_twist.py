@@ -249,7 +249,7 @@ EXPECTED = {
 def _load(rel):
     import os
 
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
 
     path = os.path.join(ASSETS, rel)
     if not os.path.exists(path):

@@ -17,7 +17,7 @@ import pytest
 
 from dwskin.bake import bake
 from dwskin.cli.main import cli
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 from tests.gltf_builder import ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, FLOAT, UNSIGNED_SHORT, GltfBuilder
 from tests.test_bake import float_accessor, read_raw_glb
 from tests.validator import assert_valid

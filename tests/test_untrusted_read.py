@@ -13,7 +13,7 @@ import pytest
 
 from dwskin.errors import InputError, LimitError
 from dwskin.external import referenced_files
-from dwskin.gltf_io import load_asset
+from dwskin.gltf import load_asset
 
 from .gltf_builder import two_joint_strip
 
@@ -346,7 +346,7 @@ def test_weights_copies_no_unused_buffer_or_image(tmp_path):
     assert result.exit_code == 0, result.output
     assert files_holding(out, b"SECRET-LINE") == []
     after = load_asset(out / "arm.dw.glb")
-    assert after.document._dwskin_json.get("images") is None
+    assert after.gltf.json.get("images") is None
 
 
 @pytest.mark.parametrize("command", ["weights", "bake"])
@@ -529,7 +529,7 @@ def test_a_clip_file_must_be_a_regular_file(tmp_path, kind):
     else:
         clip.symlink_to("/dev/zero")
     code = ("from dwskin.clips import load_clip_file\nfrom dwskin.errors import OptionError\n"
-            "from dwskin.gltf_io import load_asset\n"
+            "from dwskin.gltf import load_asset\n"
             f"try:\n    load_clip_file({str(clip)!r}, load_asset({str(ARM)!r}))\n"
             "except OptionError as exc:\n    print(exc.line())\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,

@@ -207,7 +207,7 @@ def test_defaults():
 def test_real_asset_rotation_weights(rel):
     import os
 
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
     from dwskin.weights import asset_rotation_weights
 
     path = os.path.join(str(ASSETS), rel)

@@ -23,7 +23,7 @@ def inspect_command(input, joints, as_json, quiet):
     """
     from dwskin.describe import describe_asset, tree_lines
     from dwskin.errors import printable
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
 
     info = describe_asset(load_asset(input), list(joints) or None)
     if as_json:

@@ -1,4 +1,4 @@
-"""dwskin.gltf_io.load_asset against documents built in code and the Khronos sample assets.
+"""dwskin.gltf.load_asset against documents built in code and the Khronos sample assets.
 
 Truths: the numpy arrays handed to tests/gltf_builder.py (which writes the bytes the glTF 2.0
 spec describes), the spec's formulas (normalized integers §3.11, strip/fan topology
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from dwskin.errors import InputError
-from dwskin.gltf_io import load_asset, primitive_attribute, read_accessor
+from dwskin.gltf.read import VERTEX_STORAGE_EXTENSIONS
+from dwskin.gltf import load_asset, primitive_attribute, read_accessor
 
 from tests.gltf_builder import (
     BYTE, FLOAT, SHORT, TRIANGLE_FAN, TRIANGLE_STRIP, TRIANGLES, UNSIGNED_BYTE, UNSIGNED_INT,
@@ -101,7 +102,7 @@ def test_two_joint_strip_decodes_to_the_encoded_arrays(tmp_path, form):
     child[1, 3] = 1.0
     np.testing.assert_allclose(asset.nodes[1].matrix, child)
     assert asset.vertex_count == 8
-    assert asset.document.__class__.__name__ == "GLTF2"
+    assert asset.extras == {}  # the file has no asset.extras
 
 
 def test_three_container_forms_give_identical_arrays(tmp_path):
@@ -512,19 +513,6 @@ def test_khronos_gltf_and_its_glb_repack_agree(name):
         np.testing.assert_array_equal(ca.values, cb.values)
 
 
-def test_the_document_of_a_loaded_glb_saves_again(tmp_path):
-    # the loader hands pygltflib the GLB's BIN chunk as a view into the file's bytes, not a
-    # copy: the document must still save to a .glb that loads to the same arrays
-    src = ASSETS / "CesiumMan" / "CesiumMan.glb"
-    a = load_asset(src)
-    again = tmp_path / "again.glb"
-    again.write_bytes(b"".join(a.document.save_to_bytes()))
-    b = load_asset(again)
-    for pa, pb in zip(a.primitives, b.primitives, strict=True):
-        for field in ("positions", "normals", "joints", "weights", "faces"):
-            np.testing.assert_array_equal(getattr(pa, field), getattr(pb, field))
-
-
 # --------------------------------------------------------------------------- bad input
 
 
@@ -698,7 +686,7 @@ def test_document_is_what_pygltflib_decodes(path):
 
     import pygltflib
 
-    from dwskin.gltf_io import gltf_document
+    from dwskin.gltf.read import gltf_document
 
     data = path.read_bytes()
     if data[:4] == b"glTF":
@@ -719,15 +707,15 @@ def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path
     # give numpy's arrays, and a bad weight must still get numpy's worded error
     import pygltflib
 
-    from dwskin import gltf_io
+    from dwskin.gltf import read as gltf_read
     from dwskin.bench import tube_glb
 
-    path = tube_glb(tmp_path / "tube.glb", 2 * gltf_io.FUSED_CHECK_VERTICES)
+    path = tube_glb(tmp_path / "tube.glb", 2 * gltf_read.FUSED_CHECK_VERTICES)
     fused = load_asset(path).primitives[0]
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
     plain = load_asset(path).primitives[0]
     monkeypatch.delenv("DWSKIN_NO_NUMBA")
-    assert fused.vertex_count >= gltf_io.FUSED_CHECK_VERTICES
+    assert fused.vertex_count >= gltf_read.FUSED_CHECK_VERTICES
     np.testing.assert_array_equal(fused.joints, plain.joints)
     np.testing.assert_array_equal(fused.weights, plain.weights)
     assert fused.joints.dtype == np.int64 and fused.weights.dtype == np.float64
@@ -742,3 +730,105 @@ def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path
     doc.save(str(bad))
     with pytest.raises(InputError, match="negative weights .first at vertex 7"):
         load_asset(bad)
+
+
+# --------------------------------------------------------------------------- extensionsRequired
+
+
+def required(tmp_path, extension: str, name: str = "ext") -> Path:
+    """The two-joint strip as a .glb that lists ``extension`` in extensionsUsed and extensionsRequired
+    (on its material, where a material extension lives)."""
+    b, _ = two_joint_strip()
+    b.gltf["extensionsUsed"] = [extension]
+    b.gltf["extensionsRequired"] = [extension]
+    b.gltf["materials"] = [{"name": "lit", "extensions": {extension: {"emissiveStrength": 4.0}}}]
+    b.gltf["meshes"][0]["primitives"][0]["material"] = 0
+    return b.save(tmp_path, name, "glb")
+
+
+def cli(*args):
+    from click.testing import CliRunner
+
+    from dwskin.cli.main import cli as main
+
+    return CliRunner().invoke(main, [str(a) for a in args], prog_name="dwskin")
+
+
+@pytest.mark.parametrize("extension, words", [
+    ("EXT_made_up_thing", "requires the glTF extension EXT_made_up_thing, which dwskin does not support"),
+    ("KHR_draco_mesh_compression", "requires KHR_draco_mesh_compression (Draco-compressed meshes), "
+                                   "which dwskin does not decode"),
+    ("EXT_meshopt_compression", "requires EXT_meshopt_compression (meshopt-compressed buffers)"),
+    ("KHR_mesh_quantization", "requires KHR_mesh_quantization (quantized vertex attributes)"),
+])
+def test_a_required_extension_dwskin_cannot_read_is_one_error_line(tmp_path, extension, words):
+    from tests.cli_checks import one_line
+
+    path = required(tmp_path, extension)
+    with pytest.raises(InputError, match=words.replace("(", r"\(").replace(")", r"\)")):
+        load_asset(path)
+    line = one_line(cli("inspect", path))
+    assert words in line and str(path) in line
+    # the refusal comes before anything else is read: the same line with a broken mesh
+    assert "KHR_materials" in line or extension in VERTEX_STORAGE_EXTENSIONS
+
+
+def test_a_required_material_extension_loads_and_is_kept_in_the_weights_copy(tmp_path):
+    # KHR_materials_emissive_strength only changes how the material looks: the geometry is core glTF
+    path = required(tmp_path, "KHR_materials_emissive_strength")
+    asset = load_asset(path)
+    assert asset.vertex_count == 8
+    out = tmp_path / "ext.dw.glb"
+    result = cli("weights", path, "-o", out, "--joint", "child", "-q")
+    assert result.exit_code == 0, result.output
+    doc = glb_json(out)
+    assert doc["extensionsRequired"] == ["KHR_materials_emissive_strength"]
+    assert doc["extensionsUsed"] == ["KHR_materials_emissive_strength"]
+    assert doc["materials"][0]["extensions"] == {"KHR_materials_emissive_strength": {"emissiveStrength": 4.0}}
+    # and a frame of it carries the material with its extension
+    from dwskin.gltf import write_frame_glb
+
+    frame = write_frame_glb(tmp_path / "frame.glb", asset.primitives,
+                            np.concatenate([p.positions for p in asset.primitives]), materials_source=asset)
+    written = glb_json(frame)
+    assert written["extensionsRequired"] == ["KHR_materials_emissive_strength"]
+    assert written["materials"] == doc["materials"]
+
+
+def glb_json(path: Path) -> dict:
+    data = Path(path).read_bytes()
+    length = struct.unpack_from("<I", data, 12)[0]
+    return json.loads(data[20:20 + length])
+
+
+def test_the_writers_work_from_what_was_loaded_not_from_the_file(tmp_path):
+    # the input is read once: with the file gone, the frame, the baked file and the weights copy
+    # are still written, from the loaded JSON and buffers
+    from dwskin.gltf import BakedGlbWriter, frame_source, write_frame_glb, write_weights_copy
+
+    src = tmp_path / "in.glb"
+    src.write_bytes((ASSETS / "CesiumMan" / "CesiumMan.glb").read_bytes())
+    asset = load_asset(src)
+    source = frame_source(asset)
+    src.unlink()
+    rest = np.concatenate([p.positions for p in asset.primitives])
+    frame = write_frame_glb(tmp_path / "frame.glb", asset.primitives, rest, materials_source=source)
+    with BakedGlbWriter(tmp_path / "baked.glb", asset.primitives, rest, 1, 30.0,
+                        materials_source=source) as baked:
+        baked.add_frame(rest)
+    n = asset.primitives[0].vertex_count
+    copy = write_weights_copy(asset, tmp_path / "copy.glb",
+                              {(0, 0): {"_CURVATURE": np.zeros(n)}}, {"version": "test"})
+    again = load_asset(copy)
+    np.testing.assert_array_equal(again.primitives[0].positions, asset.primitives[0].positions)
+    np.testing.assert_array_equal(again.primitives[0].curvature, np.zeros(n))
+    assert again.extras["dwskin"] == {"version": "test"}
+    # the frame's texture coordinates are the input's stored float32 values, bit for bit
+    uv = primitive_attribute(asset, asset.primitives[0], "TEXCOORD_0")
+    doc, data = glb_json(frame), Path(frame).read_bytes()
+    acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["TEXCOORD_0"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    start = 20 + struct.unpack_from("<I", data, 12)[0] + 8 + view["byteOffset"]
+    assert acc["componentType"] == FLOAT and acc["count"] == len(uv)
+    np.testing.assert_array_equal(np.frombuffer(data, "<f4", 2 * len(uv), start).reshape(-1, 2), uv)
+    assert glb_json(tmp_path / "baked.glb")["images"] == glb_json(frame)["images"]

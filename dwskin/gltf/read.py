@@ -1,11 +1,11 @@
 """Skinned glTF 2.0 files (.glb, .gltf with data URIs or external .bin) to `dwskin.asset.Asset`.
 
-The only module besides the writer that touches pygltflib. Accessors are decoded exactly as
-the glTF 2.0 specification says (§3.6.2 accessors, §3.11 normalized integers, sparse
-substitution, 4-byte column alignment of matrices) by two small tables,
-componentType → dtype and type → (columns, rows), with `np.frombuffer` and
-`as_strided`: no Python loop over elements. Every problem the file can have is raised as one
-`InputError` line naming the file, what is wrong and what to do.
+The file is parsed once: its container and buffers by `dwskin.gltf.container`, its accessors
+by `dwskin.gltf.accessors`, its JSON walked as a pygltflib document (the design card's glTF
+library, used inside `dwskin.gltf` only). What the writers copy from the input (its JSON as
+read, its buffers) is kept on the Asset as `Loaded`, so no writer reads the file again. Every
+problem the file can have is raised as one `InputError` line naming the file, what is wrong
+and what to do; an extension the file requires is checked first (`check_required_extensions`).
 
 A file from anywhere is read within bounds: its external files only through `dwskin.external`
 (inside its folder, regular files, never past byteLength, only buffers something uses), each
@@ -18,50 +18,27 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import struct
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
-from . import external
-from .asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
-from .errors import InputError, LimitError
-from .external import printable
-from .kernel_switch import kernels_allowed
-from .limits import Limits, check_limit, current_limits
-from .poses import node_levels
-from .transforms import decompose_matrix, quat_normalize, trs_to_matrix
+from dwskin import external
+from dwskin.asset import PATHS, Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
+from dwskin.errors import InputError, LimitError
+from dwskin.external import printable
+from dwskin.gltf.accessors import AccessorReader
+from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
+from dwskin.kernel_switch import kernels_allowed
+from dwskin.limits import check_limit, current_limits
+from dwskin.poses import node_levels
+from dwskin.transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
 #: vertices from which the influences are checked by one numba pass (numba's import costs more
 #: than the numpy checks of a small mesh); numpy does the same checks and words the errors
 FUSED_CHECK_VERTICES = 20_000
-
-#: glTF componentType -> little-endian numpy dtype (glTF 2.0 §3.6.2.2)
-COMPONENT_DTYPES = {
-    5120: np.dtype("<i1"),  # BYTE
-    5121: np.dtype("<u1"),  # UNSIGNED_BYTE
-    5122: np.dtype("<i2"),  # SHORT
-    5123: np.dtype("<u2"),  # UNSIGNED_SHORT
-    5125: np.dtype("<u4"),  # UNSIGNED_INT
-    5126: np.dtype("<f4"),  # FLOAT
-}
-FLOAT = 5126
-
-#: glTF accessor type -> (columns, rows); vectors are one column, matrices are column-major
-TYPE_SHAPES = {
-    "SCALAR": (1, 1),
-    "VEC2": (1, 2),
-    "VEC3": (1, 3),
-    "VEC4": (1, 4),
-    "MAT2": (2, 2),
-    "MAT3": (3, 3),
-    "MAT4": (4, 4),
-}
-#: components per element for each accessor type
-TYPE_COUNTS = {name: cols * rows for name, (cols, rows) in TYPE_SHAPES.items()}
 
 #: primitive modes that make triangles
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
@@ -78,14 +55,33 @@ CURVATURE = "_CURVATURE"
 #: a normalized 16-bit component is 3e-5)
 MIN_QUATERNION = 1e-6
 
-#: most elements of an accessor without a bufferView (all zeros but sparse ones): 16.7 M
-MAX_ZERO_ELEMENTS = 1 << 24
+#: extensions that change how vertices or buffers are stored: a file requiring one cannot be
+#: read without decoding it, which dwskin does not (what each does, for the error line)
+VERTEX_STORAGE_EXTENSIONS = {
+    "KHR_draco_mesh_compression": "Draco-compressed meshes",
+    "EXT_meshopt_compression": "meshopt-compressed buffers",
+    "KHR_meshopt_compression": "meshopt-compressed buffers",
+    "KHR_mesh_quantization": "quantized vertex attributes",
+}
+#: required extensions that only change how the asset looks (materials, textures, lights):
+#: the geometry dwskin reads is core glTF, and the writers carry them; ``KHR_materials_`` is a prefix
+CARRIED_EXTENSIONS = ("KHR_materials_", "KHR_texture_transform", "KHR_texture_basisu",
+                      "EXT_texture_webp", "EXT_texture_avif", "KHR_lights_punctual")
 
-GLB_MAGIC = b"glTF"
-GLB_CHUNK_JSON = 0x4E4F534A
-GLB_CHUNK_BIN = 0x004E4942
 
-_VALIDATOR_HINT = "check it with the Khronos glTF-Validator and re-export it"
+@dataclass
+class Loaded:
+    """The file as it was read, for the writers; only `dwskin.gltf` looks inside.
+
+    json : dict                         the parsed glTF JSON, untouched
+    buffers : list[(byteLength,) uint8 or None]   each buffer's bytes (read-only); None for a
+                                        buffer no used bufferView lies in (never read)
+    document : pygltflib.GLTF2          the document model the reader walked
+    """
+
+    json: dict
+    buffers: list
+    document: Any
 
 
 def load_asset(path: str | os.PathLike) -> Asset:
@@ -119,37 +115,9 @@ def load_asset(path: str | os.PathLike) -> Asset:
         raise InputError(
             f"cannot be read as a glTF 2.0 asset ({type(exc).__name__}: {exc})",
             name,
-            hint=_VALIDATOR_HINT,
+            hint=VALIDATOR_HINT,
         ) from exc
 
-
-def decode_components(raw: np.ndarray, component_type: int, normalized: bool) -> np.ndarray:
-    """Accessor components to numbers (glTF 2.0 §3.11).
-
-    Parameters
-    ----------
-    raw : (...) array of the component dtype
-    component_type : int
-        glTF componentType of ``raw``.
-    normalized : bool
-        The accessor's ``normalized`` flag.
-
-    Returns
-    -------
-    (...) float64 for FLOAT and normalized integers, int64 for plain integers. Normalized
-    unsigned ``c`` of n bits gives ``c / (2^n − 1)``; signed gives ``max(c / (2^(n−1) − 1), −1)``.
-    """
-    if component_type == FLOAT:
-        # why: a file's bytes may hold signalling NaNs, whose cast warns; every caller checks
-        # the decoded values for NaN and infinity and names the file itself
-        with np.errstate(invalid="ignore"):
-            return raw.astype(np.float64)
-    if not normalized:
-        return raw.astype(np.int64)
-    bits = 8 * COMPONENT_DTYPES[component_type].itemsize
-    if COMPONENT_DTYPES[component_type].kind == "i":
-        return np.maximum(raw.astype(np.float64) / (2.0 ** (bits - 1) - 1.0), -1.0)
-    return raw.astype(np.float64) / (2.0**bits - 1.0)
 
 
 def triangles_from_indices(indices: np.ndarray, mode: int) -> np.ndarray:
@@ -181,9 +149,7 @@ def read_accessor(asset: Asset, index: int) -> np.ndarray:
     Returns (count,) SCALAR, (count, n) VECn or (count, r, c) MATn (``M[row, col]``);
     float64 for FLOAT and normalized integers, int64 for plain integers.
     """
-    document = asset.document
-    reader = _Reader(asset.path, document, document._dwskin_buffers)
-    return reader.accessor(index, "the requested accessor")
+    return loaded_reader(asset).accessor(index, "the requested accessor")
 
 
 def primitive_attribute(asset: Asset, primitive: SkinnedPrimitive, name: str) -> np.ndarray | None:
@@ -191,17 +157,55 @@ def primitive_attribute(asset: Asset, primitive: SkinnedPrimitive, name: str) ->
 
     (n, k) or (n,) like `read_accessor`; its count must match the primitive's vertices.
     """
-    gltf_primitive = asset.document.meshes[primitive.mesh].primitives[primitive.primitive]
-    attrs = _attributes(gltf_primitive.attributes)
+    attrs = primitive_attributes(asset, primitive)
     if name not in attrs:
         return None
-    reader = _Reader(asset.path, asset.document, asset.document._dwskin_buffers)
+    reader = loaded_reader(asset)
     what = f"mesh {primitive.mesh} primitive {primitive.primitive}"
     values = reader.accessor(attrs[name], f"{name} of {what}")
     if len(values) != primitive.vertex_count:
         reader.fail(f"{name} of {what} has {len(values)} elements, POSITION has "
                     f"{primitive.vertex_count}")
     return values
+
+
+def loaded_reader(asset: Asset) -> AccessorReader:
+    """An accessor reader over the buffers ``asset`` was loaded with (nothing is read again)."""
+    return AccessorReader(asset.path, asset.gltf.document, asset.gltf.buffers)
+
+
+def primitive_attributes(asset: Asset, primitive: SkinnedPrimitive) -> dict[str, int]:
+    """Attribute name -> accessor index of a loaded primitive (custom ones included)."""
+    return _attributes(asset.gltf.document.meshes[primitive.mesh].primitives[primitive.primitive].attributes)
+
+
+def check_required_extensions(raw: dict, name: str) -> None:
+    """Refuse a file that requires an extension dwskin cannot read, in one line.
+
+    ``extensionsRequired`` lists what a reader must understand to read the file (glTF 2.0
+    §3.12). Extensions that change only how the asset looks (`CARRIED_EXTENSIONS`) are read
+    past and carried by the writers; one that changes how vertices are stored
+    (`VERTEX_STORAGE_EXTENSIONS`) or that dwskin does not know is refused.
+    """
+    required = raw.get("extensionsRequired")
+    if required is None:
+        return
+    if not isinstance(required, list) or not all(isinstance(e, str) for e in required):
+        raise InputError("has an extensionsRequired that is not a list of names", name, hint=VALIDATOR_HINT)
+    for extension in required:
+        if extension.startswith(CARRIED_EXTENSIONS):
+            continue
+        # why: a name from the file is shown quoted and escaped unless it is a plain identifier
+        shown = extension if extension.isidentifier() and len(extension) <= 60 else printable(extension, 60)
+        if extension in VERTEX_STORAGE_EXTENSIONS:
+            raise InputError(f"requires {shown} ({VERTEX_STORAGE_EXTENSIONS[extension]}), which dwskin "
+                             "does not decode", name,
+                             hint="decompress it first, e.g. `gltf-transform copy IN OUT`")
+        raise InputError(f"requires the glTF extension {shown}, which dwskin does not support "
+                         "(it reads core glTF 2.0 geometry and carries the extensions that only change "
+                         "looks: KHR_materials_*, KHR_texture_transform, KHR_texture_basisu, "
+                         "EXT_texture_webp, EXT_texture_avif, KHR_lights_punctual)", name,
+                         hint="re-export the file without it")
 
 
 # --------------------------------------------------------------------------- the file
@@ -222,21 +226,19 @@ def _load(path: Path, name: str) -> Asset:
 
 def _decode(data: bytes, path: Path, name: str) -> Asset:
     """The Asset of a file's bytes (its ``sha256`` left for the caller)."""
-    raw, bin_chunk = _parse_container(data, path, name)
+    raw, bin_chunk = parse_container(data, path, name)
     _check_version(raw, name)
+    check_required_extensions(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
     limits = current_limits()
     # why: before pygltflib builds an object per node
     check_limit("nodes", len(raw.get("nodes") or []), "the file's node list", limits, name)
-    document = _make_document(raw, path, bin_chunk)
-    budget = _Budget(name, limits, len(data))
-    buffers = _load_buffers(document, raw, name, bin_chunk, budget)
+    document = gltf_document(raw)
+    budget = Budget(name, limits, len(data))
+    buffers = load_buffers(raw, name, bin_chunk, budget)
     # why: images are read by the writers, but a refused image uri fails every command here
     source_files = external.files_of(raw, name)
-    # why: read_accessor and the writer need the decoded buffers and the JSON pygltflib drops
-    document._dwskin_buffers = buffers
-    document._dwskin_json = raw
-    reader = _Reader(name, document, buffers, budget)
+    reader = AccessorReader(name, document, buffers, budget)
     nodes = _read_nodes(reader, raw.get("nodes") or [])
     skins = _read_skins(reader, nodes)
     scene_roots = _scene_roots(reader, nodes)
@@ -254,75 +256,19 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
         primitives=primitives,
         animations=animations,
         scene_roots=scene_roots,
-        document=document,
+        extras=_asset_extras(raw),
+        gltf=Loaded(json=raw, buffers=buffers, document=document),
         source_files=source_files,
         mesh_names=[m.name if isinstance(m.name, str) and m.name else f"mesh{i}"
                     for i, m in enumerate(reader.doc.meshes or [])],
     )
 
 
-def parse_json(data: bytes | bytearray, name: str) -> dict:
-    """The glTF JSON dict of a .glb's or .gltf's bytes (InputError when it is neither)."""
-    return _parse_container(data, Path(name), name)[0]
-
-
-def _parse_container(data: bytes, path: Path, name: str) -> tuple[dict, memoryview | None]:
-    """(raw JSON dict, GLB binary chunk or None) of a .glb or .gltf file's bytes."""
-    if data[:4] == GLB_MAGIC:
-        json_bytes, bin_chunk = _parse_glb(data, name)
-    elif path.suffix.lower() == ".glb":
-        raise InputError(f"is not a GLB file (it starts with {data[:4]!r}, not the magic b'glTF')",
-                         name, hint="give a .glb or .gltf file exported as glTF 2.0")
-    else:
-        json_bytes, bin_chunk = data, None
-    try:
-        text = json_bytes.decode("utf-8-sig")
-        raw = json.loads(text)
-    except UnicodeDecodeError as exc:
-        raise InputError(f"is not a glTF file (its JSON is not UTF-8 text: {exc.reason})", name,
-                         hint="give a .glb or .gltf file exported as glTF 2.0") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"is not a glTF file (invalid JSON at line {exc.lineno} column "
-                         f"{exc.colno}: {exc.msg})", name,
-                         hint="give a .glb or .gltf file exported as glTF 2.0") from exc
-    if not isinstance(raw, dict):
-        raise InputError("is not a glTF file (its JSON is not an object)", name,
-                         hint="give a .glb or .gltf file exported as glTF 2.0")
-    return raw, bin_chunk
-
-
-def _parse_glb(data: bytes, name: str) -> tuple[bytes, memoryview | None]:
-    """(JSON chunk, BIN chunk (a view into ``data``) or None) of a GLB container (glTF 2.0 §4.4)."""
-    truncated = "re-export or re-download it; the file is cut short"
-    if len(data) < 12:
-        raise InputError(f"is a truncated GLB ({len(data)} bytes, shorter than its header)", name,
-                         hint=truncated)
-    _, version, length = struct.unpack_from("<4sII", data, 0)
-    if version != 2:
-        raise InputError(f"is a GLB container of version {version}; dwskin reads glTF 2.0 only",
-                         name, hint="convert it to glTF 2.0")
-    if length > len(data):
-        raise InputError(f"is a truncated GLB (its header says {length} bytes, the file has "
-                         f"{len(data)})", name, hint=truncated)
-    chunks = []
-    offset = 12
-    view = memoryview(data)  # why: the chunks as views; slicing the bytes copied the BIN chunk
-    while offset < length:
-        if offset + 8 > length:
-            raise InputError(f"is a truncated GLB (chunk header at byte {offset} runs past the "
-                             f"end, {length})", name, hint=truncated)
-        chunk_length, chunk_type = struct.unpack_from("<II", data, offset)
-        offset += 8
-        if offset + chunk_length > length:
-            raise InputError(f"is a truncated GLB (chunk {len(chunks)} of {chunk_length} bytes "
-                             f"at byte {offset} runs past the end, {length})", name, hint=truncated)
-        chunks.append((chunk_type, view[offset:offset + chunk_length]))
-        offset += chunk_length
-    if not chunks or chunks[0][0] != GLB_CHUNK_JSON:
-        raise InputError("is not a valid GLB (its first chunk is not JSON)", name, hint=_VALIDATOR_HINT)
-    bins = [chunk for kind, chunk in chunks[1:] if kind == GLB_CHUNK_BIN]
-    # why: some exporters pad the JSON chunk with NUL instead of spaces
-    return bytes(chunks[0][1]).rstrip(b"\x00 "), (bins[0] if bins else None)
+def _asset_extras(raw: dict) -> dict:
+    """The file's ``asset.extras`` when it is an object, else {} (e.g. ``["dwskin"]``, the
+    record ``dwskin weights`` wrote)."""
+    extras = raw["asset"].get("extras")
+    return extras if isinstance(extras, dict) else {}
 
 
 def _check_version(raw: dict, name: str) -> None:
@@ -375,7 +321,7 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
     def bad(expected: str) -> None:
         shown = json.dumps(value)
         shown = shown if len(shown) <= 40 else shown[:37] + "..."
-        raise InputError(f"{where or 'the JSON'} is {shown}, not {expected}", name, hint=_VALIDATOR_HINT)
+        raise InputError(f"{where or 'the JSON'} is {shown}, not {expected}", name, hint=VALIDATOR_HINT)
 
     if spec == _INDEX:
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**53:
@@ -394,24 +340,13 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
     elif isinstance(value, dict):
         missing = [key for key in spec.get("required", ()) if key not in value]
         if missing:
-            raise InputError(f"{where} has no {missing[0]}", name, hint=_VALIDATOR_HINT)
+            raise InputError(f"{where} has no {missing[0]}", name, hint=VALIDATOR_HINT)
         for key, item in value.items():
             inner = spec.get("*", spec.get(key))
             if inner is not None and key != "required":
                 _check_shapes(item, inner, f"{where}.{key}" if where else key, name)
     else:
         bad("an object")
-
-
-def _make_document(raw: dict, path: Path, bin_chunk: memoryview | None) -> Any:
-    """The pygltflib GLTF2 of the parsed JSON (kept on the Asset for writing back), built by
-    :func:`gltf_document`."""
-    document = gltf_document(raw)
-    if bin_chunk is not None:
-        document.set_binary_blob(bin_chunk)
-    document._path = path.parent
-    document._name = path.name
-    return document
 
 
 def gltf_document(raw: dict) -> Any:
@@ -476,209 +411,10 @@ def _decoder(hint):
     return _keep
 
 
-class _Budget:
-    """Bytes of buffers and decoded arrays one load holds, checked before each allocation.
-
-    A file of kilobytes can declare gigabytes (a 2^24-element accessor of zeros, a huge
-    byteLength), so every allocation the file asks for is added here first and refused by
-    `dwskin.limits.check_limit` when the total would pass ``limits.memory``.
-    """
-
-    def __init__(self, name: str, limits: Limits, used: int = 0):
-        self.name = name
-        self.limits = limits
-        self.used = int(used)
-
-    def need(self, nbytes: int, what: str, keep: bool = True) -> None:
-        """Refuse ``what`` when ``nbytes`` more would pass the limit; count them when ``keep``."""
-        check_limit("memory", self.used + nbytes, what, self.limits, self.name,
-                    hint="the file declares more data than it is likely to hold")
-        if keep:
-            self.used += int(nbytes)
-
-
-def _load_buffers(document: Any, raw: dict, name: str, bin_chunk: memoryview | None,
-                  budget: _Budget) -> list[np.ndarray | None]:
-    """(byteLength,) uint8 of every used buffer, None for the others.
-
-    A buffer is the GLB chunk, a data URI, or a file inside the .gltf's folder
-    (`dwskin.external`); a buffer no used bufferView lies in is not read at all.
-    """
-    used = external.used_buffers(raw)
-    folder = external.asset_folder(name)
-    buffers: list[np.ndarray | None] = []
-    for i, buffer in enumerate(document.buffers):
-        uri, declared = buffer.uri, buffer.byteLength
-        if not isinstance(declared, int) or isinstance(declared, bool) or declared < 0:
-            raise InputError(f"buffer {i} has no valid byteLength", name, hint=_VALIDATOR_HINT)
-        if i not in used:
-            buffers.append(None)  # why: never read, so an unused uri cannot reach any file
-            continue
-        if uri is None:
-            if i != 0 or bin_chunk is None:
-                raise InputError(f"buffer {i} has no uri and there is no GLB binary chunk for it",
-                                 name, hint=_VALIDATOR_HINT)
-            if len(bin_chunk) < declared:
-                raise InputError(f"buffer {i} (the GLB binary chunk) has {len(bin_chunk)} bytes, "
-                                 f"the file declares {declared}", name,
-                                 hint="the file is truncated or belongs to another export")
-            data = bin_chunk[:declared]
-        else:
-            budget.need(declared, f"reading buffer {i}")  # why: refused before a byte is read
-            _, data = external.read_uri(uri, folder, name, f"buffer {i}", declared)
-        array = np.frombuffer(data, dtype=np.uint8)
-        array.flags.writeable = False
-        buffers.append(array)
-    return buffers
-
-
-# --------------------------------------------------------------------------- accessors
-
-
-class _Reader:
-    """Decodes accessors of one document; knows the file name for error lines.
-
-    Each accessor is decoded once (a later use gets the same read-only array: 8 skins or 30
-    channels sharing one accessor cost its memory once), and what each decode allocates is
-    checked against the load's memory `_Budget` before it is allocated.
-    """
-
-    def __init__(self, name: str, document: Any, buffers: list[np.ndarray | None],
-                 budget: _Budget | None = None):
-        self.name = name
-        self.doc = document
-        self.buffers = buffers
-        self.budget = budget or _Budget(name, current_limits())
-        self.decoded: dict[int, np.ndarray] = {}
-
-    def fail(self, message: str, hint: str = _VALIDATOR_HINT):
-        raise InputError(message, self.name, hint=hint)
-
-    def item(self, items: list, index: Any, kind: str, what: str) -> Any:
-        """``items[index]`` with a clear error when ``index`` is not one of them."""
-        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(items):
-            self.fail(f"{what} refers to {kind} {index!r}, but the file has {len(items)} {kind}s")
-        return items[index]
-
-    def accessor(self, index: Any, what: str, types: tuple[str, ...] | None = None,
-                 expected: tuple[int, str] | None = None) -> np.ndarray:
-        """Decoded accessor ``index``: (count,) SCALAR, (count, n) VECn, (count, r, c) MATn.
-
-        float64 for FLOAT and normalized integers, int64 for plain integers. Sparse values
-        are substituted over the base view, or over zeros when there is no bufferView.
-        """
-        acc = self.item(self.doc.accessors, index, "accessor", what)
-        what = f"{what} (accessor {index})"
-        ctype, atype, count = acc.componentType, acc.type, acc.count
-        if ctype not in COMPONENT_DTYPES:
-            self.fail(f"{what} has unknown componentType {ctype!r}")
-        if atype not in TYPE_SHAPES:
-            self.fail(f"{what} has unknown type {atype!r}")
-        if types is not None and atype not in types:
-            self.fail(f"{what} is {atype}, expected {' or '.join(types)}")
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            self.fail(f"{what} has no valid count")
-        if expected is not None and count != expected[0]:
-            # why: before decoding, so a tiny file cannot make us allocate its declared count
-            self.fail(f"{what} has {count} elements, {expected[1]} has {expected[0]}")
-        cols, rows = TYPE_SHAPES[atype]
-        if index in self.decoded:
-            return self.decoded[index]
-        if acc.bufferView is None and count > MAX_ZERO_ELEMENTS:
-            self.fail(f"{what} has no bufferView but a count of {count} (more than {MAX_ZERO_ELEMENTS})")
-        components = count * cols * rows
-        stored = components * COMPONENT_DTYPES[ctype].itemsize
-        # the stored components, their copy when sparse values are substituted over a
-        # bufferView's, and the float64 / int64 result, counted before any is allocated; only
-        # the result is kept
-        copied = acc.sparse is not None and acc.bufferView is not None
-        self.budget.need(stored * (2 if copied else 1) + 8 * components,
-                         f"decoding {what} ({count} {atype} elements)", keep=False)
-        self.budget.need(8 * components, f"decoding {what} ({count} {atype} elements)")
-        if acc.bufferView is None:
-            raw = np.zeros((count, cols, rows), dtype=COMPONENT_DTYPES[ctype])
-        else:
-            stride = self.item(self.doc.bufferViews, acc.bufferView, "bufferView", what).byteStride
-            raw = self._elements(acc.bufferView, acc.byteOffset or 0, count, ctype, atype, stride, what)
-        if acc.sparse is not None:
-            # zeros of our own are written in place; a bufferView's elements may be a view
-            raw = self._apply_sparse(raw, acc.sparse, ctype, atype, what, acc.bufferView is None)
-        values = decode_components(raw, ctype, bool(acc.normalized))
-        del raw
-        if atype == "SCALAR":
-            values = values.reshape(count)
-        elif cols == 1:
-            values = values.reshape(count, rows)
-        else:
-            values = values.transpose(0, 2, 1)  # why: stored column by column; M[row, col]
-        # why: shared by every use of the accessor, so no use may change it for the others
-        values.flags.writeable = False
-        self.decoded[index] = values
-        return values
-
-    def _elements(self, view_index: int, offset: int, count: int, ctype: int, atype: str,
-                  stride: int | None, what: str) -> np.ndarray:
-        """(count, cols, rows) raw components of ``count`` elements from a bufferView.
-
-        Element k starts at ``view.byteOffset + offset + k·stride``; a matrix column starts
-        every ``ceil(rows·size / 4)·4`` bytes (the spec's column alignment), and the last
-        column's padding may be absent at the very end.
-        """
-        view = self.item(self.doc.bufferViews, view_index, "bufferView", what)
-        buffer = self.item(self.buffers, view.buffer, "buffer", f"bufferView {view_index}")
-        if buffer is None:  # pragma: no cover - every bufferView an accessor uses is loaded
-            self.fail(f"bufferView {view_index} lies in buffer {view.buffer}, which was not read")
-        dtype = COMPONENT_DTYPES[ctype]
-        cols, rows = TYPE_SHAPES[atype]
-        column = rows * dtype.itemsize
-        column_stride = column if cols == 1 else -(-column // 4) * 4
-        packed = column_stride * cols
-        step = packed if stride is None else stride
-        view_start, view_length = view.byteOffset or 0, view.byteLength
-        if not isinstance(view_length, int) or view_length < 0:
-            self.fail(f"bufferView {view_index} has no valid byteLength")
-        if step < packed:
-            self.fail(f"bufferView {view_index} has byteStride {step}, smaller than the "
-                      f"{packed}-byte elements of {what}")
-        if view_start + view_length > buffer.size:
-            self.fail(f"bufferView {view_index} ends at byte {view_start + view_length}, past the "
-                      f"end of buffer {view.buffer} ({buffer.size} bytes)")
-        needed = offset + step * (count - 1) + column_stride * (cols - 1) + column if count else 0
-        if offset < 0 or needed > view_length:
-            self.fail(f"{what} needs {needed} bytes of bufferView {view_index}, which has "
-                      f"{view_length}")
-        start = view_start + offset
-        data = buffer[start:start + max(needed - offset, 0)]
-        strided = as_strided(data, shape=(count, cols, column), strides=(step, column_stride, 1),
-                             writeable=False)
-        # why: copying to contiguous bytes first makes unaligned offsets and strides safe
-        return np.ascontiguousarray(strided).view(dtype).reshape(count, cols, rows)
-
-    def _apply_sparse(self, raw: np.ndarray, sparse: Any, ctype: int, atype: str,
-                      what: str, owned: bool = False) -> np.ndarray:
-        """Substitute ``sparse.values`` at ``sparse.indices`` (glTF 2.0 §3.6.2.3)."""
-        count = sparse.count
-        if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count <= len(raw):
-            self.fail(f"{what} has sparse.count {count!r} for {len(raw)} elements")
-        index_type = sparse.indices.componentType
-        if index_type not in (5121, 5123, 5125):
-            self.fail(f"{what} has sparse indices of componentType {index_type!r}")
-        where = self._elements(sparse.indices.bufferView, sparse.indices.byteOffset or 0, count,
-                               index_type, "SCALAR", None, f"sparse indices of {what}")
-        where = where.reshape(count).astype(np.int64)
-        values = self._elements(sparse.values.bufferView, sparse.values.byteOffset or 0, count,
-                                ctype, atype, None, f"sparse values of {what}")
-        if count and where.max() >= len(raw):
-            self.fail(f"{what} has sparse index {int(where.max())} past its {len(raw)} elements")
-        out = raw if owned else raw.copy()
-        out[where] = values
-        return out
-
-
 # --------------------------------------------------------------------------- nodes, skins
 
 
-def _read_nodes(reader: _Reader, raw_nodes: list) -> list[Node]:
+def _read_nodes(reader: AccessorReader, raw_nodes: list) -> list[Node]:
     """Nodes with parents, names and rest transforms; one parent each, no cycles."""
     gltf_nodes = reader.doc.nodes
     count = len(gltf_nodes)
@@ -715,7 +451,7 @@ def _nodes_in_cycles(parent: np.ndarray) -> np.ndarray:
     return np.flatnonzero(up[:n] != n)
 
 
-def _read_node(reader: _Reader, index: int, node: Any, parent: int, weights: Any) -> Node:
+def _read_node(reader: AccessorReader, index: int, node: Any, parent: int, weights: Any) -> Node:
     what = f"node {index}"
     if node.matrix is not None:
         m = _finite_array(reader, node.matrix, (16,), f"the matrix of {what}")
@@ -754,7 +490,7 @@ def _read_node(reader: _Reader, index: int, node: Any, parent: int, weights: Any
     )
 
 
-def _finite_array(reader: _Reader, values: Any, shape: tuple | None, what: str) -> np.ndarray:
+def _finite_array(reader: AccessorReader, values: Any, shape: tuple | None, what: str) -> np.ndarray:
     try:
         a = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError):
@@ -766,7 +502,7 @@ def _finite_array(reader: _Reader, values: Any, shape: tuple | None, what: str) 
     return a
 
 
-def _read_skins(reader: _Reader, nodes: list[Node]) -> list[Skin]:
+def _read_skins(reader: AccessorReader, nodes: list[Node]) -> list[Skin]:
     """Skins with joint node indices and (J, 4, 4) inverse bind matrices (identity if absent)."""
     skins = []
     for k, skin in enumerate(reader.doc.skins):
@@ -812,7 +548,7 @@ def _in_scene(nodes: list[Node], roots: list[int]) -> np.ndarray:
     return reached
 
 
-def _check_joints_in_scene(reader: _Reader, nodes: list[Node], skins: list[Skin], roots: list[int]) -> None:
+def _check_joints_in_scene(reader: AccessorReader, nodes: list[Node], skins: list[Skin], roots: list[int]) -> None:
     """Every skin joint must hang below a root of the default scene, or no pose reaches it."""
     reached = _in_scene(nodes, roots)
     for skin in skins:
@@ -824,7 +560,7 @@ def _check_joints_in_scene(reader: _Reader, nodes: list[Node], skins: list[Skin]
                         "export the armature in the same scene as the mesh")
 
 
-def _scene_roots(reader: _Reader, nodes: list[Node]) -> list[int]:
+def _scene_roots(reader: AccessorReader, nodes: list[Node]) -> list[int]:
     """Root nodes of the default scene (scene 0 when unset; every root when no scenes)."""
     scenes = reader.doc.scenes
     if not scenes:
@@ -852,7 +588,7 @@ def _attributes(attributes: Any) -> dict[str, int]:
     return {k: v for k, v in items if v is not None}
 
 
-def _read_primitives(reader: _Reader, nodes: list[Node], skins: list[Skin],
+def _read_primitives(reader: AccessorReader, nodes: list[Node], skins: list[Skin],
                      in_scene: np.ndarray) -> list[SkinnedPrimitive]:
     """Every primitive of every mesh node, in node-index order (SPEC §3, positions.npy).
 
@@ -871,7 +607,7 @@ def _read_primitives(reader: _Reader, nodes: list[Node], skins: list[Skin],
     return out
 
 
-def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: Any,
+def _read_primitive(reader: AccessorReader, node: Node, mesh: Any, p: int, primitive: Any,
                     skin: Skin | None) -> SkinnedPrimitive:
     """One primitive of ``node``'s mesh; ``skin`` None for an unskinned node: one
     pseudo-influence on the node itself (its JOINTS_n / WEIGHTS_n and dwskin's attributes,
@@ -933,7 +669,7 @@ def _read_primitive(reader: _Reader, node: Node, mesh: Any, p: int, primitive: A
     )
 
 
-def _vertex_attribute(reader: _Reader, attrs: dict, key: str, what: str, types: tuple[str, ...],
+def _vertex_attribute(reader: AccessorReader, attrs: dict, key: str, what: str, types: tuple[str, ...],
                       n: int | None) -> np.ndarray | None:
     """The attribute ``key`` as float64, None when absent; its count must be ``n``."""
     if key not in attrs:
@@ -942,7 +678,7 @@ def _vertex_attribute(reader: _Reader, attrs: dict, key: str, what: str, types: 
     return reader.accessor(attrs[key], f"{key} of {what}", types, expected).astype(np.float64, copy=False)
 
 
-def _influences(reader: _Reader, attrs: dict, joints_key: str, weights_key: str, n: int,
+def _influences(reader: AccessorReader, attrs: dict, joints_key: str, weights_key: str, n: int,
                 skin: Skin, what: str) -> tuple[np.ndarray, np.ndarray]:
     """(n, k) int64 joints and (n, k) float64 weights of all sets side by side, normalized.
 
@@ -1015,7 +751,7 @@ def _fused_kernels():
     return _kernels
 
 
-def _indices(reader: _Reader, index: Any, n: int, what: str) -> np.ndarray | None:
+def _indices(reader: AccessorReader, index: Any, n: int, what: str) -> np.ndarray | None:
     """(q,) int64 index buffer, None for non-indexed geometry; every index below ``n``."""
     if index is None:
         return None
@@ -1028,7 +764,7 @@ def _indices(reader: _Reader, index: Any, n: int, what: str) -> np.ndarray | Non
     return indices.astype(np.int64, copy=False)
 
 
-def _faces(reader: _Reader, indices: np.ndarray, mode: int, what: str) -> np.ndarray:
+def _faces(reader: AccessorReader, indices: np.ndarray, mode: int, what: str) -> np.ndarray:
     q = indices.size
     if mode == TRIANGLES and q % 3:
         reader.fail(f"{what} has {q} vertex indices, not a multiple of 3 for TRIANGLES")
@@ -1037,7 +773,7 @@ def _faces(reader: _Reader, indices: np.ndarray, mode: int, what: str) -> np.nda
     return triangles_from_indices(indices, mode)
 
 
-def _morph_target(reader: _Reader, target: Any, t: int, n: int, what: str) -> MorphTarget:
+def _morph_target(reader: AccessorReader, target: Any, t: int, n: int, what: str) -> MorphTarget:
     attrs = _attributes(target)
     label = f"morph target {t} of {what}"
     deltas = {key: _vertex_attribute(reader, attrs, key, label, ("VEC3",), n)
@@ -1048,7 +784,7 @@ def _morph_target(reader: _Reader, target: Any, t: int, n: int, what: str) -> Mo
     return MorphTarget(positions=deltas["POSITION"], normals=deltas["NORMAL"])
 
 
-def _morph_weights(reader: _Reader, node: Node, mesh: Any, targets: int, what: str) -> np.ndarray:
+def _morph_weights(reader: AccessorReader, node: Node, mesh: Any, targets: int, what: str) -> np.ndarray:
     """(t,) default morph weights: node.weights, else mesh.weights, else zeros (glTF §3.7.2.2)."""
     if node.weights is not None:
         weights, source = node.weights, f"node {node.index}"
@@ -1065,7 +801,7 @@ def _morph_weights(reader: _Reader, node: Node, mesh: Any, targets: int, what: s
 # --------------------------------------------------------------------------- animations
 
 
-def _read_animations(reader: _Reader, nodes: list[Node]) -> list[Animation]:
+def _read_animations(reader: AccessorReader, nodes: list[Node]) -> list[Animation]:
     """Every animation; channels without a node or with a path outside PATHS are skipped."""
     animations = []
     for a, animation in enumerate(reader.doc.animations):
@@ -1091,7 +827,7 @@ def _read_animations(reader: _Reader, nodes: list[Node]) -> list[Animation]:
     return animations
 
 
-def _read_channel(reader: _Reader, node: Node, path: str, sampler: Any, what: str) -> Channel:
+def _read_channel(reader: AccessorReader, node: Node, path: str, sampler: Any, what: str) -> Channel:
     interpolation = sampler.interpolation or "LINEAR"
     if interpolation not in INTERPOLATIONS:
         reader.fail(f"{what} has unknown interpolation {interpolation!r}")

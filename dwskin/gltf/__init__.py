@@ -1,0 +1,14 @@
+"""glTF 2.0 in and out: one container/accessor layer shared by the reader and every writer.
+
+``container`` (GLB chunks, JSON, buffers, images: bytes), ``accessors`` (decode and encode,
+bufferViews, alignment), ``read`` (a file to `dwskin.asset.Asset`, once), ``write`` (frame
+meshes, the baked morph-target file) and ``copy`` (the weights copy). pygltflib, the document
+model the reader walks, is used here and nowhere else.
+"""
+
+from dwskin.gltf.copy import write_weights_copy
+from dwskin.gltf.read import load_asset, primitive_attribute, read_accessor
+from dwskin.gltf.write import BakedGlbWriter, FrameSource, frame_source, write_frame_glb
+
+__all__ = ["load_asset", "read_accessor", "primitive_attribute", "write_frame_glb",
+           "BakedGlbWriter", "FrameSource", "frame_source", "write_weights_copy"]
