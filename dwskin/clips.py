@@ -36,28 +36,8 @@ from dwskin.asset import Animation, Asset, Channel
 from dwskin.errors import InputError, OptionError
 from dwskin.external import read_regular
 from dwskin.limits import check_limit
+from dwskin.params import CLIP_DEFAULTS, CLIP_NAMES, CLIPS, MAX_SEGMENT_DEG, check_keys, check_positive
 from dwskin.transforms import quat_from_axis_angle, quat_multiply, quat_normalize
-
-#: built-in procedural clips: name -> (bend degrees, twist degrees)
-PROCEDURAL = {
-    "twist90": (0.0, 90.0),
-    "twist150": (0.0, 150.0),
-    "twist180": (0.0, 180.0),
-    "bend45": (45.0, 0.0),
-    "bend90": (90.0, 0.0),
-    "bend135": (135.0, 0.0),
-    "bend90-twist180": (90.0, 180.0),
-}
-CLIP_NAMES = tuple(PROCEDURAL)
-
-#: defaults of the clip options (the CLI reads them from here)
-DEFAULTS = {
-    "duration": 2.0,  # seconds of a procedural clip
-    "keys": 5,        # keyframes of a procedural clip (raised so no segment exceeds 90°)
-}
-
-#: the largest rotation between two consecutive procedural keys, degrees
-MAX_SEGMENT_DEG = 90.0
 
 _INTERPOLATIONS = ("LINEAR", "STEP")
 
@@ -123,7 +103,7 @@ def _phase_keys(angle: float, keys: int) -> int:
 
 def procedural_key_count(name: str, keys: int) -> int:
     """Keys per channel :func:`procedural_schedule` makes for ``keys``, counted without making them."""
-    bend, twist = PROCEDURAL[name]
+    bend, twist = CLIPS[name]
     keys = int(keys)
     if bend and twist:
         n_twist = max(_phase_keys(twist, 2), (keys + 2) // 2)
@@ -139,7 +119,7 @@ def procedural_schedule(name: str, duration: float, keys: int) -> tuple[np.ndarr
     twist half gets ``max(ceil((keys+1)/2), 3)``, the bend half the rest, at least 2; they
     share the middle key), so ``keys = 5`` gives φ = 0, 45, 90, 90, 90 and θ = 0, 0, 0, 90, 180.
     """
-    bend, twist = PROCEDURAL[name]
+    bend, twist = CLIPS[name]
     if bend and twist:
         n_twist = max(_phase_keys(twist, 2), (int(keys) + 2) // 2)
         n_bend = max(_phase_keys(bend, 2), int(keys) + 1 - n_twist)
@@ -158,8 +138,8 @@ def procedural_clip(
     asset: Asset,
     joints: list[int],
     axes: dict[int, np.ndarray],
-    duration: float = DEFAULTS["duration"],
-    keys: int = DEFAULTS["keys"],
+    duration: float = CLIP_DEFAULTS["duration"],
+    keys: int = CLIP_DEFAULTS["keys"],
 ) -> Clip:
     """A procedural clip (one of ``CLIP_NAMES``) on the given twist joints.
 
@@ -181,12 +161,10 @@ def procedural_clip(
         One LINEAR rotation channel per joint with values ``r_j · q(b_j, φ_k) · q(a_j, θ_k)``
         (see the module docstring); ``index`` -1, ``name`` the clip name.
     """
-    if name not in PROCEDURAL:
+    if name not in CLIPS:
         raise OptionError(f"unknown procedural clip {name!r}", hint="choose one of " + ", ".join(CLIP_NAMES))
-    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-        raise OptionError(f"--duration must be a positive number of seconds, got {duration}")
-    if int(keys) != keys or keys < 2:
-        raise OptionError(f"--keys must be a whole number of at least 2, got {keys}")
+    check_positive(duration, "--duration")
+    check_keys(keys)
     if not joints:
         raise OptionError(f"clip {name} needs at least one twist joint",
                           hint="name one with --joint")
@@ -461,8 +439,8 @@ def resolve_clip(
     spec: str,
     joints: list[int],
     axes: dict[int, np.ndarray],
-    duration: float = DEFAULTS["duration"],
-    keys: int = DEFAULTS["keys"],
+    duration: float = CLIP_DEFAULTS["duration"],
+    keys: int = CLIP_DEFAULTS["keys"],
 ) -> Animation:
     """The clip that ``--clip spec`` names.
 
@@ -472,7 +450,7 @@ def resolve_clip(
     that exist. Asset animations are returned as they are (an ``Animation``).
     """
     spec = str(spec)
-    if spec in PROCEDURAL:
+    if spec in CLIPS:
         return procedural_clip(spec, asset, joints, axes, duration, keys)
     for anim in asset.animations:
         if anim.name == spec:
@@ -489,18 +467,16 @@ def resolve_clip(
     raise OptionError(f"unknown clip {spec!r}", hint=_available(asset))
 
 
-def clip_extent(asset: Asset, spec: str, joints: int, duration: float = DEFAULTS["duration"],
-                keys: int = DEFAULTS["keys"]) -> tuple[float, float, int]:
+def clip_extent(asset: Asset, spec: str, joints: int, duration: float = CLIP_DEFAULTS["duration"],
+                keys: int = CLIP_DEFAULTS["keys"]) -> tuple[float, float, int]:
     """(start s, end s, keyframes of all channels) of the clip ``--clip spec`` names, counted
     without building it (:func:`resolve_clip`'s order; ``joints``: twist joints a procedural clip
     turns), so the work it asks for is checked first. A JSON clip file is read for its times;
     what it holds is checked when it is parsed, and an unreadable one gives (0, 0, 0) here."""
     spec = str(spec)
-    if spec in PROCEDURAL:
-        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-            raise OptionError(f"--duration must be a positive number of seconds, got {duration}")
-        if int(keys) != keys or keys < 2:
-            raise OptionError(f"--keys must be a whole number of at least 2, got {keys}")
+    if spec in CLIPS:
+        check_positive(duration, "--duration")
+        check_keys(keys)
         return 0.0, float(duration), procedural_key_count(spec, keys) * max(int(joints), 1)
     m = re.fullmatch(r"anim:(\d+)", spec.strip())
     for anim in asset.animations:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dwskin.params import BEND_TOLERANCE_DEG, TWIST_TOLERANCE_DEG
 from dwskin.transforms import (angle_between, decompose_matrix, quat_angle, quat_conjugate, quat_multiply,
                                quat_normalize, quat_rotate, swing_twist)
 from dwskin.twist import TwistJoint
@@ -95,9 +96,9 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def classify_motion(directions: np.ndarray, twist_angles: np.ndarray,
-                    rest_direction: np.ndarray | None = None, bend_tol_deg: float = 0.5,
-                    twist_tol_deg: float = 0.5, rest_twist: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def classify_motion(directions: np.ndarray, twist_angles: np.ndarray, rest_direction: np.ndarray | None = None,
+                    bend_tol_deg: float = BEND_TOLERANCE_DEG, twist_tol_deg: float = TWIST_TOLERANCE_DEG,
+                    rest_twist: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The paper's frame-to-frame test (§4): class (f,) of "bend"/"twist"/"rest" and use_rotation (f,).
 
     Frame i is compared with frame i − 1; frame 0 with the rest pose (``rest_direction``,

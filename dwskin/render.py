@@ -17,12 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dwskin.errors import RenderError
+from dwskin.params import VIEWS  # the views :func:`frame_camera` understands
 
 #: the hint shown when no OpenGL context can be created
 INSTALL_HINT = "install Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
 
-#: views understood by :func:`frame_camera`
-VIEWS = ("front", "side", "top", "three-quarter")
 
 #: lights in view space (camera looks along -Z, +Y up, +X right): direction TO the light
 KEY_LIGHT_DIR = np.array([-0.45, 0.55, 0.70]) / np.linalg.norm([-0.45, 0.55, 0.70])

@@ -27,45 +27,30 @@ import scipy.sparse as sp
 
 from dwskin.asset import Asset
 from dwskin.curvature import mixed_voronoi_area
-from dwskin.errors import OptionError
+from dwskin.params import WEIGHT_DEFAULTS, check_weights
 from dwskin.twist import TwistJoint, rest_global_matrices
 from dwskin.weld import first_copies
 
-_FALLOFFS = ("smoothstep", "linear")
-
-
 @dataclass(frozen=True)
 class WeightParams:
-    """Options of the rotation-weight stage (the CLI's defaults come from :data:`DEFAULTS`)."""
+    """Options of the rotation-weight stage; the defaults are :data:`dwskin.params.WEIGHT_DEFAULTS`."""
 
     #: region half-length along the parent bone, as a fraction of the parent bone's length
-    reach: float = 0.5
+    reach: float = WEIGHT_DEFAULTS["reach"]
     #: share of the parent's weight handed to the twist joint at the joint itself (β at s = 0)
-    strength: float = 0.8
+    strength: float = WEIGHT_DEFAULTS["strength"]
     #: when no absolute threshold is given: threshold = this percentile (0–100) of |K| in the region
-    curvature_percentile: float = 50.0
+    curvature_percentile: float = WEIGHT_DEFAULTS["curvature_percentile"]
     #: absolute threshold on |K| (1/length²); overrides the percentile when not None
-    curvature_threshold: float | None = None
+    curvature_threshold: float | None = WEIGHT_DEFAULTS["curvature_threshold"]
     #: iterations of neighbour averaging of β inside the region (0 = none)
-    smooth: int = 3
+    smooth: int = WEIGHT_DEFAULTS["smooth"]
     #: β profile along the bone, t = |s| / (reach · L): "smoothstep" 1 − (3t² − 2t³), "linear" 1 − t
-    falloff: str = "smoothstep"
+    falloff: str = WEIGHT_DEFAULTS["falloff"]
 
     def validate(self) -> "WeightParams":
-        """Self, or an OptionError naming the bad option."""
-        if not np.isfinite(self.reach) or self.reach <= 0:
-            raise OptionError(f"--reach {self.reach}: must be a positive number")
-        if not 0.0 <= self.strength <= 1.0:
-            raise OptionError(f"--strength {self.strength}: must be between 0 and 1")
-        if not 0.0 <= self.curvature_percentile <= 100.0:
-            raise OptionError(f"--curvature-percentile {self.curvature_percentile}: "
-                              "must be between 0 and 100")
-        if self.curvature_threshold is not None and not np.isfinite(self.curvature_threshold):
-            raise OptionError(f"--curvature-threshold {self.curvature_threshold}: must be a finite number")
-        if int(self.smooth) != self.smooth or self.smooth < 0:
-            raise OptionError(f"--smooth {self.smooth}: must be a whole number >= 0")
-        if self.falloff not in _FALLOFFS:
-            raise OptionError(f"falloff {self.falloff!r}: must be one of {', '.join(_FALLOFFS)}")
+        """Self, or an OptionError naming the bad option (the checks of :mod:`dwskin.params`)."""
+        check_weights(asdict(self))
         return self
 
     def to_json(self) -> dict:

@@ -9,9 +9,10 @@ import click
 
 from dwskin.atomic import check_stream_use
 from dwskin.cli.driver import Command, is_batch, run_inputs
-from dwskin.cli.options import clip_opts, inputs_arg, pipeline_opts, weight_params, weights_given
+from dwskin.cli.options import Checked, clip_opts, inputs_arg, methods_opt, pipeline_opts, weight_values, weights_given
 from dwskin.cli.tasks import compare_task
 from dwskin.errors import OptionError
+from dwskin.params import COMPARE_METHODS, EXT, HEATMAPS, SIZE, SIZE_RANGE, VIEWS, check_frames
 
 
 def output_name(path: Path, ext: str = "png") -> str:
@@ -33,7 +34,8 @@ def text_report(result: dict) -> str:
 
 
 def check_ext(ext: str) -> str:
-    """``ext`` without its dot, lower case; OptionError unless OpenImageIO here writes it."""
+    """``ext`` without its dot, lower case; OptionError unless OpenImageIO here writes it (the command
+    turns it into a usage error)."""
     from dwskin.sheet import writable_extensions
 
     ext = ext.lower().lstrip(".")
@@ -46,25 +48,23 @@ def check_ext(ext: str) -> str:
 @click.command("compare")
 @inputs_arg
 @clip_opts
-@click.option("--methods", default="lbs,dw,dw-twist", show_default=True,
-              help="One row per method: lbs, dw, dw-blend, dw-twist, dqs.")
-@click.option("--frames", default=None,
+@methods_opt("--methods", COMPARE_METHODS, "One row per method")
+@click.option("--frames", type=Checked(check_frames), default=None,
               help="Columns: frame indices (f12), first, last, or angles (90,150,180 for twist clips; 150deg).")
 @click.option("-o", "--output", type=click.Path(), default=None,
               help="One input: the image file, .png, .exr, .tif or .jpg (default: INPUT-stem.compare.EXT in "
                    "the current folder). Several inputs: the folder that receives each STEM.compare.EXT "
                    "(default: the current folder).")
-@click.option("--ext", default="png", show_default=True,
+@click.option("--ext", default=EXT, show_default=True,
               help="Image type of the default names (several inputs, or one without -o): png, exr, tif, jpg.")
-@click.option("--view", type=click.Choice(["front", "side", "top", "three-quarter"]), default="front",
-              show_default=True,
+@click.option("--view", type=click.Choice(VIEWS), default=VIEWS[0], show_default=True,
               help="Camera direction, from the character's front (its Left/Right joints; else glTF's +Z).")
 @click.option("--whole", is_flag=True, help="Frame the whole model instead of the twist joint and its limb.")
-@click.option("--heatmap", type=click.Choice(["curvature", "weights", "displacement"]), default=None,
+@click.option("--heatmap", type=click.Choice(HEATMAPS), default=None,
               help="Colour the mesh by curvature, the weight change, or the distance to rest.")
-@click.option("--size", type=click.IntRange(64, 2048), default=320, show_default=True,
+@click.option("--size", type=click.IntRange(*SIZE_RANGE), default=SIZE, show_default=True,
               help="Thumbnail size in pixels: each cell's longer side (the other follows the content).")
-@pipeline_opts
+@pipeline_opts()
 @click.pass_context
 def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, output, ext, view, whole, heatmap,
                     size, joints, reach, strength, curvature_threshold, curvature_percentile, smooth, falloff, jobs,
@@ -82,16 +82,18 @@ def compare_command(ctx, inputs, clip, fps, duration, keys, methods, frames, out
       dwskin compare CesiumMan.glb --clip twist150 --joint Skeleton_arm_joint_L__3_ --heatmap weights
       dwskin compare samples/arm.glb samples/leg.glb --clip twist180 -o sheets/ --ext jpg
     """
-    from dwskin.deform import parse_methods
-
-    params = (weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff).to_json()
+    # every option was checked by its type (--ext where it is given: it loads OpenImageIO)
+    params = (weight_values(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff)
               if weights_given(ctx) else None)
     if ctx.get_parameter_source("ext") == click.core.ParameterSource.COMMANDLINE:
         from dwskin.signals import deferred_signals
 
-        with deferred_signals():  # its first use loads OpenImageIO, which must not be interrupted
-            ext = check_ext(ext)
-    options = {"clip": clip, "methods": parse_methods(methods), "frames": frames, "view": view, "whole": whole,
+        try:
+            with deferred_signals():  # its first use loads OpenImageIO, which must not be interrupted
+                ext = check_ext(ext)
+        except OptionError as exc:  # a usage error, like every bad option value
+            raise click.BadParameter(exc.line().removeprefix("--ext "), param_hint="'--ext'") from None
+    options = {"clip": clip, "methods": methods, "frames": frames, "view": view, "whole": whole,
                "heatmap": heatmap, "size": size, "fps": fps, "joints": list(joints) or None, "params": params,
                "duration": duration, "keys": keys, "force": force}
     command = Command("compare", compare_task, partial(output_name, ext=ext), text_report)

@@ -48,14 +48,44 @@ def _forget_interrupt() -> None:
     exec("pass", {})  # noqa: S102 - a constant string, for the side effect described above
 
 
+class UsageLine(click.UsageError):
+    """A usage error (exit status 2, SPEC §3) shown as one line, like the errors of status 1:
+    ``dwskin bake: error: Invalid value for '--fps': -1: must be a positive number (see
+    'dwskin bake --help')`` instead of click's usage, hint and message lines."""
+
+    def __init__(self, error: click.UsageError):
+        super().__init__(error.format_message(), error.ctx)
+
+    def show(self, file=None) -> None:
+        where = self.ctx.command_path if self.ctx is not None else "dwskin"
+        click.echo(printable(f"{where}: error: {self.message.rstrip('.')} (see '{where} --help')"), file=file,
+                   err=file is None)
+
+
+def _one_line(error: click.UsageError) -> click.UsageError:
+    """``error`` as a :class:`UsageLine`; the help a group prints when given nothing stays as it is."""
+    if isinstance(error, (UsageLine, click.exceptions.NoArgsIsHelpError)):
+        return error
+    return UsageLine(error)
+
+
 class DwskinGroup(click.Group):
-    """Turns library errors into one line and exit status 1; a traceback only with --debug."""
+    """Turns library errors into one line and exit status 1, usage errors into one line and exit
+    status 2; a traceback only with --debug."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent, **extra)
+        except click.UsageError as exc:  # the group's own options (--max-memory …)
+            raise _one_line(exc) from None
 
     def invoke(self, ctx: click.Context):
         try:
             if _COMMAND:
                 _handle_signals()
             return super().invoke(ctx)
+        except click.UsageError as exc:  # a command's options, arguments or name
+            raise _one_line(exc) from None
         except DwskinError as exc:
             if ctx.obj and ctx.obj.get("debug"):
                 raise

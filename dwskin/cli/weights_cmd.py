@@ -8,7 +8,7 @@ import click
 
 from dwskin.atomic import check_stream_use
 from dwskin.cli.driver import Command, is_batch, run_inputs
-from dwskin.cli.options import inputs_arg, no_tune_opt, pipeline_opts, weight_params, weights_given
+from dwskin.cli.options import inputs_arg, no_tune_opt, pipeline_opts, weight_values, weights_given
 from dwskin.cli.tasks import weights_task
 
 
@@ -47,7 +47,7 @@ COMMAND = Command("weights", weights_task, output_name, text_report)
 @click.option("-o", "--output", type=click.Path(), default=None,
               help="One input: the output .glb (default: INPUT-stem.dw.glb in the current folder). "
                    "Several inputs: the folder that receives each STEM.dw.glb (default: the current folder).")
-@pipeline_opts
+@pipeline_opts(recorded=False)
 @no_tune_opt
 @click.pass_context
 def weights_command(ctx, inputs, output, joints, reach, strength, curvature_threshold, curvature_percentile,
@@ -68,8 +68,8 @@ def weights_command(ctx, inputs, output, joints, reach, strength, curvature_thre
       dwskin weights CesiumMan.glb --reach 0.4 --curvature-percentile 60
       dwskin weights 'assets/**/*.glb' -o annotated/ --jobs 4 --json
     """
-    params = weight_params(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff)
-    options = {"joints": list(joints) or None, "params": params.to_json(), "force": force,
+    params = weight_values(reach, strength, curvature_threshold, curvature_percentile, smooth, falloff)
+    options = {"joints": list(joints) or None, "params": params, "force": force,
                "tune": not no_tune and not weights_given(ctx)}
     # -o - (or /dev/stdout) is a stream: one file, no --json beside it
     check_stream_use(output, as_json, is_batch(inputs), remote=scheduler is not None)
