@@ -25,7 +25,7 @@ Layout (why it is fast):
   runs ranges on threads (cheaper to compile than ``parallel=True``).
 
 Fast-math flags leave out ``reassoc``: sums are evaluated in the order written, so the LBS
-expression shared by ``lbs`` (also ``dw_twist`` at θ = 0) and ``lbs_switched`` (at s = 0:
+expression shared by ``lbs`` (also ``dw_twist`` at θ = 0) and ``lbs_blend`` (at s = 0:
 blended weights equal A's exactly, or two LBS sums mixed as 1·p_A + 0·p_B) gives the same bits.
 """
 from __future__ import annotations
@@ -42,7 +42,6 @@ TILE = 512  # lbs kernels: longer contiguous runs of output per frame (measured 
 TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
 FB = 64
 _JROW = 12 * FB  # floats per joint in one block of [A|t] rows
-_EXP = np.int32(0x7F800000)  # float32 exponent bits: all set for NaN and ±inf
 _FLAGS = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 _JIT = dict(nogil=True, fastmath=_FLAGS, cache=True, error_model="numpy", boundscheck=False)
 
@@ -194,17 +193,6 @@ def _st(typingctx, arr, idx, val):
         st = builder.store(v, builder.gep(a.data, [i]))
         st.set_metadata("noalias", _scope_md(builder.module))
         return context.get_dummy_value()
-
-    return sig, codegen
-
-
-@intrinsic
-def _bits(typingctx, x):
-    """The IEEE bits of a float32 as int32 (fast-math may assume values finite; their bits still tell)."""
-    sig = types.int32(types.float32)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(32))
 
     return sig, codegen
 
@@ -529,7 +517,7 @@ def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_norma
 
 
 @nb.njit(**_JIT)
-def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, nframes, with_normals, out, out_n):
+def lbs_blend(t0, t1, pos, nrm, ja, wa, jb, wb, factors, group, mats, nframes, with_normals, out, out_n):
     """LBS with per-frame weights (1 − s) A + s B, tiles [t0, t1); ja/wa (n, ka), jb/wb (n, kb), k multiples of 4.
 
     Per vertex (``_set_relation``), each path keeping s = 0 bit for bit equal to ``lbs`` on A:
@@ -542,19 +530,12 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
 
     Normals blend the two 3×3 sums, ``(1 − s) Σ wa A + s Σ wb A``, before the inverse transpose.
 
-    select: flat (F*n,) float32 blend factors s[f, v], transposed one tile at a time into a
-    (TILE, FB) buffer so that the inner loops still run over frames. With ``nreg > 0`` it is
-    instead flat (nreg*F,) factors, region by region, and ``region`` (n,) int32 the vertex's
-    region (−1: none, s = 0): ``s[f, v] = select[region[v] * F + f]`` (``dw-blend``, whose factor
-    is one per twist joint and frame; a region's frames are contiguous, so they are copied at
-    unit stride), and the (F, n) array is never built or read; the caller checks those few
-    factors.
-
-    Returns 1 when select holds a NaN / infinite entry in these tiles' columns, else 0 (the
-    check is done here, next to the pass that reads select anyway; the caller raises).
+    factors: flat (G*F,) float32, group by group, and ``group`` (n,) int32 the vertex's group (−1:
+    none, s = 0): ``s[f, v] = factors[group[v] * F + f]`` (a group's frames are contiguous, so
+    they are copied at unit stride into a (TILE, FB) buffer and the inner loops still run over
+    frames); the (F, n) array of s is never built or read. The caller checks the factors.
     """
     n = pos.shape[0]
-    top = np.int32(0)  # the largest exponent field seen: all ones for NaN / inf (an integer max vectorises)
     b2 = np.empty((3 * TILE, FB), np.float32)
     n2 = np.empty((3 * TILE, FB), np.float32)
     s2 = np.empty((TILE, FB), np.float32)
@@ -564,7 +545,6 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
     ab = np.empty((9, FB), np.float32)
     buf = b2.reshape(-1)
     nbuf = n2.reshape(-1)
-    sbuf = s2.reshape(-1)
     mf = mats.reshape(-1)
     for vi in range(TILE):
         for f in range(FB):
@@ -581,26 +561,18 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
             mb = blk * mats.shape[1] * _JROW
             f0 = blk * FB
             nf = min(FB, nframes - f0)
-            if nreg > 0:
-                if tile_varies:
-                    for vi in range(nv):
-                        if varies[vi] == 0:
-                            continue  # s is not read for it
-                        rg = region[v0 + vi]
-                        if rg >= 0:
-                            o = rg * nframes + f0
-                            for f in range(nf):
-                                s2[vi, f] = _ld(select, o + f)
-                        else:
-                            for f in range(nf):
-                                s2[vi, f] = _F0
-            else:
-                for f in range(nf):  # every s is checked, read or not; rows of the tile are contiguous
-                    o = (f0 + f) * n + v0
-                    for vi in range(nv):
-                        top = max(top, _bits(_ld(select, o + vi)) & _EXP)
-                if tile_varies:  # a tile without region vertices never reads s
-                    _transpose(select, f0 * n + v0, n, sbuf, 0, FB, nf, nv)
+            if tile_varies:  # a tile whose vertices' sets all agree never reads s
+                for vi in range(nv):
+                    if varies[vi] == 0:
+                        continue  # s is not read for it
+                    g = group[v0 + vi]
+                    if g >= 0:
+                        o = g * nframes + f0
+                        for f in range(nf):
+                            s2[vi, f] = _ld(factors, o + f)
+                    else:
+                        for f in range(nf):
+                            s2[vi, f] = _F0
             if not with_normals:
                 # plain LBS for the vertices whose sets agree, in a loop of their own (the
                 # branches of the general loop below cost ~1.4× on them), then the others
@@ -637,7 +609,6 @@ def lbs_switched(t0, t1, pos, nrm, ja, wa, jb, wb, select, region, nreg, mats, n
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
-    return 1 if top == _EXP else 0
 
 
 @nb.njit(**_JIT)

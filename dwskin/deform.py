@@ -4,43 +4,26 @@ Data flow: a :class:`~dwskin.rig.Rig` and a :class:`~dwskin.poses.Pose` → :fun
 (classes, swing/twist angles, blend factors, the swing-only pose for ``dw-twist``) →
 :func:`skin_chunk` (positions and normals of every skinned primitive for a range of frames).
 
-Methods (SPEC §2): ``lbs``, ``dw`` (the paper), ``dw-blend``, ``dw-twist``, ``dqs``.
+Methods (SPEC §2, :mod:`dwskin.methods`): one skinning function each — :func:`skin_lbs`,
+:func:`skin_dw`, :func:`skin_dw_blend`, :func:`skin_dw_twist`, :func:`skin_dqs` — found through
+the method's record (:func:`skin_function`), all with the same signature.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
-from dwskin import skinning
+from dwskin import methods, skinning
 from dwskin.asset import Asset
-from dwskin.errors import OptionError
 from dwskin.motion import (bind_local_rotation, blend_factor, classify_motion, joint_swing_twist,
                            parent_frame_directions, remove_twist, twist_axis_world)
+from dwskin.params import BEND_TOLERANCE_DEG, TWIST_TOLERANCE_DEG
 from dwskin.poses import Pose, global_matrices, local_matrices, primitive_joint_matrices
 from dwskin.rig import Rig
-
-METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
-
-#: a bone whose direction changes by more than this between frames BENDS (paper §4)
-BEND_TOLERANCE_DEG = 0.5
-#: a change of twist angle above this, with no bend, is a TWIST
-TWIST_TOLERANCE_DEG = 0.5
-
-
-def parse_choices(text: str | list[str], choices: tuple[str, ...], what: str) -> list[str]:
-    """``"a,b"`` (or a list) → the names in ``choices`` order; an unknown one raises OptionError listing them."""
-    names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
-    bad = [m for m in names if m not in choices]
-    if bad or not names:
-        raise OptionError(f"unknown {what} {', '.join(bad) or '(none)'}", hint=f"{what}s: {', '.join(choices)}")
-    return [c for c in choices if c in names]
-
-
-def parse_methods(text: str | list[str]) -> list[str]:
-    """``"lbs,dw"`` → ``["lbs", "dw"]`` in :data:`METHODS` order."""
-    return parse_choices(text, METHODS, "method")
 
 
 @dataclass
@@ -147,8 +130,7 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
     ``out`` gives those arrays to fill (a chunked caller's buffers, reused: fresh pages cost
     a page fault each); its normals entry may be None when normals are not asked.
     """
-    if method not in METHODS:
-        parse_methods([method])
+    skin = skin_function(method)
     asset = rig.asset
     world = pose.world[frames]
     result = []
@@ -162,15 +144,15 @@ def skin_chunk(rig: Rig, pose: Pose, motion: Motion, method: str, frames: slice,
             # morph targets vary per frame: the kernel runs once per frame on the morphed rest shape
             pos_f, nrm_f = morphed(prim, mw)
             start = frames.start or 0
-            parts = [_skin(rig, pr, motion, method, mats[k:k + 1], slice(start + k, start + k + 1), pos_f[k],
-                           None if nrm_f is None or not with_normals else nrm_f[k])
+            parts = [skin(rig, pr, motion, mats[k:k + 1], slice(start + k, start + k + 1), pos_f[k],
+                          None if nrm_f is None or not with_normals else nrm_f[k])
                      for k in range(mats.shape[0])]
             p = np.concatenate([a for a, _ in parts], out=into[0])
             n = None if parts[0][1] is None else np.concatenate(
                 [b for _, b in parts], out=into[1] if normals is not None else None)
             result.append((p, n))
         else:
-            result.append(_skin(rig, pr, motion, method, mats, frames, prim.positions, normals, *into))
+            result.append(skin(rig, pr, motion, mats, frames, prim.positions, normals, *into))
     return result
 
 
@@ -194,48 +176,110 @@ def rest_frame(asset: Asset, rest_pose: Pose) -> list[tuple[np.ndarray, np.ndarr
     return out
 
 
-def _skin(rig: Rig, pr, motion: Motion, method: str, mats: np.ndarray, fr: slice, positions: np.ndarray,
-          normals: np.ndarray | None, out: np.ndarray | None = None,
-          normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """One primitive, frames ``fr`` (joint matrices ``mats`` of those frames), with ``method``."""
+@cache
+def skin_function(name: str):
+    """The skinning function of method ``name``: its record's ``"module:function"``, imported once.
+
+    OptionError for a name that is no method (:func:`dwskin.methods.parse_methods`).
+    """
+    record = methods.method(methods.parse_methods([name])[0])
+    module, _, function = record.skin.partition(":")
+    if not module or not function:
+        raise ValueError(f"method {name}: its record names no skinning function ({record.skin!r})")
+    return getattr(importlib.import_module(module), function)
+
+
+# ---------------------------------------------------------------------------------------------
+# one skinning function per method; each skins one primitive ``pr`` for the frames ``fr``
+# (joint matrices ``mats`` (fc, J, 4, 4) of those frames) from the rest ``positions`` (n, 3)
+# and ``normals`` (n, 3) or None, into ``out`` / ``normals_out`` (fc, n, 3) float32 when given,
+# and returns (positions, normals or None)
+
+
+def skin_lbs(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
+             normals: np.ndarray | None, out: np.ndarray | None = None,
+             normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``lbs``: linear blend skinning with the asset's weights (glTF 2.0 §3.7.3)."""
+    positions, normals, (ja, wa), _ = _lbs_inputs(pr, positions, normals, rotation=False)
+    return _pair(skinning.lbs(positions, ja, wa, mats, **_into(normals, out, normals_out)))
+
+
+def skin_dw(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
+            normals: np.ndarray | None, out: np.ndarray | None = None,
+            normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``dw`` (the paper): per frame and twist region, the weight set the motion test chose.
+
+    A vertex takes the rotation weights in the frames where a twist region it lies in uses them
+    (``motion.use_rotation``): per set of regions a factor 0 or 1, which
+    :func:`dwskin.skinning.lbs_blend` skins as plain LBS passes (bit for bit ``lbs`` on set A).
+    """
+    if not rig.twist_joints:
+        return skin_lbs(rig, pr, motion, mats, fr, positions, normals, out, normals_out)
+    return _blend_sets(pr, motion.use_rotation[fr], mats, positions, normals, out, normals_out)
+
+
+def skin_dw_blend(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
+                  normals: np.ndarray | None, out: np.ndarray | None = None,
+                  normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``dw-blend``: the two weight sets blended by the pose's twist share (``motion.blend``).
+
+    A vertex in several twist regions blends by the largest of their factors (:func:`set_factors`).
+    """
+    if not rig.twist_joints:
+        return skin_lbs(rig, pr, motion, mats, fr, positions, normals, out, normals_out)
+    return _blend_sets(pr, motion.blend[fr], mats, positions, normals, out, normals_out)
+
+
+def skin_dw_twist(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
+                  normals: np.ndarray | None, out: np.ndarray | None = None,
+                  normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``dw-twist``: LBS of the swing pose, then each twist joint's twist by τ(v)·θ (deepest first).
+
+    ``mats`` is not read: the swing pose's matrices come from ``motion.swing_world``.
+    """
     prim = pr.prim
-    if normals is None:
-        normals_out = None
-    into = dict(normals=normals, out=out, normals_out=normals_out)
-    if method == "dqs":
-        return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **into))
-    if method == "dw-twist":
-        swing_mats = primitive_joint_matrices(motion.swing_world[fr], rig.asset, prim)
-        order = motion.twist_order
-        return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau[:, order],
-                                       motion.axis_origin[fr][:, order], motion.axis_dir[fr][:, order],
-                                       motion.twist[fr][:, order], **into))
-    (ja, wa), (jb, wb) = (prim.joints, prim.weights), (pr.rot_joints, pr.rot_weights)
-    if skinning.numba_enabled():
-        # the LBS kernels' forms of the rest mesh and both weight sets, made once per primitive
-        (ja, wa), (jb, wb) = pr.kernel_influences, pr.kernel_rot_influences
-        if positions is prim.positions:
-            positions = pr.kernel_positions
-            if normals is not None and normals is prim.normals:
-                into["normals"] = pr.kernel_normals
-    if method == "lbs" or not rig.twist_joints:
-        return _pair(skinning.lbs(positions, ja, wa, mats, **into))
-    blend = motion.blend[fr]
-    if method == "dw" or (method == "dw-blend" and np.all((blend == 0) | (blend == 1))):
-        # frames grouped by which twist regions use rotation weights: one lbs pass per group
-        # (a dw-blend whose factors are all 0 or 1, as in a pure twist, is the same choice)
-        use = motion.use_rotation[fr] if method == "dw" else blend == 1
-        states, group = np.unique(use, axis=0, return_inverse=True)
-        choose_b = (pr.regions[None, :, :] & states[:, None, :]).any(axis=2)
-        return _pair(skinning.lbs_chosen(positions, ja, wa, jb, wb, choose_b, np.asarray(group).reshape(-1), mats,
-                                         **into))
-    if method == "dw-blend":
-        # s[f, v]: the largest blend factor over the twist regions the vertex lies in, one per
-        # frame and set of regions (a handful: each region, and where two overlap), never (f, n)
-        region, sets = pr.region_sets
-        factors = set_factors(sets, blend)
-        return _pair(skinning.lbs_region_blend(positions, ja, wa, jb, wb, region, factors, mats, **into))
-    raise OptionError(f"unknown method {method}", hint=f"methods: {', '.join(METHODS)}")
+    swing_mats = primitive_joint_matrices(motion.swing_world[fr], rig.asset, prim)
+    order = motion.twist_order
+    return _pair(skinning.dw_twist(positions, prim.joints, prim.weights, swing_mats, pr.tau[:, order],
+                                   motion.axis_origin[fr][:, order], motion.axis_dir[fr][:, order],
+                                   motion.twist[fr][:, order], **_into(normals, out, normals_out)))
+
+
+def skin_dqs(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
+             normals: np.ndarray | None, out: np.ndarray | None = None,
+             normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """``dqs``: dual quaternion skinning with the asset's weights (Kavan et al. 2007)."""
+    prim = pr.prim
+    return _pair(skinning.dqs(positions, prim.joints, prim.weights, mats, **_into(normals, out, normals_out)))
+
+
+def _blend_sets(pr, share: np.ndarray, mats: np.ndarray, positions: np.ndarray, normals: np.ndarray | None,
+                out: np.ndarray | None, normals_out: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """LBS of the two weight sets mixed by ``share`` (fc, T) per frame and twist region (0: the
+    asset's weights, 1: the rotation weights), as one factor per frame and set of regions."""
+    positions, normals, (ja, wa), (jb, wb) = _lbs_inputs(pr, positions, normals, rotation=True)
+    group, sets = pr.region_sets
+    return _pair(skinning.lbs_blend(positions, ja, wa, jb, wb, group, set_factors(sets, share), mats,
+                                    **_into(normals, out, normals_out)))
+
+
+def _lbs_inputs(pr, positions: np.ndarray, normals: np.ndarray | None, rotation: bool):
+    """(positions, normals, (joints, weights), (rotation joints, weights) or None) as the LBS
+    kernels take them: with numba, the forms of the rest mesh and weight sets the primitive made
+    once (converting them is a pass over the mesh per chunk otherwise); morphed rest shapes as given."""
+    prim = pr.prim
+    if not skinning.numba_enabled():
+        return positions, normals, (prim.joints, prim.weights), (pr.rot_joints, pr.rot_weights) if rotation else None
+    if positions is prim.positions:
+        positions = pr.kernel_positions
+        if normals is not None and normals is prim.normals:
+            normals = pr.kernel_normals
+    return positions, normals, pr.kernel_influences, pr.kernel_rot_influences if rotation else None
+
+
+def _into(normals: np.ndarray | None, out: np.ndarray | None, normals_out: np.ndarray | None) -> dict:
+    """The skinning functions' normals / out / normals_out keywords (no normals: no normals_out)."""
+    return dict(normals=normals, out=out, normals_out=None if normals is None else normals_out)
 
 
 def set_factors(sets: np.ndarray, blend: np.ndarray) -> np.ndarray:

@@ -11,12 +11,16 @@ Every stage asks a :class:`Method` what it needs instead of comparing names:
 * ``skin``: ``"module:function"`` of the function that skins a primitive's frames with it
   (:mod:`dwskin.deform`), resolved when first called.
 
-Adding a method is one record here and its skinning function.
+Adding a method is one record here and its skinning function (same signature as
+:func:`dwskin.deform.skin_lbs`); the CLI's choices and help, the bake's weight sets and its
+bend-fidelity metric follow from the record.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from dwskin.errors import OptionError
 
 
 @dataclass(frozen=True)
@@ -59,8 +63,22 @@ NAMES: tuple[str, ...] = tuple(METHODS)
 
 
 def method(name: str) -> Method:
-    """The record of ``name``; KeyError for an unknown one (the CLI checks names first)."""
+    """The record of ``name``; KeyError for an unknown one (:func:`parse_methods` checks names first)."""
     return METHODS[name]
+
+
+def parse_choices(text: str | list[str], choices: tuple[str, ...], what: str) -> list[str]:
+    """``"a,b"`` (or a list) → the names in ``choices`` order; an unknown one raises OptionError listing them."""
+    names = [m.strip() for m in (text.split(",") if isinstance(text, str) else text) if m.strip()]
+    bad = [m for m in names if m not in choices]
+    if bad or not names:
+        raise OptionError(f"unknown {what} {', '.join(bad) or '(none)'}", hint=f"{what}s: {', '.join(choices)}")
+    return [c for c in choices if c in names]
+
+
+def parse_methods(text: str | list[str]) -> list[str]:
+    """``"dw,lbs"`` (or a list) → ``["lbs", "dw"]`` in :data:`NAMES` order; OptionError for an unknown name."""
+    return parse_choices(text, NAMES, "method")
 
 
 def uses_rotation_weights(names) -> bool:

@@ -1,9 +1,10 @@
 """Skinning kernels: arrays in, float32 (frames, vertices, 3) positions (and normals) out.
 
-Methods (SPEC §2): ``lbs`` (glTF 2.0 §3.7.3), ``lbs_switched`` (two weight sets mixed per
-frame and vertex; ``lbs_chosen`` and ``lbs_region_blend`` are its cases for ``dw`` and
-``dw-blend``), ``dqs`` (Kavan et al. 2007 with the two-phase scale split) and ``dw_twist``
-(LBS of the swing, then the twist as a rotation about the bone axis by τ(v)·θ).
+Operations: ``lbs`` (glTF 2.0 §3.7.3), ``lbs_blend`` (two weight sets mixed by one factor per
+frame and group of vertices: ``dw`` switches, a factor of 0 or 1, ``dw-blend`` blends), ``dqs``
+(Kavan et al. 2007 with the two-phase scale split) and ``dw_twist`` (LBS of the swing, then the
+twist as a rotation about the bone axis by τ(v)·θ). Which method uses which is
+:mod:`dwskin.deform`'s.
 
 Conventions: column vectors; ``joint_mats[f, j] = G_j(f) · IBM_j``, (frames, J, 4, 4)
 float; ``joints`` (n, k) int index into J; weights are used as given (glTF says they sum to
@@ -16,7 +17,7 @@ size.
 
 Streaming to disk: every function takes ``out`` (and ``normals_out``), an array of the
 result's shape and dtype float32 (an ``np.lib.format.open_memmap`` works). To bound memory,
-skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``select[s]``,
+skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``factors[s]``,
 ``theta[s]`` ...) with ``out=memmap[s]`` for each ``s`` in ``frame_chunks(...)``.
 """
 
@@ -162,7 +163,7 @@ def _output(out, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# weight sets for dw / dw-blend
+# two weight sets on one influence list (the numpy path of lbs_blend)
 
 
 def union_influences(joints_a, weights_a, joints_b, weights_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -190,35 +191,6 @@ def union_influences(joints_a, weights_a, joints_b, weights_b) -> tuple[np.ndarr
         w_b[rows[hit], col[hit]] += wb_in[hit, c]
         w_b[hit, ka + c] = 0.0
     return joints, w_a, w_b
-
-
-def blend_weight_sets(weights_a, weights_b, factor) -> np.ndarray:
-    """(n, k) weights ``(1 − s)·w_a + s·w_b`` of two sets on the same joint columns; factor s (n,) or scalar in [0, 1]."""
-    wa = np.asarray(weights_a, dtype=np.float64)
-    wb = np.asarray(weights_b, dtype=np.float64)
-    s = np.asarray(factor, dtype=np.float64)
-    s = s[..., None] if s.ndim else s
-    return (1.0 - s) * wa + s * wb
-
-
-def select_from_regions(regions, factors) -> np.ndarray:
-    """Per-frame per-vertex blend factors (frames, n) float32 from twist regions.
-
-    regions : (R, n) bool       vertex v lies in region r (the twist joint r's rotation-weight region)
-    factors : (frames, R) float the factor of region r at frame f: 0 original weights, 1 rotation
-                                weights (``dw`` uses only 0 and 1; ``dw-blend`` anything between)
-
-    A vertex outside every region gets 0; in several regions it takes the largest factor.
-    """
-    regions = np.asarray(regions, dtype=bool)
-    factors = np.asarray(factors, dtype=np.float32)
-    if regions.ndim != 2 or factors.ndim != 2 or factors.shape[1] != regions.shape[0]:
-        raise InputError(f"skinning: regions (R, n) and factors (frames, R) do not match: {regions.shape}, {factors.shape}")
-    sel = np.zeros((factors.shape[0], regions.shape[1]), dtype=np.float32)
-    for r in range(regions.shape[0]):  # few regions; vectorised over frames and vertices
-        idx = np.flatnonzero(regions[r])
-        sel[:, idx] = np.maximum(sel[:, idx], factors[:, r:r + 1])
-    return sel
 
 
 # ---------------------------------------------------------------------------------------------
@@ -497,21 +469,31 @@ def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats):
     return pos, mats, fast, ja, wa, jb, wb
 
 
-def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, joint_mats,
-                 normals=None, out=None, normals_out=None):
-    """LBS with two weight sets mixed per frame and vertex: the skinning of ``dw`` and ``dw-blend``.
+def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factors, joint_mats,
+              normals=None, out=None, normals_out=None):
+    """LBS with two weight sets mixed by one factor per frame and group of vertices: ``dw`` and ``dw-blend``.
 
-    At frame f vertex v is skinned with ``(1 − s)·A + s·B``, ``s = select[f, v]``, over the
-    union of both sets' influences (``union_influences``: A's and B's joints may differ, up to
-    ka + kb influences). s = 0 reproduces ``lbs`` with set A bit for bit; ``dw`` uses s in
-    {0, 1} (the weight set its motion test chose), ``dw-blend`` any s in [0, 1].
+    At frame f vertex v is skinned with the weights ``(1 − s)·A + s·B``, ``s = factors[f, group[v]]``
+    (s = 0 where ``group[v] = −1``), over the union of both sets' influences
+    (``union_influences``: A's and B's joints may differ). A group is a set of twist regions
+    (:func:`dwskin.rig.region_sets`), so a factor is a few numbers per frame, never (f, n).
+    A switch is a factor of 0 or 1 (``dw``: the weight set its motion test chose), a blend any
+    factor in [0, 1] (``dw-blend``).
+
+    Factors all 0 or 1: frames with the same row of factors are one plain ``lbs`` pass with, per
+    vertex, set A or set B (a dw clip has a handful of such patterns: bend, twist, rest per
+    twist joint), so a switch costs what ``lbs`` costs and a vertex gets exactly ``lbs``'s
+    arithmetic on its set (bend fidelity 0). Otherwise one pass that blends per frame (the numba
+    kernel ``_kernels.lbs_blend``), s = 0 still ``lbs`` on set A bit for bit. The two agree to
+    ~1e-6 where both apply.
 
     Parameters
     ----------
     positions : (n, 3) float
     joints_a, weights_a : (n, ka) int, (n, ka) float   set A (the original weights)
     joints_b, weights_b : (n, kb) int, (n, kb) float   set B (the rotation weights)
-    select : (f, n) float in [0, 1]                    ``select_from_regions`` builds it
+    group : (n,) int                                   the vertex's group, −1 for none
+    factors : (f, G) float in [0, 1]                   the share of set B per frame and group
     joint_mats : (f, J, 4, 4) float
     normals, out, normals_out : as ``lbs``
 
@@ -520,73 +502,72 @@ def lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, select, jo
     (f, n, 3) float32 positions, or (positions, normals).
     """
     pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
-    n = pos.shape[0]
-    sel = np.asarray(select, dtype=np.float32)
-    if sel.shape != (mats.shape[0], n):
-        raise InputError(f"skinning: select must have shape ({mats.shape[0]}, {n}), got {sel.shape}")
-    if not fast and not _all_finite(sel):  # the kernel checks select in its own pass over it
-        raise InputError("skinning: select holds NaN or infinite values")
-    nrm = None if normals is None else _as_points(normals, "normals", n)
-    shape = (mats.shape[0], n, 3)
-    out = _output(out, shape, "out")
-    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
-    if shape[0] == 0 or n == 0:
-        return _finish(out, nout)
-    if fast:
-        bad = _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(sel).reshape(-1),
-                   np.zeros(1, np.int32), 0, _mats12(mats), shape[0], nrm is not None)
-        if sum(bad):
-            raise InputError("skinning: select holds NaN or infinite values")
-        return _finish(out, nout)
-    ju, wua, wub = union_influences(ja, wa, jb, wb)
-
-    def blended(s):
-        sc = sel[s].astype(np.float64)[..., None]
-        return _lbs_numpy(pos, nrm, ju, (1.0 - sc) * wua + sc * wub, mats[s])
-
-    return _numpy_frames(out, nout, n, shape[0], blended)
-
-
-def lbs_region_blend(positions, joints_a, weights_a, joints_b, weights_b, region, factors, joint_mats,
-                     normals=None, out=None, normals_out=None):
-    """``lbs_switched`` with one blend factor per region and frame: the skinning of ``dw-blend``.
-
-    ``select[f, v] = factors[f, region[v]]`` (0 where ``region[v] = −1``), without building or
-    reading the (f, n) select: a twist joint's factor is one number per frame. A "region" here
-    is a set of twist regions (``dwskin.rig.region_sets`` and ``dwskin.deform.set_factors``: where two overlap, the set's
-    factor is the larger).
-
-    Parameters
-    ----------
-    positions, joints_a, weights_a, joints_b, weights_b : as ``lbs_switched``
-    region : (n,) int               the vertex's region (set of twist regions), −1 for none
-    factors : (f, R) float in [0, 1]
-    joint_mats, normals, out, normals_out : as ``lbs``
-    """
-    mats = _as_mats(joint_mats, "joint_mats")
-    region = np.asarray(region)
+    n, f = pos.shape[0], mats.shape[0]
+    group = np.asarray(group)
     factors = np.asarray(factors, dtype=np.float64)
-    n = np.asarray(positions).shape[0]
-    if region.shape != (n,) or not np.issubdtype(region.dtype, np.integer):
-        raise InputError(f"skinning: region must be ({n},) integers, got {region.shape} {region.dtype}")
-    nreg = factors.shape[1] if factors.ndim == 2 else -1
-    if factors.shape != (mats.shape[0], nreg) or (region.size and (region.min() < -1 or region.max() >= nreg)):
-        raise InputError(f"skinning: factors must be ({mats.shape[0]}, R) and region in -1 .. R-1")
+    if group.shape != (n,) or not np.issubdtype(group.dtype, np.integer):
+        raise InputError(f"skinning: group must be ({n},) integers, got {group.shape} {group.dtype}")
+    ng = factors.shape[1] if factors.ndim == 2 else -1
+    if factors.shape != (f, ng) or (group.size and (group.min() < -1 or group.max() >= ng)):
+        raise InputError(f"skinning: factors must be ({f}, G) and group in -1 .. G-1, "
+                         f"got {factors.shape} and {group.min() if group.size else '-'} .. "
+                         f"{group.max() if group.size else '-'}")
     if not _all_finite(factors):
         raise InputError("skinning: factors hold NaN or infinite values")
-    if not numba_enabled() or nreg == 0:
-        padded = np.concatenate([np.zeros((mats.shape[0], 1)), factors], axis=1)
-        return lbs_switched(positions, joints_a, weights_a, joints_b, weights_b, padded[:, region + 1], mats,
-                            normals=normals, out=out, normals_out=normals_out)
-    pos, mats, _, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, mats)
     nrm = None if normals is None else _as_points(normals, "normals", n)
-    shape = (mats.shape[0], n, 3)
+    shape = (f, n, 3)
     out = _output(out, shape, "out")
     nout = None if nrm is None else _output(normals_out, shape, "normals_out")
-    if shape[0] and n:
-        _run(_kernels.lbs_switched, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
-             np.ascontiguousarray(region, dtype=np.int32), nreg, _mats12(mats), shape[0], nrm is not None)
+    if f == 0 or n == 0:
+        return _finish(out, nout)
+    if np.all((factors == 0) | (factors == 1)):
+        _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, factors == 1, mats)
+    elif fast:
+        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
+             np.ascontiguousarray(group, dtype=np.int32), _mats12(mats), f, nrm is not None)
+    else:
+        ju, wua, wub = union_influences(ja, wa, jb, wb)
+        padded = np.concatenate([np.zeros((f, 1)), factors], axis=1).astype(np.float32)
+
+        def blended(s):
+            sc = padded[s][:, group + 1].astype(np.float64)[..., None]
+            return _lbs_numpy(pos, nrm, ju, (1.0 - sc) * wua + sc * wub, mats[s])
+
+        _numpy_frames(out, nout, n, f, blended)
     return _finish(out, nout)
+
+
+def _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, on_b, mats) -> None:
+    """``lbs_blend`` where every factor is 0 or 1 (``on_b`` (f, G) bool), into ``out`` / ``nout``.
+
+    Frames are grouped by their row of ``on_b``; each pattern is one ``lbs`` pass, per vertex
+    on set B where its group's factor is 1, else on set A, over each consecutive run of the
+    pattern's frames (skinned in place).
+    """
+    n, f = pos.shape[0], mats.shape[0]
+    if on_b.shape[1]:
+        rows, pattern = np.unique(on_b, axis=0, return_inverse=True)
+        pattern = np.asarray(pattern).reshape(-1)
+    else:
+        rows, pattern = np.zeros((1, 0), bool), np.zeros(f, np.int64)
+    choose_b = np.concatenate([np.zeros((len(rows), 1), bool), rows], axis=1)[:, group + 1]  # (patterns, n)
+    width = max(ja.shape[1], jb.shape[1])
+    if ja.shape[1] != jb.shape[1]:  # zero-weight padding on joint 0 adds nothing
+        ja, wa, jb, wb = (np.ascontiguousarray(np.pad(a, ((0, 0), (0, width - a.shape[1]))))
+                          for a in (ja, wa, jb, wb))
+    for g in range(len(rows)):
+        frames = np.flatnonzero(pattern == g)
+        pick = choose_b[g][:, None]
+        j, w = np.where(pick, jb, ja), np.where(pick, wb, wa)
+        for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1):
+            if not run.size:
+                continue
+            a, b = int(run[0]), int(run[-1]) + 1
+            run_nout = None if nout is None else nout[a:b]
+            if fast:
+                _lbs_kernel(pos, nrm, out[a:b], run_nout, j, w, mats[a:b])
+            else:
+                lbs(pos, j, w, mats[a:b], normals=nrm, out=out[a:b], normals_out=run_nout)
 
 
 def _lbs_kernel(pos, nrm, out, nout, j4, w4, mats) -> None:
@@ -594,55 +575,6 @@ def _lbs_kernel(pos, nrm, out, nout, j4, w4, mats) -> None:
     f, n = mats.shape[0], pos.shape[0]
     _run(_kernels.lbs, pos, nrm, out, nout, j4, w4, _mats12(mats), np.zeros((n, 0), np.float32),
          _kernels.arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
-
-
-def lbs_chosen(positions, joints_a, weights_a, joints_b, weights_b, choose_b, frame_group, joint_mats,
-               normals=None, out=None, normals_out=None):
-    """LBS where each frame takes, per vertex, set A or set B: the skinning of ``dw``.
-
-    Frame f uses pattern ``g = frame_group[f]``: vertex v is skinned with set B where
-    ``choose_b[g, v]``, else with set A. Each pattern is one plain ``lbs`` pass over its frames
-    (a dw clip has a handful: bend, twist, rest per twist joint), so ``dw`` costs what ``lbs``
-    costs, and a vertex on set A gets exactly ``lbs``'s arithmetic (bend fidelity 0). The same
-    numbers as ``lbs_switched`` with ``select[f] = choose_b[frame_group[f]]``.
-
-    Parameters
-    ----------
-    positions, joints_a, weights_a, joints_b, weights_b : as ``lbs_switched``
-    choose_b : (g, n) bool          per pattern, the vertices on set B
-    frame_group : (f,) int          the pattern of each frame
-    joint_mats, normals, out, normals_out : as ``lbs``
-    """
-    pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
-    n = pos.shape[0]
-    choose_b = np.asarray(choose_b, dtype=bool)
-    frame_group = np.asarray(frame_group, dtype=np.int64)
-    if choose_b.ndim != 2 or choose_b.shape[1] != n:
-        raise InputError(f"skinning: choose_b must have shape (g, {n}), got {choose_b.shape}")
-    if frame_group.shape != (mats.shape[0],) or (frame_group.size and (
-            frame_group.min() < 0 or frame_group.max() >= choose_b.shape[0])):
-        raise InputError(f"skinning: frame_group must be ({mats.shape[0]},) indices into choose_b")
-    width = max(ja.shape[1], jb.shape[1])
-    if ja.shape[1] != jb.shape[1]:  # zero-weight padding on joint 0 adds nothing
-        ja, wa, jb, wb = (np.ascontiguousarray(np.pad(a, ((0, 0), (0, width - a.shape[1]))))
-                          for a in (ja, wa, jb, wb))
-    nrm = None if normals is None else _as_points(normals, "normals", n)
-    shape = (mats.shape[0], n, 3)
-    out = _output(out, shape, "out")
-    nout = None if nrm is None else _output(normals_out, shape, "normals_out")
-    for g in np.unique(frame_group):
-        frames = np.flatnonzero(frame_group == g)
-        pick = choose_b[g][:, None]
-        j, w = np.where(pick, jb, ja), np.where(pick, wb, wa)
-        # consecutive runs of the pattern's frames are skinned in place
-        for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1):
-            a, b = int(run[0]), int(run[-1]) + 1
-            run_nout = None if nout is None else nout[a:b]
-            if fast:
-                _lbs_kernel(pos, nrm, out[a:b], run_nout, j, w, mats[a:b])
-            else:
-                lbs(pos, j, w, mats[a:b], normals=nrm, out=out[a:b], normals_out=run_nout)
-    return _finish(out, nout)
 
 
 def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):

@@ -325,83 +325,87 @@ def test_dw_twist_half_weight_ring_keeps_radius(backend):
     np.testing.assert_allclose(out, pts @ rot_x(np.pi / 2).T, atol=1e-6)
 
 
-# --- switched weight sets (dw, dw-blend) --------------------------------------------------
+# --- two weight sets mixed per frame and vertex group (dw, dw-blend) ----------------------
 
-def test_lbs_switched_endpoints_and_blend(backend):
+def union_blend_reference(pos, nrm, ja, wa, jb, wb, s, mats):
+    """Hand-written LBS of weights (1 − s)·A + s·B over both sets' joints side by side, per frame:
+    positions (f, n, 3) and normals by the blended 3×3's inverse transpose; s (f, n)."""
+    joints = np.concatenate([ja, jb], axis=1)
+    p = np.zeros((len(mats), len(pos), 3))
+    nn = np.zeros_like(p)
+    for f in range(len(mats)):
+        w = np.concatenate([(1 - s[f])[:, None] * wa, s[f][:, None] * wb], axis=1)
+        blended = np.einsum("nk,nkij->nij", w, mats[f][joints][:, :, :3, :])
+        p[f] = np.einsum("nij,nj->ni", blended[:, :, :3], pos) + blended[:, :, 3]
+        r = np.einsum("nji,nj->ni", np.linalg.inv(blended[:, :, :3]), nrm)
+        nn[f] = r / np.linalg.norm(r, axis=1, keepdims=True)
+    return p, nn
+
+
+def two_sets(rng, n, nj):
+    """Sets A and B: some vertices with other joints, some with the same joints and other weights,
+    some with identical sets (the kernel's three cases)."""
+    ja, wa = random_skin(rng, n, nj)
+    jb, wb = random_skin(rng, n, nj)
+    jb[::3] = ja[::3]
+    wb[::6] = wa[::6]
+    return ja, wa, jb, wb
+
+
+def test_lbs_blend_is_the_union_blend_of_the_two_sets(backend):
+    # s[f, v] = factors[f, group[v]] (0 outside every group), any s in [0, 1]: LBS of (1 − s)·A + s·B
     rng = np.random.default_rng(8)
-    n, nj, f = 600, 10, 3
+    n, nj, f = 700, 10, 9
     pos = rng.normal(size=(n, 3))
     nrm = rng.normal(size=(n, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    ja, wa = random_skin(rng, n, nj)
-    jb, wb = random_skin(rng, n, nj)
-    jb[::3] = ja[::3]  # some vertices: same joints, other weights; some: identical sets
-    wb[::6] = wa[::6]
+    ja, wa, jb, wb = two_sets(rng, n, nj)
+    group = rng.integers(-1, 3, n)
+    factors = rng.random((f, 3))
+    factors[2] = 0.0
+    factors[4, 1] = 1.0
     mats = random_rigid(rng, f, nj)
-    sel = np.zeros((f, n))
-    sel[1] = 1.0
-    sel[2] = rng.random(n)
-    p, nn = sk.lbs_switched(pos, ja, wa, jb, wb, sel, mats, normals=nrm)
+    p, nn = sk.lbs_blend(pos, ja, wa, jb, wb, group, factors, mats, normals=nrm)
+    s = np.where(group[None] >= 0, factors[:, np.maximum(group, 0)], 0.0)
+    rp, rn = union_blend_reference(pos, nrm, ja, wa, jb, wb, s, mats)
+    np.testing.assert_allclose(p, rp, atol=2e-6)
+    np.testing.assert_allclose(nn, rn, atol=2e-6)
     pa, na = sk.lbs(pos, ja, wa, mats, normals=nrm)
-    pb, nb_ = sk.lbs(pos, jb, wb, mats, normals=nrm)
-    assert np.array_equal(p[0], pa[0]) and np.array_equal(nn[0], na[0])  # dw's bend frames: bit for bit lbs
-    np.testing.assert_allclose(p[1], pb[1], atol=2e-6)
-    np.testing.assert_allclose(nn[1], nb_[1], atol=2e-6)
-    # continuous s: the same as LBS of the union influences with blended weights
-    s = sel[2][:, None]
-    p_mix = sk.lbs(pos, np.concatenate([ja, jb], 1), np.concatenate([(1 - s) * wa, s * wb], 1), mats[2:])
-    np.testing.assert_allclose(p[2], p_mix[0], atol=2e-6)
+    # factor 0 (a frame, and every vertex outside the groups): lbs on set A bit for bit
+    assert np.array_equal(p[2], pa[2]) and np.array_equal(nn[2], na[2])
+    assert np.array_equal(p[:, group < 0], pa[:, group < 0]) and np.array_equal(nn[:, group < 0], na[:, group < 0])
+    with pytest.raises(InputError, match="factors"):
+        sk.lbs_blend(pos, ja, wa, jb, wb, group, np.full((f, 3), np.nan), mats)
 
 
-def test_lbs_chosen_matches_each_set_and_lbs_switched(backend):
-    # dw's frames pick set A or B per vertex by pattern; every vertex must match lbs of its set
+def test_lbs_blend_switch_is_lbs_of_the_chosen_set(backend):
+    # dw: factors of 0 or 1 choose a set per frame and group; every vertex is lbs of its set, bit
+    # for bit on set A, and the same numbers as the blending pass gives for s ≈ 1
     rng = np.random.default_rng(9)
     n, nj, f = 500, 6, 7
     pos = rng.normal(size=(n, 3))
-    ja, wa = random_skin(rng, n, nj)
-    jb, wb = random_skin(rng, n, nj)
-    jb[::4], wb[::4] = ja[::4], wa[::4]
+    ja, wa, jb, wb = two_sets(rng, n, nj)
+    group = rng.integers(-1, 4, n)
+    factors = (rng.random((f, 4)) < 0.5).astype(float)
+    factors[[1, 5]] = factors[3]  # a pattern in several runs of frames
     mats = random_rigid(rng, f, nj)
-    choose_b = rng.random((3, n)) < 0.5
-    group = np.array([0, 2, 2, 1, 0, 2, 1])
-    p = sk.lbs_chosen(pos, ja, wa, jb, wb, choose_b, group, mats)
-    pa = sk.lbs(pos, ja, wa, mats)
-    pb = sk.lbs(pos, jb, wb, mats)
-    on_b = choose_b[group]
-    assert np.array_equal(p[~on_b], pa[~on_b])  # bit for bit where set A is chosen
+    p = sk.lbs_blend(pos, ja, wa, jb, wb, group, factors, mats)
+    on_b = np.where(group[None] >= 0, factors[:, np.maximum(group, 0)], 0.0) == 1
+    pa, pb = sk.lbs(pos, ja, wa, mats), sk.lbs(pos, jb, wb, mats)
+    assert np.array_equal(p[~on_b], pa[~on_b])
     np.testing.assert_allclose(p[on_b], pb[on_b], atol=2e-6)
-    switched = sk.lbs_switched(pos, ja, wa, jb, wb, on_b.astype(float), mats)
-    np.testing.assert_allclose(p, switched, atol=2e-6)
+    # just below 1 in float64 is 1 in float32: the blending pass, the same numbers
+    blended = sk.lbs_blend(pos, ja, wa, jb, wb, group, np.where(factors == 1, 1 - 1e-12, 0.0), mats)
+    np.testing.assert_allclose(blended, p, atol=2e-6)
     # sets of different widths (4 and 6 influences) pad to each other
     jc = np.concatenate([jb, (jb[:, :2] + 1) % nj], axis=1)
     wc = np.concatenate([wb, np.zeros((n, 2))], axis=1)
-    np.testing.assert_allclose(sk.lbs_chosen(pos, ja, wa, jc, wc, choose_b, group, mats), p, atol=2e-6)
+    np.testing.assert_allclose(sk.lbs_blend(pos, ja, wa, jc, wc, group, factors, mats), p, atol=2e-6)
+    # no groups at all: set A everywhere
+    assert np.array_equal(sk.lbs_blend(pos, ja, wa, jb, wb, np.full(n, -1), np.zeros((f, 0)), mats), pa)
 
 
-def test_lbs_region_blend_equals_the_dense_select(backend):
-    # dw-blend: one factor per twist region and frame, spread over the region's vertices
-    rng = np.random.default_rng(10)
-    n, nj, f = 700, 6, 9
-    pos = rng.normal(size=(n, 3))
-    nrm = rng.normal(size=(n, 3))
-    ja, wa = random_skin(rng, n, nj)
-    jb, wb = random_skin(rng, n, nj)
-    region = rng.integers(-1, 3, n)
-    jb[region < 0], wb[region < 0] = ja[region < 0], wa[region < 0]
-    factors = rng.random((f, 3))
-    factors[2] = 0.0
-    mats = random_rigid(rng, f, nj)
-    select = np.where(region[None] >= 0, factors[:, np.maximum(region, 0)], 0.0)
-    p, nn = sk.lbs_region_blend(pos, ja, wa, jb, wb, region, factors, mats, normals=nrm)
-    q, nq = sk.lbs_switched(pos, ja, wa, jb, wb, select, mats, normals=nrm)
-    np.testing.assert_allclose(p, q, atol=1e-6)
-    np.testing.assert_allclose(nn, nq, atol=1e-6)
-    assert np.array_equal(p[2], sk.lbs(pos, ja, wa, mats[2:3])[0])  # factor 0: lbs bit for bit
-    with pytest.raises(InputError, match="factors"):
-        sk.lbs_region_blend(pos, ja, wa, jb, wb, region, np.full((f, 3), np.nan), mats)
-
-
-def test_union_and_blend_helpers():
+def test_union_influences():
     ja = np.array([[0, 1], [2, 3]])
     wa = np.array([[0.6, 0.4], [1.0, 0.0]])
     jb = np.array([[1, 4], [5, 2]])
@@ -410,11 +414,6 @@ def test_union_and_blend_helpers():
     np.testing.assert_array_equal(joints, [[0, 1, 1, 4], [2, 3, 5, 2]])
     np.testing.assert_allclose(u_a, [[0.6, 0.4, 0, 0], [1.0, 0, 0, 0]])
     np.testing.assert_allclose(u_b, [[0, 0.5, 0, 0.5], [0.7, 0, 0.3, 0]])
-    np.testing.assert_allclose(sk.blend_weight_sets(wa, wa[::-1], np.array([0.0, 0.25])),
-                               [[0.6, 0.4], [0.75 * 1.0 + 0.25 * 0.6, 0.25 * 0.4]])
-    regions = np.array([[True, True, False, False], [False, True, True, False]])
-    sel = sk.select_from_regions(regions, np.array([[1.0, 0.0], [0.2, 0.7]]))
-    np.testing.assert_allclose(sel, [[1, 1, 0, 0], [0.2, 0.7, 0.7, 0]])
 
 
 # --- both paths, outputs, errors ----------------------------------------------------------
@@ -435,13 +434,14 @@ def test_paths_agree(monkeypatch):
     tau = rng.random((n, 2))
     tau[::4] = 0
     twist = (rng.normal(size=(f, 2, 3)), rng.normal(size=(f, 2, 3)), rng.uniform(-4, 4, (f, 2)))
-    sel = rng.random((f, n))
+    group = np.arange(n) % 5 - 1
+    factors = rng.random((f, 4))
     calls = {
         "lbs": lambda: sk.lbs(pos, jnt, w, scaled, normals=nrm),
         "dqs": lambda: sk.dqs(pos, jnt, w, mats, normals=nrm),
         "dqs_scaled": lambda: sk.dqs(pos, jnt, w, scaled, normals=nrm),
         "dw_twist": lambda: sk.dw_twist(pos, jnt, w, mats, tau, *twist, normals=nrm),
-        "lbs_switched": lambda: sk.lbs_switched(pos, jnt, w, jb, wb, sel, scaled, normals=nrm),
+        "lbs_blend": lambda: sk.lbs_blend(pos, jnt, w, jb, wb, group, factors, scaled, normals=nrm),
     }
     for name, call in calls.items():
         monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
@@ -490,14 +490,16 @@ def test_errors_are_one_line_input_errors():
                     np.ones((1, 1)))
     with pytest.raises(OutputError, match="float32"):
         sk.lbs(pos, [[0]] * 3, [[1.0]] * 3, mats, out=np.zeros((1, 3, 3)))
-    with pytest.raises(InputError, match="select"):
-        sk.lbs_switched(pos, [[0]] * 3, [[1.0]] * 3, [[0]] * 3, [[1.0]] * 3, np.zeros((2, 3)), mats)
+    with pytest.raises(InputError, match="factors"):
+        sk.lbs_blend(pos, [[0]] * 3, [[1.0]] * 3, [[0]] * 3, [[1.0]] * 3, [0, 0, 1], np.zeros((2, 1)), mats)
+    with pytest.raises(InputError, match="group"):
+        sk.lbs_blend(pos, [[0]] * 3, [[1.0]] * 3, [[0]] * 3, [[1.0]] * 3, [0.0, 0.0, 0.0], np.zeros((1, 1)), mats)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_non_finite_select_and_weights_are_input_errors(backend, bad):
-    # select is checked everywhere, also at vertices whose two sets agree (s unused there), in
-    # tiles with and without varying vertices; weights likewise, in any dtype
+def test_non_finite_factors_and_weights_are_input_errors(backend, bad):
+    # factors are checked whole, also a group's whose vertices' sets agree (s unused there);
+    # weights likewise, in any dtype
     rng = np.random.default_rng(12)
     n, nj, f = 1200, 4, 3
     pos = rng.normal(size=(n, 3))
@@ -505,17 +507,18 @@ def test_non_finite_select_and_weights_are_input_errors(backend, bad):
     wb = wa.copy()
     wb[:5] = wb[:5, ::-1]  # only the first tile's first vertices vary
     mats = random_rigid(rng, f, nj)
-    for v in (2, 700, n - 1):
-        sel = np.zeros((f, n))
-        sel[f - 1, v] = bad
-        with pytest.raises(InputError, match="select"):
-            sk.lbs_switched(pos, ja, wa, ja, wb, sel, mats)
+    group = np.where(np.arange(n) < 600, 0, 1)
+    for g in (0, 1):
+        factors = np.full((f, 2), 0.5)
+        factors[f - 1, g] = bad
+        with pytest.raises(InputError, match="factors"):
+            sk.lbs_blend(pos, ja, wa, ja, wb, group, factors, mats)
     w_bad = wa.astype(np.float32)
     w_bad[n - 1, 1] = bad
     with pytest.raises(InputError, match="weights"):
         sk.lbs(pos, ja.astype(np.int32), w_bad, mats)
     with pytest.raises(InputError, match="weights"):
-        sk.lbs_switched(pos, ja, wa, ja, w_bad, np.zeros((f, n)), mats)
+        sk.lbs_blend(pos, ja, wa, ja, w_bad, group, np.full((f, 2), 0.5), mats)
 
 
 def test_kernel_dtypes_and_padding_give_the_same_numbers(backend):
@@ -559,9 +562,9 @@ def test_kernel_influences_are_checked_once_and_skin_as_the_originals(monkeypatc
     wb = w.copy()
     wb[:, :3] = w[:, [1, 2, 0]]
     _, wb32 = sk.kernel_influences(jnt, wb, nj)
-    sel = rng.random((f, n))
-    np.testing.assert_array_equal(sk.lbs_switched(p32, j32, w32, j32, wb32, sel, mats),
-                                  sk.lbs_switched(pos, jnt, w, jnt, wb, sel, mats))
+    group, factors = np.arange(n) % 3 - 1, rng.random((f, 2))
+    np.testing.assert_array_equal(sk.lbs_blend(p32, j32, w32, j32, wb32, group, factors, mats),
+                                  sk.lbs_blend(pos, jnt, w, jnt, wb, group, factors, mats))
     bad = j32.copy()
     bad[5, 0] = nj  # a weighted joint past the skin
     with pytest.raises(InputError, match="uses joint"):
@@ -570,16 +573,6 @@ def test_kernel_influences_are_checked_once_and_skin_as_the_originals(monkeypatc
     w_nan[n - 1, 0] = np.nan
     with pytest.raises(InputError, match="weights"):
         sk.lbs(p32, j32, w_nan, mats)
-
-
-def test_bench_reports_ratios():
-    from dwskin.bench_skinning import bench_kernels
-
-    r = bench_kernels(n=3000, frames=16, repeats=1)
-    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_region_blend", "lbs_region_sets", "lbs_switched", "dqs",
-                               "dw_twist"}
-    assert all(v > 0 for v in r["ratio"].values())
-    assert r["seconds"]["copy"] > 0
 
 
 def test_region_sets_give_dw_blend_the_larger_factor_where_regions_overlap():
