@@ -76,7 +76,7 @@ def joint_params(params: "WeightParams | Sequence[WeightParams]", count: int) ->
     return [p.validate() for p in params]
 
 
-def falloff(t: np.ndarray, kind: str = "smoothstep") -> np.ndarray:
+def falloff(t: np.ndarray, kind: str = WEIGHT_DEFAULTS["falloff"]) -> np.ndarray:
     """(n,) profile in [0, 1] of ``t = |s| / (reach·L)``: 1 at the joint, 0 from ``t >= 1`` on.
 
     ``smoothstep``: ``1 − (3t² − 2t³)`` (zero slope at both ends); ``linear``: ``1 − t``.

@@ -179,6 +179,10 @@ def test_usage_error_exits_2(args):
     result = run(args)
     assert result.exit_code == 2, (result.exit_code, result.output)
     assert "Traceback" not in result.output
+    # one line, like the errors of status 1: the command, what is wrong, where the help is
+    command = "dwskin" if args[0] == "frobnicate" else f"dwskin {args[0]}"
+    assert result.stdout == "" and result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith(f"{command}: error: ") and f"(see '{command} --help')" in result.stderr
 
 
 @pytest.mark.parametrize("command", ["inspect", "weights", "bake", "compare"])
