@@ -1,6 +1,6 @@
 """The before/after picture: methods × frames, rendered offscreen, on one labelled sheet.
 
-Data flow: :func:`dwskin.bake.plan_bake` (clip, pose, motion) → skinned frames per method →
+Data flow: :func:`dwskin.plan.plan_clip` (clip, pose, motion) → skinned frames per method →
 one camera framed on the twist joint's region (the same for every cell, so cells compare pixel
 for pixel) → :func:`dwskin.render.render` per cell → :func:`dwskin.sheet.compose_sheet` →
 :func:`dwskin.sheet.write_image` (OpenImageIO; PNG, EXR, TIFF, JPEG by extension).
@@ -8,31 +8,27 @@ for pixel) → :func:`dwskin.render.render` per cell → :func:`dwskin.sheet.com
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dwskin.atomic import check_output, is_stream, protected_files
-from dwskin.bake import DEFAULT_FPS, Plan, chunk_frames, plan_bake
-from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
 from dwskin.clips import procedural_bend_angles
-from dwskin.deform import parse_methods, skin_chunk
+from dwskin.deform import skin_chunk
 from dwskin.errors import OptionError
 from dwskin.estimate import check_compare
 from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf import load_asset
-from dwskin.metrics import collapse_ratio
+from dwskin.methods import parse_methods
+from dwskin.metrics.measures import collapse_ratio
+from dwskin.params import CLIP_DEFAULTS, COMPARE_METHODS, DEFAULT_FPS, HEATMAPS, SIZE, VIEWS, frame_items
+from dwskin.plan import Plan, chunk_frames, plan_clip
 from dwskin.rig import limb_masks
 from dwskin.twist import find_twist_joints
 from dwskin.weights import WeightParams, weight_change
 from dwskin.weld import first_copies
 
-DEFAULT_METHODS = ("lbs", "dw", "dw-twist")
-HEATMAPS = ("curvature", "weights", "displacement")
-VIEWS = ("front", "side", "top", "three-quarter")
-THUMBNAIL = 320
 #: below this twist of the focus joint in a frame (degrees) its collapse is not shown: LBS
 #: then keeps cos(5°) > 99.6% of the radius, so the ratio would measure a bend, not a twist
 MIN_TWIST_DEG = 10.0
@@ -66,26 +62,23 @@ def choose_frames(spec: str | None, plan: Plan) -> list[int]:
             return _dedupe([_nearest_angle(a, angles) for a in wanted])
         return _dedupe([int(round(x)) for x in np.linspace(0, f - 1, min(4, f))])
     out = []
-    for item in (s.strip().lower() for s in spec.split(",") if s.strip()):
-        if item == "last":
+    # the items' form is checked by params (the CLI's usage error); what they mean needs the clip
+    for item, kind, value in frame_items(spec):
+        if kind == "last":
             out.append(f - 1)
-        elif item == "first":
+        elif kind == "first":
             out.append(0)
-        elif m := re.fullmatch(r"f(\d+)", item):
-            out.append(_index(int(m.group(1)), f, item))
-        elif m := re.fullmatch(r"(-?\d+(?:\.\d+)?)(deg|°)?", item):
-            value = float(m.group(1))
-            if m.group(2) or twist_clip:
-                if angles is None:
-                    raise OptionError(f"--frames {item}: angles need a procedural twist clip",
-                                      hint="give frame indices, first or last")
-                out.append(_nearest_angle(value, angles))
-            else:
-                if value != int(value):
-                    raise OptionError(f"--frames {item}: a frame index is a whole number")
-                out.append(_index(int(value), f, item))
+        elif kind == "index":
+            out.append(_index(value, f, item))
+        elif kind == "angle" or twist_clip:
+            if angles is None:
+                raise OptionError(f"--frames {item}: angles need a procedural twist clip",
+                                  hint="give frame indices, first or last")
+            out.append(_nearest_angle(value, angles))
         else:
-            raise OptionError(f"--frames {item}: not a frame", hint="use indices, first, last or angles like 150deg")
+            if value != int(value):
+                raise OptionError(f"--frames {item}: a frame index is a whole number")
+            out.append(_index(int(value), f, item))
     return out
 
 
@@ -176,7 +169,7 @@ def focus_points(plan: Plan, cells: Cells, frames: list[int], focus: np.ndarray,
     return np.concatenate(pts)
 
 
-def frame_cells(plan: Plan, cells: Cells, frames: list[int], view: str = "front", size: int = THUMBNAIL,
+def frame_cells(plan: Plan, cells: Cells, frames: list[int], view: str = "front", size: int = SIZE,
                 whole: bool = False) -> SheetView:
     """The one camera (and cell size) of every cell: :func:`dwskin.framing.sheet_view` of the
     first twist joint's region and limb in every frame and method shown (the whole model with
@@ -220,9 +213,9 @@ def heat_values(kind: str, plan: Plan, positions: np.ndarray, rest: np.ndarray) 
     raise OptionError(f"--heatmap {kind}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
 
 
-def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAULT_METHODS,
+def compare(input_path: str | Path, clip: str, methods: list[str] | str = COMPARE_METHODS,
             frames: str | None = None, output: str | Path | None = None, view: str = "front",
-            whole: bool = False, heatmap: str | None = None, size: int = THUMBNAIL, fps: float = DEFAULT_FPS,
+            whole: bool = False, heatmap: str | None = None, size: int = SIZE, fps: float = DEFAULT_FPS,
             joints: list[str] | None = None, params: WeightParams | None = None,
             duration: float = CLIP_DEFAULTS["duration"], keys: int = CLIP_DEFAULTS["keys"],
             force: bool = False) -> dict:
@@ -253,7 +246,7 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = DEFAUL
     asset = load_asset(input_path)
     # the clip's keys, frames and memory, refused over a limit before any of it is made
     check_compare(asset, clip, fps, methods, joints, duration, keys, size)
-    plan = plan_bake(asset, clip, fps, joints, params, duration, keys)
+    plan = plan_clip(asset, clip, fps, joints, params, duration, keys)
     chosen = choose_frames(frames, plan)
     cells = skin_selected(plan, methods, chosen)
     faces = all_faces(plan)

@@ -18,7 +18,7 @@ Per frame (the whole clip is posed at once, :func:`dwskin.poses.pose`):
 * in a bake, each frame's manifest record and each method's metric rows
   (:data:`FRAME_BYTES`, :data:`METHOD_FRAME_BYTES`).
 
-Per chunk of frames (``dwskin.bake.chunk_frames``, at most 64): float32 (rows, vertices, 3)
+Per chunk of frames (:func:`dwskin.plan.chunk_frames`, at most 64): float32 (rows, vertices, 3)
 buffers for the positions, a copy the metrics read, the normals when written, all primitives
 side by side when there are several, and the ``lbs`` positions bend fidelity compares with.
 
@@ -33,10 +33,12 @@ from dataclasses import dataclass
 
 from dwskin.animation import frame_count
 from dwskin.asset import Asset
-from dwskin.clips import DEFAULTS as CLIP_DEFAULTS
-from dwskin.clips import CLIP_NAMES, clip_extent, forget_read_ahead
+from dwskin.clips import clip_extent, forget_read_ahead
 from dwskin.errors import LimitError
 from dwskin.limits import Limits, check_limit, current_limits, format_amount
+from dwskin.methods import METHODS
+from dwskin.params import CLIP_DEFAULTS, CLIP_NAMES, SIZE
+from dwskin.plan import chunk_rows
 
 #: bytes per node and frame: the pose's T, R, S (10 float64) and local and global 4×4 (32
 #: float64), the motion test's swing-only rotations, local and global matrices (36 float64), and
@@ -80,14 +82,6 @@ def _twist_count(asset: Asset, joints: list[str] | None) -> int:
     return len(find_twist_joints(asset))
 
 
-def _chunk_rows(frames: float, vertices: int) -> int:
-    """Frames in a bake's first (largest) chunk: no chunk holds more than CHUNK_FRAMES, so
-    only that many are sliced, however long the clip."""
-    from dwskin.bake import CHUNK_FRAMES, chunk_frames
-
-    return chunk_frames(int(min(max(frames, 1), CHUNK_FRAMES)), vertices)[0].stop
-
-
 def plan_bytes(asset: Asset, frames: float, twist: int) -> float:
     """Bytes of the clip's pose and motion: (frames) × (nodes, twist joints), plus the rig per vertex."""
     per_frame = len(asset.nodes) * NODE_FRAME_BYTES + twist * JOINT_FRAME_BYTES
@@ -103,15 +97,15 @@ def estimate_bake(asset: Asset, clip: str, fps: float, methods: list[str], outpu
     frames = frame_count(start, end, fps)
     v = asset.vertex_count
     buffers = 2 + ("frames" in outputs or "baked" in outputs) + (len(asset.primitives) > 1)
-    buffers += any(m in ("dw", "dw-blend", "dw-twist") for m in methods)
-    chunk = _chunk_rows(frames, v) * v * 12 * buffers
+    buffers += any(METHODS[m].bend_fidelity for m in methods)  # the lbs positions bend fidelity reads
+    chunk = chunk_rows(frames, v) * v * 12 * buffers
     per_frame = FRAME_BYTES + METHOD_FRAME_BYTES * len(methods)
     return Estimate(frames, key_count, plan_bytes(asset, frames, twist) + frames * per_frame + chunk)
 
 
 def estimate_compare(asset: Asset, clip: str, fps: float, methods: list[str], joints: list[str] | None = None,
                      duration: float = CLIP_DEFAULTS["duration"], keys: int = CLIP_DEFAULTS["keys"],
-                     size: int = 320) -> Estimate:
+                     size: int = SIZE) -> Estimate:
     """:class:`Estimate` of ``dwskin.compare.compare``: the plan, a chunk's positions and normals,
     and the kept frames (at most 4 columns unless ``--frames`` asks for more: counted as 16) in
     float64, with a rendered cell per method and column."""
@@ -120,7 +114,7 @@ def estimate_compare(asset: Asset, clip: str, fps: float, methods: list[str], jo
     frames = frame_count(start, end, fps)
     v = asset.vertex_count
     columns = min(frames, 16)
-    chunk = _chunk_rows(frames, v) * v * 24
+    chunk = chunk_rows(frames, v) * v * 24
     kept = columns * len(methods) * (v * 48 + size * size * 4 * 4)
     return Estimate(frames, key_count, plan_bytes(asset, frames, twist) + chunk + kept)
 
@@ -155,7 +149,7 @@ def check_bake(asset: Asset, clip: str, fps: float, methods: list[str], outputs:
 
 def check_compare(asset: Asset, clip: str, fps: float, methods: list[str], joints: list[str] | None = None,
                   duration: float = CLIP_DEFAULTS["duration"], keys: int = CLIP_DEFAULTS["keys"],
-                  size: int = 320) -> Estimate:
+                  size: int = SIZE) -> Estimate:
     """:func:`estimate_compare`, refused with a LimitError when over a limit; the estimate otherwise."""
     est = estimate_compare(asset, clip, fps, methods, joints, duration, keys, size)
     check_estimate(est, clip, f"comparing clip {clip} at {fps:g} fps", asset.path)

@@ -7,7 +7,7 @@ them) and measures the result ``dw`` gives under a pure twist of that joint — 
 rotation weights in the joint's region (bends use the original weights by construction) — at
 the angles of :data:`SWEEP_DEG`, with the bake's own pieces: the procedural ``twist180`` clip
 sampled where it reaches each angle, :func:`dwskin.skinning.lbs`, the bake's limb slabs and
-:func:`dwskin.metrics.collapse_ratio`, :func:`dwskin.metrics.enclosed_volume_frames`.
+:func:`dwskin.metrics.measures.collapse_ratio`, :func:`dwskin.metrics.measures.enclosed_volume_frames`.
 
 Objective (higher is better): the worst collapse ratio of the joint's limb over the sweep;
 ties go to the smaller worst volume change ``max |1 − volume ratio|``. The original weights
@@ -28,14 +28,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from dwskin.asset import Asset
-from dwskin.bake import limb_of
-from dwskin.bake_metrics import rest_volume_reason
 from dwskin.clips import procedural_clip
 from dwskin.curvature import gaussian_curvature
 from dwskin.deform import rest_frame
 from dwskin.errors import DwskinError
 from dwskin.kernel_switch import one_kernel_thread
-from dwskin.metrics import LimbSlabs, collapse_ratio, enclosed_volume_frames
+from dwskin.metrics.measures import LimbSlabs, collapse_ratio, enclosed_volume_frames, rest_volume_reason
+from dwskin.plan import limb_of
+from dwskin.params import TUNE_GRID as GRID
+from dwskin.params import TUNE_SWEEP_DEG as SWEEP_DEG
 from dwskin.poses import pose, primitive_joint_matrices
 from dwskin.skinning import lbs
 from dwskin.twist import TwistJoint, rest_global_matrices
@@ -43,11 +44,6 @@ from dwskin.weights import (DEFAULTS, WeightParams, _skin_index, curvature_noise
                             transfer_weight, vertex_adjacency)
 from dwskin.weld import first_copies
 
-#: twist angles (degrees) of the joint the result is measured at
-SWEEP_DEG = (90.0, 150.0, 180.0)
-#: the candidates: every combination (the defaults are one of them)
-GRID = {"reach": (0.25, 0.5, 0.75, 1.0), "strength": (0.4, 0.6, 0.8, 1.0),
-        "curvature_percentile": (0.0, 25.0, 50.0, 75.0, 90.0)}
 #: a candidate must beat the original weights' objective by this much (collapse ratio) to be taken
 MARGIN = 0.01
 OBJECTIVE = "worst collapse ratio of the joint's limb over twists of 90°, 150° and 180° (dw)"

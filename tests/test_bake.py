@@ -248,14 +248,15 @@ def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
     """lbs and dqs read the file's weights only, so their mesh measures are made from the asset
     while the clip is planned; with rotation weights in the rig (a dw bake beside them) they
     still give the metrics of the direct sums."""
-    from dwskin.bake import plan_bake
-    from dwskin.bake_metrics import MetricsAccumulator, asset_measures, single_joints
     from dwskin.deform import skin_chunk
     from dwskin.gltf import load_asset
-    from dwskin.metrics import enclosed_volume_frames, frame_steps
+    from dwskin.metrics import MetricsAccumulator
+    from dwskin.metrics.accumulate import asset_measures, single_joints
+    from dwskin.metrics.measures import enclosed_volume_frames, frame_steps
+    from dwskin.plan import plan_clip
 
     asset = load_asset(ARM)
-    plan = plan_bake(asset, "bend90-twist180", fps=12, rotation=True)
+    plan = plan_clip(asset, "bend90-twist180", fps=12, rotation=True)
     pr = plan.rig.primitives[0]
     assert pr.rot_weights is not pr.prim.weights  # the rig carries a second weight set
     measures = asset_measures(asset, method)
@@ -267,23 +268,25 @@ def test_metrics_prepared_from_the_asset_alone_match_the_planned_ones(method):
     for acc in (early, planned):
         for chunk in (slice(0, 7), slice(7, len(plan.times))):
             acc.add(chunk, frames[chunk], None)
-    np.testing.assert_allclose(early.volume, planned.volume, rtol=1e-9)
-    np.testing.assert_allclose(early.steps, planned.steps, rtol=1e-6)
-    np.testing.assert_allclose(early.collapse, planned.collapse, rtol=1e-9)
+    (ev, es, ec), (pv, ps, pc) = [(acc.states["volume_ratio"].volume, acc.states["pop"].steps,
+                                   acc.states["collapse"].collapse) for acc in (early, planned)]
+    np.testing.assert_allclose(ev, pv, rtol=1e-9)
+    np.testing.assert_allclose(es, ps, rtol=1e-6)
+    np.testing.assert_allclose(ec, pc, rtol=1e-9)
     faces = measures[0].volume_faces
     direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
-    np.testing.assert_allclose(early.volume, direct, rtol=1e-5)
-    np.testing.assert_allclose(early.steps, frame_steps(frames), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(ev, direct, rtol=1e-5)
+    np.testing.assert_allclose(es, frame_steps(frames), rtol=1e-5, atol=1e-7)
 
 
 def test_metrics_do_not_depend_on_the_chunking(tmp_path, monkeypatch):
     """A bake skinned in chunks of 5 frames (one set of buffers, filled again chunk after chunk)
     reports the same metrics as one chunk: the step into a chunk's first frame needs the frame
     before it, which the next chunk's skinning overwrites."""
-    import dwskin.bake as bake_module
+    import dwskin.plan as plan_module
 
     whole = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "whole", outputs=["positions"])
-    monkeypatch.setattr(bake_module, "CHUNK_FRAMES", 5)
+    monkeypatch.setattr(plan_module, "CHUNK_FRAMES", 5)
     chunked = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "chunked", outputs=["positions"])
     assert whole["clip"]["frames"] > 10
     np.testing.assert_array_equal(np.load(tmp_path / "whole" / "lbs" / "positions.npy"),
@@ -300,16 +303,16 @@ def test_metrics_do_not_depend_on_the_chunking(tmp_path, monkeypatch):
 def test_bend_fidelity_equals_the_distance_to_lbs_over_the_bend_frames(tmp_path):
     """Bend fidelity (SPEC §4) read back from the two positions.npy: the largest distance between
     the method and lbs over each twist joint's region, in the frames classified as bends."""
-    from dwskin.bake import plan_bake
-    from dwskin.bake_metrics import region_vertices
     from dwskin.gltf import load_asset
+    from dwskin.metrics.accumulate import region_vertices
+    from dwskin.plan import plan_clip
     from tests.paths import ASSET_FILES
 
     path = next(p for p in ASSET_FILES if p.name == "CesiumMan.glb")
     m = bake(path, "anim:0", ["lbs", "dw-blend"], fps=15, outdir=tmp_path / "b", outputs=["positions"])
     lbs = np.load(tmp_path / "b" / "lbs" / "positions.npy").astype(np.float64)
     blend = np.load(tmp_path / "b" / "dw-blend" / "positions.npy").astype(np.float64)
-    plan = plan_bake(load_asset(path), "anim:0", fps=15)
+    plan = plan_clip(load_asset(path), "anim:0", fps=15)
     bends = plan.motion.classes == "bend"
     assert bends.any()
     for i, (tj, region) in enumerate(zip(plan.rig.twist_joints, region_vertices(plan))):
@@ -342,19 +345,20 @@ def test_an_error_on_a_helper_thread_fails_the_bake_and_leaves_the_old_output(tm
 def test_dw_volume_from_a_cubic_form_per_weight_set_pattern_equals_the_direct_sum():
     """dw's frames are LBS with the rotation weights in the twist regions that use them: one
     cubic form per pattern gives the welded mesh's volume, frame by frame, as the faces do."""
-    from dwskin.bake import plan_bake
-    from dwskin.bake_metrics import MetricsAccumulator
     from dwskin.deform import skin_chunk
     from dwskin.gltf import load_asset
-    from dwskin.metrics import enclosed_volume_frames
+    from dwskin.metrics import MetricsAccumulator
+    from dwskin.metrics.measures import enclosed_volume_frames
+    from dwskin.plan import plan_clip
 
-    plan = plan_bake(load_asset(ARM), "bend90-twist180", fps=12)
+    plan = plan_clip(load_asset(ARM), "bend90-twist180", fps=12)
     frames = skin_chunk(plan.rig, plan.pose, plan.motion, "dw", slice(0, len(plan.times)), with_normals=False)[0][0]
     acc = MetricsAccumulator(plan, "dw")
-    forms, pattern = acc.patterns[0]
+    volume = acc.states["volume_ratio"]
+    forms, pattern = volume.patterns[0]
     assert len(forms) >= 2 and len(np.unique(pattern)) >= 2  # the bend and the twist use different weights
     for chunk in (slice(0, 9), slice(9, len(plan.times))):
         acc.add(chunk, frames[chunk])
-    faces = acc.volume_faces[0]
+    faces = volume.volume_faces[0]
     direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
-    np.testing.assert_allclose(acc.volume, direct, rtol=1e-5)
+    np.testing.assert_allclose(volume.volume, direct, rtol=1e-5)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dwskin.bake import plan_bake
+from dwskin.plan import plan_clip
 from dwskin.compare import all_faces, cell_collapse, choose_frames, compare, skin_selected
 from dwskin.errors import OptionError
 from dwskin.gltf import load_asset
@@ -28,7 +28,7 @@ def elbow_width(alpha: np.ndarray, camera, size: int, elbow: np.ndarray, axis: n
 
 def test_silhouette_at_the_elbow_shows_the_collapse():
     size = 256
-    plan = plan_bake(load_asset(ARM), "twist180", fps=10)
+    plan = plan_clip(load_asset(ARM), "twist180", fps=10)
     last = len(plan.times) - 1
     cells = skin_selected(plan, ["lbs", "dw-twist"], [0, last])
     faces = all_faces(plan)
@@ -49,13 +49,13 @@ def test_silhouette_at_the_elbow_shows_the_collapse():
 
 
 def test_frames_by_angle_index_and_last():
-    plan = plan_bake(load_asset(ARM), "twist180", fps=30)
+    plan = plan_clip(load_asset(ARM), "twist180", fps=30)
     assert choose_frames("90,150,180", plan) == [30, 50, 60]
     assert choose_frames("f12,last,first", plan) == [12, 60, 0]
     assert choose_frames(None, plan) == [0, 30, 50, 60]
     with pytest.raises(OptionError, match="frames 0 to 60"):
         choose_frames("f61", plan)
-    bend = plan_bake(load_asset(ARM), "bend90", fps=30)
+    bend = plan_clip(load_asset(ARM), "bend90", fps=30)
     assert choose_frames("3,last", bend) == [3, 60]
 
 
@@ -82,7 +82,7 @@ def test_unwritable_extension_is_refused_before_work(tmp_path):
 
 
 def test_a_cell_collapse_that_is_not_a_number_is_none():
-    plan = plan_bake(load_asset(ARM), "twist180", fps=10)
+    plan = plan_clip(load_asset(ARM), "twist180", fps=10)
     joint = 0  # the first twist joint of the plan
     rest = plan.asset.primitives[0].positions
     assert cell_collapse(plan, rest, 0, joint) == pytest.approx(1.0)

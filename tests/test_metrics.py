@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dwskin.metrics import (
+from dwskin.metrics.measures import (
     bend_fidelity,
     collapse_ratio,
     enclosed_volume,
@@ -89,7 +89,7 @@ def test_enclosed_volume_of_a_box():
 def test_volume_and_steps_of_frames_agree_with_the_closed_forms():
     import trimesh
 
-    from dwskin.metrics import enclosed_volume_frames
+    from dwskin.metrics.measures import enclosed_volume_frames
 
     box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
     frames = np.stack([box.vertices * s for s in (1.0, 2.0, 0.5)]).astype(np.float32)
@@ -127,16 +127,16 @@ def test_split_volume_equals_the_direct_sum(method):
     """Faces on one joint in closed form plus the rest evaluated: the same volume as every face."""
     from pathlib import Path
 
-    from dwskin.bake import plan_bake
     from dwskin.deform import skin_chunk
     from dwskin.gltf import load_asset
-    from dwskin.metrics import enclosed_volume_frames, rigid_faces, split_volume
+    from dwskin.metrics.measures import enclosed_volume_frames, rigid_faces, split_volume
+    from dwskin.plan import plan_clip
     from dwskin.poses import joint_matrices
     from dwskin.weights import single_influence
     from dwskin.weld import first_copies
 
     arm = Path(__file__).resolve().parents[1] / "samples" / "arm.glb"
-    plan = plan_bake(load_asset(arm), "bend90-twist180", fps=10)
+    plan = plan_clip(load_asset(arm), "bend90-twist180", fps=10)
     pr = plan.rig.primitives[0]
     frames = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)))[0][0]
     faces = first_copies(pr.weld_inverse)[pr.welded_faces]
@@ -155,7 +155,7 @@ def test_lbs_cubic_volume_equals_the_direct_sum(kernels):
     random weights over four joints and matrices with shear and scale (no rigid motion assumed)."""
     import trimesh
 
-    from dwskin.metrics import enclosed_volume, lbs_volume, lbs_volume_form
+    from dwskin.metrics.measures import enclosed_volume, lbs_volume, lbs_volume_form
 
     if kernels == "numpy":
         pytest.skip("the cubic form is built by the numba kernels only (numpy evaluates the faces)")
@@ -193,7 +193,7 @@ def test_the_joint_ring_stays_on_the_parent_segment_under_rounding(kernels):
 
 def test_largest_differences_over_some_frames_and_vertices(kernels):
     """Bend fidelity's distance: per listed frame the largest |a − b| over the listed vertices."""
-    from dwskin.metrics import largest_differences
+    from dwskin.metrics.measures import largest_differences
 
     rng = np.random.default_rng(5)
     a = rng.normal(size=(6, 50, 3)).astype(np.float32)

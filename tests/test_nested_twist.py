@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dwskin.bake import bake, plan_bake
+from dwskin.bake import bake
 from dwskin.deform import skin_chunk, twist_application_order
 from dwskin.gltf import load_asset
 from dwskin.motion import BLEND_RAMP, blend_factor
+from dwskin.plan import plan_clip
 from dwskin.transforms import quat_from_axis_angle, quat_multiply
 from dwskin.weights import weight_change
 
@@ -102,7 +103,7 @@ def twisting(node, axis, degrees, times):
 def skinned(path, method, joints=None, clip="twist"):
     """asset, plan and the (f, n, 3) positions of its one primitive with ``method``."""
     asset = load_asset(path)
-    plan = plan_bake(asset, clip, fps=10, joints=joints)
+    plan = plan_clip(asset, clip, fps=10, joints=joints)
     (pos, _), = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)),
                            with_normals=False)
     return asset, plan, pos

@@ -186,7 +186,7 @@ def test_flat_mesh_volume_ratio_is_null_with_its_reason(tmp_path):
 
 
 def test_rest_volume_is_zero_by_the_bounding_box_rule():
-    from dwskin.bake_metrics import ZERO_VOLUME, rest_volume_is_zero
+    from dwskin.metrics.measures import ZERO_VOLUME, rest_volume_is_zero
 
     box = [np.array([[0, 0, 0], [1, 1, 0.001]], dtype=float)]
     diagonal = math.sqrt(2 + 1e-6)

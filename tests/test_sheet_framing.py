@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dwskin.bake import plan_bake
+from dwskin.plan import plan_clip
 from dwskin.compare import (COLLAPSE_NOTE, MIN_TWIST_DEG, all_faces, compare, frame_cells, limb_vertices,
                             skin_selected)
 from dwskin.framing import FOCUS_MARGIN, MAX_TILE_ASPECT, character_front, side_of
@@ -176,7 +176,7 @@ def w_h(shot) -> float:
 
 
 def _camera_for(path, clip="twist180", joints=None, view="front", size=160, frames=(0, 20)):
-    plan = plan_bake(load_asset(path), clip, fps=10, joints=joints)
+    plan = plan_clip(load_asset(path), clip, fps=10, joints=joints)
     cells = skin_selected(plan, ["lbs", "dw-twist"], list(frames))
     return plan, cells, frame_cells(plan, cells, list(frames), view, size)
 

@@ -371,11 +371,11 @@ def test_weights_output_keeps_the_rigid_meshes_and_annotates_only_the_skinned(ro
 
 
 def test_the_sheet_gathers_every_mesh_with_neutral_heat_on_the_rigid_ones(robot_file, tmp_path):
-    from dwskin.bake import plan_bake
+    from dwskin.plan import plan_clip
     from dwskin.compare import all_faces, compare, heat_values, skin_selected
 
     asset = load_asset(robot_file[0])
-    plan = plan_bake(asset, "twist180", fps=FPS, joints=["Lower"])
+    plan = plan_clip(asset, "twist180", fps=FPS, joints=["Lower"])
     last = len(plan.times) - 1
     cells = skin_selected(plan, ["lbs", "dw-twist"], [0, last])
     rigid = 4 * BOX_VERTICES
@@ -405,11 +405,11 @@ def test_rigid_meshes_below_nested_twist_joints_follow_their_node(robot_file, cl
     """Upper and Lower both twist (one below the other): Hand and Prop lie below both, Head below
     Upper only; each box still moves by its node's global matrix (the pose's, which
     test_threejs_reference checks against three.js) under every method."""
-    from dwskin.bake import plan_bake
+    from dwskin.plan import plan_clip
     from dwskin.deform import morphed, skin_chunk
 
     asset = load_asset(robot_file[0])
-    plan = plan_bake(asset, clip, fps=FPS, joints=["Upper", "Lower"])
+    plan = plan_clip(asset, clip, fps=FPS, joints=["Upper", "Lower"])
     assert [tj.name for tj in plan.rig.twist_joints] == ["Upper", "Lower"]
     world = plan.pose.world
     for method in METHODS:

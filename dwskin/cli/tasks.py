@@ -32,13 +32,14 @@ def weights_task(item: dict, progress: Callable[[int, int], None] | None = None)
 
 
 def bake_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
-    """``dwskin bake`` for one input: :func:`bake_summary` of the manifest."""
+    """``dwskin bake`` for one input: the manifest's ``--json`` form (:func:`dwskin.manifest.json_summary`)."""
     from dwskin.bake import bake
+    from dwskin.manifest import json_summary
 
     kw = {k: v for k, v in item.items() if k not in ("input", "output", "params")}
     manifest = bake(item["input"], outdir=item["output"], params=weight_params(item["params"]), progress=progress,
                     **kw)
-    return bake_summary(manifest)
+    return json_summary(manifest)
 
 
 def compare_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
@@ -48,19 +49,3 @@ def compare_task(item: dict, progress: Callable[[int, int], None] | None = None)
     kw = {k: v for k, v in item.items() if k not in ("input", "output", "params")}
     with _RENDER_LOCK:
         return compare(item["input"], output=item["output"], params=weight_params(item["params"]), **kw)
-
-
-def bake_summary(manifest: dict) -> dict:
-    """The manifest without per-frame data: ``frames`` becomes the count, metrics lose ``per_frame``."""
-    out = {k: v for k, v in manifest.items() if k != "frames"}
-    metrics = {}
-    for method, m in manifest["metrics"].items():
-        metrics[method] = {
-            "collapse": {j: {k: v for k, v in c.items() if k != "per_frame"} for j, c in m["collapse"].items()},
-            "volume_ratio": {k: v for k, v in m["volume_ratio"].items() if k != "per_frame"},
-            "pop": {k: v for k, v in m["pop"].items() if k != "per_frame"},
-            **({"bend_fidelity": m["bend_fidelity"]} if "bend_fidelity" in m else {}),
-        }
-    out["metrics"] = metrics
-    out["frames"] = len(manifest["frames"])
-    return out

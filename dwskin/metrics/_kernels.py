@@ -1,4 +1,4 @@
-"""numba kernels for the per-frame metrics (``dwskin.metrics`` keeps the numpy reference).
+"""numba kernels for the per-frame metrics (``dwskin.metrics.measures`` keeps the numpy reference).
 
 Each kernel fuses what numpy does in several passes with float64 temporaries (a gather, a
 cross product, a reduction) into one pass over the frames' float32 positions, accumulating in
@@ -70,7 +70,7 @@ def slab_radius_sums(positions, vertices, group_start, group_slab, group_segment
 
 @numba.njit(nogil=True, cache=True)
 def rigid_face_sums(rest, faces, single_joint, n_joints):  # pragma: no cover - compiled
-    """One pass of :func:`dwskin.metrics.rigid_faces`: per joint the faces' ``Σ a · (b × c)``,
+    """One pass of :func:`dwskin.metrics.measures.rigid_faces`: per joint the faces' ``Σ a · (b × c)``,
     ``Σ (a × b + b × c + c × a)`` and face count, and the mask of faces on one joint."""
     constant = np.zeros(n_joints)
     normal = np.zeros((n_joints, 3))
@@ -183,7 +183,7 @@ def limb_coordinates(rest, idx, p, c, cc, tie):  # pragma: no cover - compiled
     a tie it stays on 0), arc-length ``u`` from c of its clamped projection, and distance from
     that segment's line.
 
-    The numbers of :func:`dwskin.metrics.limb_slabs`'s numpy path, in one pass.
+    The numbers of :func:`dwskin.metrics.measures.limb_slabs`'s numpy path, in one pass.
     """
     m = idx.shape[0]
     seg = np.zeros(m, np.int64)

@@ -15,14 +15,14 @@ from dwskin.kernel_switch import kernels_allowed
 try:  # fused kernels; the numpy below computes the same numbers
     import numba
 
-    from dwskin import _metric_kernels
+    from dwskin.metrics import _kernels
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _metric_kernels = None
+    _kernels = None
 
 
 def _fast() -> bool:
     """The numba kernels run unless ``DWSKIN_NO_NUMBA=1`` (the same switch as the skinning kernels)."""
-    return _metric_kernels is not None and kernels_allowed()
+    return _kernels is not None and kernels_allowed()
 
 #: number of slabs the limb polyline is cut into for the collapse ratio
 COLLAPSE_SLABS = 64
@@ -106,7 +106,7 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     # so rounding in the rest positions (float32 files) cannot move it from one bone to the other
     tie = SEGMENT_TIE * (l0 + l1)
     if _fast():
-        seg, u, radius = _metric_kernels.limb_coordinates(rest, idx, p, c, cc, tie)
+        seg, u, radius = _kernels.limb_coordinates(rest, idx, p, c, cc, tie)
     else:
         x = rest[idx]
         d0 = (c - p) / max(l0, 1e-30)
@@ -166,7 +166,7 @@ def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs
         order = slice(None) if np.all(key[1:] >= key[:-1]) else np.argsort(key, kind="stable")
         key, vertices = key[order], limb.vertices[order]
         start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-        sums = _metric_kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), vertices,
+        sums = _kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), vertices,
                                                 np.r_[start, len(key)], key[start] % n_slabs, key[start] // n_slabs,
                                                 np.ascontiguousarray(chain_frames), n_slabs)
     else:
@@ -202,7 +202,7 @@ def enclosed_volume_frames(frames: np.ndarray, faces: np.ndarray, vertex_of: np.
     if vertex_of is not None:
         faces = np.asarray(vertex_of)[faces]
     if _fast():
-        return _metric_kernels.enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
+        return _kernels.enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
                                                       np.ascontiguousarray(faces, dtype=np.int32))
     return enclosed_volume(np.asarray(frames, dtype=np.float64), faces)
 
@@ -260,10 +260,10 @@ def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarr
     n_joints = int(joints.max(initial=0)) + 1
     if n_joints > LBS_FORM_MAX_JOINTS:
         return None
-    index, count = _metric_kernels.lbs_triple_index(joints, weights, faces, n_joints)
+    index, count = _kernels.lbs_triple_index(joints, weights, faces, n_joints)
     if count * LBS_FORM_FACES_PER_TRIPLE > len(faces):
         return None
-    tensors = _metric_kernels.lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
+    tensors = _kernels.lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
                                                 weights, faces, index, n_joints, count, numba.get_num_threads())
     keys = np.flatnonzero(index >= 0)
     keys = keys[np.argsort(index[keys])]  # in the order the tensors were numbered
@@ -274,7 +274,7 @@ def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarr
 def lbs_volume(form: LbsVolume, joint_mats: np.ndarray) -> np.ndarray:
     """(f,) ``Σ a · (b × c)`` of the form's faces for joint matrices (f, J, 4, 4) (six times the volume)."""
     m = np.ascontiguousarray(np.asarray(joint_mats, dtype=np.float64)[:, :, :3, :])
-    return _metric_kernels.lbs_cubic_volume(form.tensors, form.triples, m)
+    return _kernels.lbs_cubic_volume(form.tensors, form.triples, m)
 
 
 def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -> RigidSplit:
@@ -290,7 +290,7 @@ def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -
     single_joint = np.asarray(single_joint, dtype=np.int64)
     if _fast() and len(faces):
         n_joints = int(single_joint.max(initial=-1)) + 1
-        constant, normal, count, rigid = _metric_kernels.rigid_face_sums(rest, faces, single_joint, n_joints)
+        constant, normal, count, rigid = _kernels.rigid_face_sums(rest, faces, single_joint, n_joints)
         groups = np.flatnonzero(count)
         return RigidSplit(groups.astype(np.int64), constant[groups], normal[groups].reshape(-1, 3),
                           np.ascontiguousarray(faces[~rigid], dtype=np.int32))
@@ -341,15 +341,40 @@ def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.
     """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh).
 
     NaN in every frame when the rest volume is zero (an open or flat mesh, by the rule of
-    :func:`dwskin.bake_metrics.rest_volume_is_zero`): such a ratio has no meaning, and 1.0
-    would claim the volume was kept.
+    :func:`rest_volume_is_zero`): such a ratio has no meaning, and 1.0 would claim the volume
+    was kept.
     """
-    from dwskin.bake_metrics import rest_volume_is_zero
-
     v0 = float(enclosed_volume(rest, faces))
     if not np.isfinite(v0) or rest_volume_is_zero(v0, [np.asarray(rest)]):
         return np.full(np.asarray(frames).shape[0], np.nan)
     return enclosed_volume(frames, faces) / v0
+
+
+#: the reason beside a volume ratio that has no meaning (see :func:`rest_volume_is_zero`)
+ZERO_VOLUME_REASON = "rest volume is zero (the mesh is open or flat)"
+#: |V_rest| at or below this share of the cube on the rest bounding box's diagonal is "zero"
+ZERO_VOLUME = 1e-6
+
+
+def rest_volume_is_zero(volume: float, rest: list[np.ndarray]) -> bool:
+    """Whether a rest volume ``volume`` is zero for the rest positions ``rest`` (per primitive (n, 3)).
+
+    Zero means ``|V_rest| <= ZERO_VOLUME · d³`` with ``d`` the diagonal of the rest mesh's bounding
+    box: the cube on the diagonal, unlike the box itself, has a volume for a flat mesh too, and
+    a closed mesh however thin (a 1 × 1 × 0.001 box: 1e-3 against 2.8e-6) stays above it. An
+    open or flat mesh's signed volume is ~0 (or meaningless): its ratio would divide by rounding.
+    """
+    points = np.concatenate([np.zeros((0, 3))] + [np.asarray(r, dtype=np.float64).reshape(-1, 3) for r in rest])
+    points = points[np.all(np.isfinite(points), axis=1)]
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
+    return bool(np.isfinite(volume) and abs(volume) <= ZERO_VOLUME * diagonal ** 3)
+
+
+def rest_volume_reason(volume: float, rest: list[np.ndarray]) -> str | None:
+    """Why a volume ratio over the rest volume ``volume`` has no meaning, or None."""
+    if not np.isfinite(volume):
+        return "rest volume is not finite (the rest positions are too large or not finite)"
+    return ZERO_VOLUME_REASON if rest_volume_is_zero(volume, rest) else None
 
 
 def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
@@ -362,7 +387,7 @@ def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.nd
         previous = np.asarray(frames[0], dtype=np.float64)
     if _fast():
         frames = np.ascontiguousarray(frames, dtype=np.float32)
-        return _metric_kernels.largest_steps_of(frames, np.ascontiguousarray(previous, dtype=np.float32),
+        return _kernels.largest_steps_of(frames, np.ascontiguousarray(previous, dtype=np.float32),
                                                 np.arange(frames.shape[1]))
     seq = np.concatenate([np.asarray(previous, dtype=np.float64)[None], np.asarray(frames, dtype=np.float64)])
     return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
@@ -414,10 +439,10 @@ def split_steps(split: RigidPoints, frames: np.ndarray, previous: np.ndarray | N
         previous = frames[0]
     f = len(frames)
     if _fast():
-        rigid = (_metric_kernels.rigid_steps(split.points[0], split.points[1], split.points[2], split.start,
+        rigid = (_kernels.rigid_steps(split.points[0], split.points[1], split.points[2], split.start,
                                              split.joints, np.ascontiguousarray(delta, dtype=np.float32))
                  if len(split.joints) else np.zeros(f))
-        rest = (_metric_kernels.largest_steps_of(np.ascontiguousarray(frames, dtype=np.float32),
+        rest = (_kernels.largest_steps_of(np.ascontiguousarray(frames, dtype=np.float32),
                                                  np.ascontiguousarray(previous, dtype=np.float32), split.others)
                 if len(split.others) else np.zeros(f))
         return np.maximum(rigid, rest)
@@ -454,7 +479,7 @@ def largest_differences(a: np.ndarray, b: np.ndarray, frames: np.ndarray, vertic
     if not len(frames) or not len(vertices):
         return np.zeros(len(frames))
     if _fast():
-        return _metric_kernels.largest_differences(np.ascontiguousarray(a, dtype=np.float32),
+        return _kernels.largest_differences(np.ascontiguousarray(a, dtype=np.float32),
                                                    np.ascontiguousarray(b, dtype=np.float32), frames, vertices)
     d = np.asarray(a)[frames][:, vertices].astype(np.float64) - np.asarray(b)[frames][:, vertices]
     return np.linalg.norm(d, axis=-1).max(axis=1)
