@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from dwskin.errors import InputError
-from dwskin.gltf.read import VERTEX_STORAGE_EXTENSIONS
+from dwskin.gltf.extensions import VERTEX_STORAGE_EXTENSIONS
 from dwskin.gltf import load_asset, primitive_attribute, read_accessor
 
 from tests.gltf_builder import (

@@ -5,7 +5,7 @@ by `dwskin.gltf.accessors`, its JSON walked as a pygltflib document (the design 
 library, used inside `dwskin.gltf` only). What the writers copy from the input (its JSON as
 read, its buffers) is kept on the Asset as `Loaded`, so no writer reads the file again. Every
 problem the file can have is raised as one `InputError` line naming the file, what is wrong
-and what to do; an extension the file requires is checked first (`check_required_extensions`).
+and what to do; an extension the file requires is checked first (`dwskin.gltf.extensions`).
 
 A file from anywhere is read within bounds: its external files only through `dwskin.external`
 (inside its folder, regular files, never past byteLength, only buffers something uses), each
@@ -31,6 +31,7 @@ from dwskin.errors import InputError, LimitError
 from dwskin.external import printable
 from dwskin.gltf.accessors import AccessorReader
 from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
+from dwskin.gltf.extensions import check_required_extensions
 from dwskin.kernel_switch import kernels_allowed
 from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
@@ -54,20 +55,6 @@ CURVATURE = "_CURVATURE"
 #: shortest quaternion taken as a rotation (a zero one has no direction; the smallest step of
 #: a normalized 16-bit component is 3e-5)
 MIN_QUATERNION = 1e-6
-
-#: extensions that change how vertices or buffers are stored: a file requiring one cannot be
-#: read without decoding it, which dwskin does not (what each does, for the error line)
-VERTEX_STORAGE_EXTENSIONS = {
-    "KHR_draco_mesh_compression": "Draco-compressed meshes",
-    "EXT_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_meshopt_compression": "meshopt-compressed buffers",
-    "KHR_mesh_quantization": "quantized vertex attributes",
-}
-#: required extensions that only change how the asset looks (materials, textures, lights):
-#: the geometry dwskin reads is core glTF, and the writers carry them; ``KHR_materials_`` is a prefix
-CARRIED_EXTENSIONS = ("KHR_materials_", "KHR_texture_transform", "KHR_texture_basisu",
-                      "EXT_texture_webp", "EXT_texture_avif", "KHR_lights_punctual")
-
 
 @dataclass
 class Loaded:
@@ -98,7 +85,8 @@ def load_asset(path: str | os.PathLike) -> Asset:
         Nodes, skins, every primitive of every mesh node (node-index order; skinned ones
         with weights normalized to sum 1, unskinned ones of the default scene as one
         pseudo-influence on their node), animations, the default scene's roots, the
-        pygltflib document and the sha256 of the file's bytes.
+        file's ``asset.extras``, the sha256 of its bytes, and what the writers copy from it
+        (``Asset.gltf``, a `Loaded`).
 
     Raises
     ------
@@ -177,35 +165,6 @@ def loaded_reader(asset: Asset) -> AccessorReader:
 def primitive_attributes(asset: Asset, primitive: SkinnedPrimitive) -> dict[str, int]:
     """Attribute name -> accessor index of a loaded primitive (custom ones included)."""
     return _attributes(asset.gltf.document.meshes[primitive.mesh].primitives[primitive.primitive].attributes)
-
-
-def check_required_extensions(raw: dict, name: str) -> None:
-    """Refuse a file that requires an extension dwskin cannot read, in one line.
-
-    ``extensionsRequired`` lists what a reader must understand to read the file (glTF 2.0
-    §3.12). Extensions that change only how the asset looks (`CARRIED_EXTENSIONS`) are read
-    past and carried by the writers; one that changes how vertices are stored
-    (`VERTEX_STORAGE_EXTENSIONS`) or that dwskin does not know is refused.
-    """
-    required = raw.get("extensionsRequired")
-    if required is None:
-        return
-    if not isinstance(required, list) or not all(isinstance(e, str) for e in required):
-        raise InputError("has an extensionsRequired that is not a list of names", name, hint=VALIDATOR_HINT)
-    for extension in required:
-        if extension.startswith(CARRIED_EXTENSIONS):
-            continue
-        # why: a name from the file is shown quoted and escaped unless it is a plain identifier
-        shown = extension if extension.isidentifier() and len(extension) <= 60 else printable(extension, 60)
-        if extension in VERTEX_STORAGE_EXTENSIONS:
-            raise InputError(f"requires {shown} ({VERTEX_STORAGE_EXTENSIONS[extension]}), which dwskin "
-                             "does not decode", name,
-                             hint="decompress it first, e.g. `gltf-transform copy IN OUT`")
-        raise InputError(f"requires the glTF extension {shown}, which dwskin does not support "
-                         "(it reads core glTF 2.0 geometry and carries the extensions that only change "
-                         "looks: KHR_materials_*, KHR_texture_transform, KHR_texture_basisu, "
-                         "EXT_texture_webp, EXT_texture_avif, KHR_lights_punctual)", name,
-                         hint="re-export the file without it")
 
 
 # --------------------------------------------------------------------------- the file
