@@ -14,6 +14,9 @@ unit bone axis a_j (in j's LOCAL frame, the frame its children's translations li
   keeps φ = 90° and twists θ 0→180°: ``r_j · q(b_j, φ) · q(a_j, θ)``, so the twist turns
   the bent bone about its own axis.
 
+The clips and their angles are the table :data:`dwskin.params.CLIPS` (name -> bend°, twist°),
+read by the CLI's ``--clip`` too: a new procedural clip is one entry there.
+
 Keys are LINEAR rotation channels at evenly spaced times. Slerp takes the shorter arc, so
 a segment of 180° or more would turn the wrong way (or be undefined): each phase gets at
 least ``ceil(A / 90) + 1`` keys, so every segment is at most 90°. Because consecutive keys
