@@ -277,10 +277,10 @@ def baked_has_normals(plan: Plan) -> bool:
 def bake_positions(path: str | Path, clip: str, method: str = "lbs", fps: float = DEFAULT_FPS,
                    joints: list[str] | None = None) -> np.ndarray:
     """(f, V, 3) float32 skinned positions of every frame, in ``positions.npy`` order, in memory."""
+    method = parse_methods([method])[0]
     asset = load_asset(path)
     plan = plan_clip(asset, clip, fps, joints, rotation=uses_rotation_weights([method]))
-    chunk = skin_chunk(plan.rig, plan.pose, plan.motion, parse_methods([method])[0],
-                       slice(0, len(plan.times)), with_normals=False)
+    chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, slice(0, len(plan.times)), with_normals=False)
     return np.concatenate([p for p, _ in chunk], axis=1)
 
 
