@@ -56,7 +56,7 @@ samples: $(STAMP)
 
 ## bench: speed and memory, as ratios measured side by side in one run
 bench: $(STAMP)
-	$(PY) -m dwskin.bench
+	$(PY) -m benchmarks
 
 ## clean: remove the venv, node_modules and generated outputs
 clean:

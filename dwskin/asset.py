@@ -8,7 +8,6 @@ metres, seconds. Matrices are float64 (4, 4) with ``M @ [x, y, z, 1]``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -105,6 +104,11 @@ class SkinnedPrimitive:
     twist_weights : (n, k2) float64 or None ``_WEIGHTS_TWIST_0`` if the file carries it
     curvature : (n,) float64 or None        ``_CURVATURE`` if the file carries it
     skinned : bool             drawn by a skinned node (False: it follows its node rigidly)
+    weld_inverse : (n,) int64  the welded vertex of each vertex (seams merged by position),
+                               and ``welded_faces`` (m, 3) int64 = ``weld_inverse[faces]``: both
+                               made once by the loader (:func:`dwskin.weld.weld_mesh`), for
+                               curvature, the rotation weights, the metrics and the normals;
+                               None only in a primitive built by hand without them
     """
 
     node: int
@@ -125,23 +129,12 @@ class SkinnedPrimitive:
     twist_weights: np.ndarray | None = None
     curvature: np.ndarray | None = None
     skinned: bool = True
+    weld_inverse: np.ndarray | None = None
+    welded_faces: np.ndarray | None = None
 
     @property
     def vertex_count(self) -> int:
         return int(self.positions.shape[0])
-
-    @cached_property
-    def weld_inverse(self) -> np.ndarray:
-        """(n,) int64 the welded vertex of each vertex (seams merged by position,
-        :func:`dwskin.weld.weld_vertices`); made once, when first asked for."""
-        from dwskin.weld import weld_vertices
-
-        return weld_vertices(self.positions)[1]
-
-    @cached_property
-    def welded_faces(self) -> np.ndarray:
-        """(m, 3) int64 the faces over welded vertices (``weld_inverse[faces]``)."""
-        return self.weld_inverse[self.faces]
 
 
 @dataclass

@@ -8,7 +8,6 @@ of ``dwskin weights``), else they are computed here with the given parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 
 import numpy as np
 
@@ -22,73 +21,69 @@ from dwskin.weights import DEFAULTS, WeightParams, changed_vertices, joint_param
 
 @dataclass
 class PrimitiveRig:
-    """One primitive with what every method needs (an unskinned one: :func:`unskinned_rig`).
+    """One primitive with what every method needs, made once by :func:`primitive_rig` (the
+    rig build) and only read after: no field is computed on first use.
 
     prim : SkinnedPrimitive
     curvature : (n,) float64 or None  Gaussian curvature K (1/length²); None when not needed
     rot_joints : (n, k) int64         rotation-weight influences (skin-local), same k as the original
     rot_weights : (n, k) float64      (the very arrays ``prim.joints`` / ``prim.weights`` when unchanged)
     regions : (n, T) bool             vertex in twist joint t's region
-    region_sets : (n,) int, (S, T) bool   the set of regions each vertex lies in, and the sets
+    n_joints : int                    joints in the primitive's skin (1 when unskinned)
     twist_below : list                per twist joint t, (TwistJoint, skin indices of t and its
                                       descendants): what τ sums over
-    tau : (n, T) float64              rotation weight on twist joint t and its descendants (made
-                                      when first asked for: only ``dw-twist`` reads it)
-    weld_inverse : (n,) int64         vertex → welded vertex (``prim.weld_inverse``)
-    welded_faces : (m, 3) int64       faces over welded vertices (``prim.welded_faces``)
-    n_joints : int                    joints in the primitive's skin (1 when unskinned)
-    kernel_positions, kernel_normals, kernel_influences, kernel_rot_influences
+    region_sets : (n,) int, (S, T) bool   the set of regions each vertex lies in, and the sets
+                                      (:func:`region_sets`; ``dw-blend`` reads it every chunk)
+    tau : (n, T) float64              rotation weight on twist joint t and its descendants
+                                      (:func:`dwskin.motion.twist_fraction`; ``dw-twist`` reads it)
+    kernel_positions : (n, 3) float32, kernel_normals : (n, 3) float32 or None,
+    kernel_influences, kernel_rot_influences : (n, k4) int32, (n, k4) float32
                                       the rest positions, normals and both weight sets as the
-                                      skinning kernels take them (float32; int32 / float32 padded
-                                      to 4s), converted when first asked for, once per bake
-                                      instead of once per chunk
+                                      skinning kernels take them (:func:`dwskin.skinning.kernel_points`,
+                                      :func:`dwskin.skinning.kernel_influences`): converted once
+                                      per rig, not once per chunk; the same tuple twice when the
+                                      rotation weights are the original ones
+    weld_inverse : (n,) int64, welded_faces : (m, 3) int64   the loader's weld (``prim``'s)
     """
 
     prim: SkinnedPrimitive
-    curvature: np.ndarray
+    curvature: np.ndarray | None
     rot_joints: np.ndarray
     rot_weights: np.ndarray
     regions: np.ndarray
     n_joints: int
-    twist_below: list = field(default_factory=list, repr=False)
+    twist_below: list = field(repr=False)
+    region_sets: tuple[np.ndarray, np.ndarray] = field(repr=False)
+    tau: np.ndarray = field(repr=False)
+    kernel_positions: np.ndarray = field(repr=False)
+    kernel_normals: np.ndarray | None = field(repr=False)
+    kernel_influences: tuple[np.ndarray, np.ndarray] = field(repr=False)
+    kernel_rot_influences: tuple[np.ndarray, np.ndarray] = field(repr=False)
+    weld_inverse: np.ndarray = field(repr=False)
+    welded_faces: np.ndarray = field(repr=False)
 
-    @cached_property
-    def region_sets(self) -> tuple[np.ndarray, np.ndarray]:
-        """:func:`region_sets` of ``regions`` (``dw-blend`` reads it every chunk)."""
-        return region_sets(self.regions)
 
-    @cached_property
-    def tau(self) -> np.ndarray:
-        out = np.zeros((self.prim.vertex_count, len(self.twist_below)))
-        for i, (tj, below) in enumerate(self.twist_below):
-            out[:, i] = twist_fraction(self.rot_joints, self.rot_weights, tj, below)
-        return out
+def primitive_rig(prim: SkinnedPrimitive, curvature: np.ndarray | None, rot_joints: np.ndarray,
+                  rot_weights: np.ndarray, regions: np.ndarray, n_joints: int,
+                  twist_below: list) -> PrimitiveRig:
+    """The :class:`PrimitiveRig` of ``prim``: the given fields and every form derived from them.
 
-    @cached_property
-    def kernel_positions(self) -> np.ndarray:
-        return kernel_points(self.prim.positions)
-
-    @cached_property
-    def kernel_normals(self) -> np.ndarray | None:
-        return None if self.prim.normals is None else kernel_points(self.prim.normals)
-
-    @cached_property
-    def kernel_influences(self) -> tuple[np.ndarray, np.ndarray]:
-        return kernel_influences(self.prim.joints, self.prim.weights, self.n_joints)
-
-    @cached_property
-    def kernel_rot_influences(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.rot_joints is self.prim.joints and self.rot_weights is self.prim.weights:
-            return self.kernel_influences
-        return kernel_influences(self.rot_joints, self.rot_weights, self.n_joints)
-
-    @property
-    def weld_inverse(self) -> np.ndarray:
-        return self.prim.weld_inverse
-
-    @property
-    def welded_faces(self) -> np.ndarray:
-        return self.prim.welded_faces
+    ``rot_joints`` / ``rot_weights`` (n, k) are kept as given (the identity with ``prim.joints`` /
+    ``prim.weights`` says "unchanged"); ``regions`` (n, T) bool; ``twist_below`` as in the class.
+    """
+    influences = kernel_influences(prim.joints, prim.weights, n_joints)
+    same = rot_joints is prim.joints and rot_weights is prim.weights
+    tau = np.zeros((prim.vertex_count, len(twist_below)))
+    for i, (tj, below) in enumerate(twist_below):
+        tau[:, i] = twist_fraction(rot_joints, rot_weights, tj, below)
+    return PrimitiveRig(
+        prim, curvature, rot_joints, rot_weights, regions, n_joints, twist_below,
+        region_sets=region_sets(regions), tau=tau,
+        kernel_positions=kernel_points(prim.positions),
+        kernel_normals=None if prim.normals is None else kernel_points(prim.normals),
+        kernel_influences=influences,
+        kernel_rot_influences=influences if same else kernel_influences(rot_joints, rot_weights, n_joints),
+        weld_inverse=prim.weld_inverse, welded_faces=prim.welded_faces)
 
 
 def region_sets(regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,7 +132,7 @@ def unskinned_rig(asset: Asset, prim: SkinnedPrimitive, twist_joints: list[Twist
     n, t = prim.vertex_count, len(twist_joints)
     below = [(tj, np.array([0] if is_below(asset, prim.node, tj.joint) else [], dtype=np.int64))
              for tj in twist_joints]
-    return PrimitiveRig(prim, None, prim.joints, prim.weights, np.zeros((n, t), dtype=bool), 1, below)
+    return primitive_rig(prim, None, prim.joints, prim.weights, np.zeros((n, t), dtype=bool), 1, below)
 
 
 def is_below(asset: Asset, node: int, ancestor: int) -> bool:
@@ -269,7 +264,7 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None,
                                                                          regions[:, i])
             if i < len(entries) and entries[i].get("selection") == "falloff":
                 total.update(selection="falloff", selection_reason=entries[i]["selection_reason"])
-        prims.append(PrimitiveRig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
+        prims.append(primitive_rig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),
                                   np.asarray(rot_j, dtype=np.int64), np.asarray(rot_w, dtype=np.float64),
                                   regions, int(skin.joints.size),
                                   [(tj, subtree_skin_indices(asset, skin.joints, tj.joint, all_joints))

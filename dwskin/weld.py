@@ -91,6 +91,23 @@ def weld_vertices(vertices, tolerance=None):
     return _first_occurrence(v, labels)
 
 
+def weld_mesh(positions, faces) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh's seams closed: what the loader stores on each primitive.
+
+    Parameters
+    ----------
+    positions : (n, 3) float   vertex positions
+    faces : (m, 3) int64       triangles over them
+
+    Returns
+    -------
+    inverse : (n,) int64       the welded vertex of each vertex (`weld_vertices`, default tolerance)
+    welded_faces : (m, 3) int64  ``inverse[faces]``
+    """
+    inverse = weld_vertices(positions)[1]
+    return inverse, inverse[faces]
+
+
 def weld_faces(faces, inverse):
     """Re-index triangles onto welded vertices.
 

@@ -1,4 +1,5 @@
-"""Smoke test of ``python -m dwskin.bench --quick``: the report's structure, no timing assertions."""
+"""Smoke test of ``python -m benchmarks --quick`` (``make bench``): the report's structure and its
+PASS/FAIL logic, no timing assertions."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import math
 
 import numpy as np
 
-from dwskin import bench
+from benchmarks import bench
+from benchmarks.skinning import bench_kernels
 from dwskin.animation import frame_times
 from dwskin.gltf import load_asset
 
@@ -33,10 +35,14 @@ def test_tube_glb_is_the_sample_arm_with_uint32_indices(tmp_path):
     np.testing.assert_allclose(prim.positions[:, 0].max(), 2.0, atol=1e-6)
 
 
-def test_quick_bench_report(tmp_path, capsys):
+def test_quick_bench_report(tmp_path, capsys, monkeypatch):
+    # targets every finite positive ratio meets: toy sizes miss the real ones, but a section
+    # that errs or a ratio that is not a finite number still fails the run (exit 1)
+    monkeypatch.setattr(bench, "TARGETS", {key: (kind, 0.0 if kind == "min" else math.inf)
+                                           for key, (kind, _) in bench.TARGETS.items()})
     out = tmp_path / "bench.json"
     code = bench.main(["--quick", "--out", str(out)])
-    assert code in (0, 1)  # 1 = some row missed its target at toy sizes; not asserted here
+    assert code == 0
     printed = capsys.readouterr().out
     report = json.loads(out.read_text())
     assert report["errors"] == []
@@ -54,7 +60,7 @@ def test_quick_bench_report(tmp_path, capsys):
         assert row["result"] in ("PASS", "FAIL")
         assert row["ratio"] is not None and math.isfinite(row["ratio"]) and row["ratio"] > 0, row
         assert row["measurement"] in printed
-    assert (code == 0) == all(r["result"] == "PASS" for r in rows)
+    assert all(r["result"] == "PASS" for r in rows)
     bake = report["results"]["bake"]
     assert bake["frames"] == report["sizes"]["bake_frames"]
     assert bake["positions_shape"] == [bake["frames"], bake["vertices"], 3]
@@ -64,3 +70,27 @@ def test_quick_bench_report(tmp_path, capsys):
         few, many = (case["runs"][str(f)] for f in report["sizes"]["mem_frames"])
         assert (few["frames"], many["frames"]) == tuple(report["sizes"]["mem_frames"])
         assert many["peak_kib"] >= many["import_kib"] > 0
+
+
+def test_a_ratio_past_its_target_fails_its_row():
+    # min targets pass from the bound up, max targets up to it, memory strictly below it
+    skin = {"n": 1000, "frames": 2, "seconds": {k: 1.0 for k in [*bench.KERNEL_METHODS, "copy"]},
+            "ratio": {k: 1.0 for k in bench.KERNEL_METHODS}}
+    skin["ratio"]["lbs"] = bench.TARGETS["lbs"][1] - 1e-3  # just short of >= 0.4
+    bake = {"vertices": 1000, "frames": 2, "bake_s": 1.0, "save_s": 1.0, "ratio": bench.TARGETS["bake"][1],
+            "durable_save_s": 1.0, "durable_ratio": bench.TARGETS["bake"][1] + 1e-3}
+    rows = {r["measurement"].split(",")[0] + r["reference"].split(" ")[0]: r["result"]
+            for r in bench.table_rows({"skinning": skin, "bake": bake})}
+    assert rows["skin lbs (lbs)copy"] == "FAIL" and rows["skin dw (lbs_chosen)copy"] == "PASS"
+    assert rows["bake lbs positionsnp.save"] == "PASS"  # ratio == bound: <= passes
+    assert rows["bake lbs positionssave+fsync"] == "FAIL"
+    assert not bench._passes("memory", bench.TARGETS["memory"][1])  # memory: strictly below
+    assert not bench._passes("bake", float("nan"))
+
+
+def test_skinning_bench_reports_every_kernel():
+    r = bench_kernels(n=3000, frames=16, repeats=1)
+    assert set(r["ratio"]) == {"lbs", "lbs_chosen", "lbs_region_blend", "lbs_region_sets", "lbs_switched", "dqs",
+                               "dw_twist"}
+    for name, ratio in r["ratio"].items():  # ratio = copy_s / kernel_s, as documented
+        assert ratio == r["seconds"]["copy"] / r["seconds"][name] > 0

@@ -708,7 +708,7 @@ def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path
     import pygltflib
 
     from dwskin.gltf import read as gltf_read
-    from dwskin.bench import tube_glb
+    from benchmarks.bench import tube_glb
 
     path = tube_glb(tmp_path / "tube.glb", 2 * gltf_read.FUSED_CHECK_VERTICES)
     fused = load_asset(path).primitives[0]

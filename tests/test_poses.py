@@ -8,6 +8,7 @@ import pytest
 
 from dwskin.asset import Animation, Asset, Channel, MorphTarget, Node, Skin, SkinnedPrimitive
 from dwskin.errors import InputError
+from dwskin.gltf import load_asset
 from dwskin.poses import Pose, global_matrices, joint_matrices, local_matrices, pose, topological_order
 from dwskin.animation import sample_local_trs
 
@@ -156,10 +157,9 @@ CESIUM = str(ASSETS / "CesiumMan" / "CesiumMan.glb")
 def test_cesiumman_rest_joint_matrices_equal_the_mesh_node_transform():
     # CesiumMan's rest pose is its bind pose: every G_joint · IBM is the transform the
     # mesh had when bound, its skinned node's world matrix (a Z-up -> Y-up rotation), not I.
-    gltf_io = pytest.importorskip("dwskin.gltf")
     if not os.path.exists(CESIUM):
         pytest.skip("CesiumMan not available")
-    asset = gltf_io.load_asset(CESIUM)
+    asset = load_asset(CESIUM)
     p = pose(asset, None, np.array([0.0]))
     skin = asset.skins[0]
     J = p.joint_matrices(skin)[0]

@@ -606,6 +606,9 @@ def _read_primitive(reader: AccessorReader, node: Node, mesh: Any, p: int, primi
     indices = _indices(reader, primitive.indices, n, what)
     faces = _faces(reader, np.arange(n) if indices is None else indices, mode, what)
     targets = [_morph_target(reader, target, t, n, what) for t, target in enumerate(primitive.targets or [])]
+    from dwskin.weld import weld_mesh  # why: here, so importing the reader imports no scipy
+
+    weld_inverse, welded_faces = weld_mesh(positions, faces)
     return SkinnedPrimitive(
         node=node.index,
         mesh=node.mesh,
@@ -625,6 +628,8 @@ def _read_primitive(reader: AccessorReader, node: Node, mesh: Any, p: int, primi
         twist_weights=twist_weights,
         curvature=curvature,
         skinned=skin is not None,
+        weld_inverse=weld_inverse,
+        welded_faces=welded_faces,
     )
 
 

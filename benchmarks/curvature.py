@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .curvature import gaussian_curvature
+from dwskin.curvature import gaussian_curvature
 
 
 def torus_mesh(n_faces=1_000_000, big_r=2.0, small_r=0.7):

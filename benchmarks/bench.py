@@ -14,15 +14,15 @@ mean the same on a laptop and on a loaded 2-core CI box:
   relative to ``np.save`` followed by ``fsync`` (a bake syncs what it writes before renaming
   it into place), target ≤ 2;
 * curvature of a 1M-triangle torus: time relative to libigl's ``gaussian_curvature`` +
-  ``massmatrix`` (``dwskin.bench_curvature``), target ≤ 1;
+  ``massmatrix`` (:mod:`benchmarks.curvature`), target ≤ 1;
 * peak memory (VmHWM) of ``bake`` in a fresh process, 600 frames over 60 frames, target < 1.2;
-* one 512×512 thumbnail of 50k triangles (``dwskin.bench_render``): milliseconds against a
+* one 512×512 thumbnail of 50k triangles (:mod:`benchmarks.render`): milliseconds against a
   100 ms budget;
 * ``dwskin weights`` with tuning (:mod:`dwskin.tune`) of a generated 30k-vertex character (four
   tube limbs, four twist joints), a fresh process each time as a user runs it: seconds against
   a 10 s budget, beside the same command with ``--no-tune``.
 
-Run ``python -m dwskin.bench [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
+Run ``python -m benchmarks [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
 the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
 ``measurement | value | reference | ratio | target | PASS/FAIL``, and writes the same as JSON.
 Timings are medians of several repeats; the runs being compared alternate so that a change
@@ -46,7 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dwskin.bench_skinning import alternating_medians
+from benchmarks.skinning import alternating_medians
+from samples.make_samples import arm_radius, capped_tube, smoothstep
 
 #: problem sizes of the full run and of ``--quick``
 SIZES = {
@@ -147,17 +148,6 @@ def _load() -> list[float] | None:
 # ---------------------------------------------------------------------------------------------
 # a generated asset
 
-def _capped_tube():
-    """``capped_tube`` of samples/make_samples.py, loaded by path (samples/ is no package)."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parent.parent / "samples" / "make_samples.py"
-    spec = importlib.util.spec_from_file_location("_dwskin_make_samples", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.capped_tube, module.smoothstep, module.arm_radius
-
-
 def _write_skinned_glb(path: str | Path, pos: np.ndarray, nrm: np.ndarray, joints: np.ndarray,
                        weights: np.ndarray, faces: np.ndarray, ibm: np.ndarray, nodes: list) -> Path:
     """Write one skinned mesh over the joint nodes ``nodes`` (pygltflib Nodes, node 0 the root):
@@ -173,7 +163,7 @@ def _write_skinned_glb(path: str | Path, pos: np.ndarray, nrm: np.ndarray, joint
         (faces.astype(np.uint32).reshape(-1), "SCALAR", g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER),
         (ibm.transpose(0, 2, 1).reshape(len(ibm), 16), "MAT4", g.FLOAT, None),  # column-major
     ]
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin.bench"))
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="dwskin benchmarks"))
     blob = bytearray()
     for data, kind, component, target in arrays:
         raw = np.ascontiguousarray(data).tobytes()
@@ -206,7 +196,6 @@ def tube_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path:
     """
     import pygltflib as g
 
-    capped_tube, smoothstep, arm_radius = _capped_tube()
     rings = max(3, round((n_vertices - 2 * (segments + 1)) / segments))
     pos, nrm, faces, x = capped_tube(2.0, arm_radius, rings=rings, segments=segments)
     w_fore = smoothstep(x, 0.8, 1.2)
@@ -241,7 +230,6 @@ def character_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path
     """
     import pygltflib as g
 
-    capped_tube, smoothstep, arm_radius = _capped_tube()
     scale = 0.45
     rings = max(3, round((n_vertices / 4 - 2 * (segments + 1)) / segments))
     pos0, nrm0, faces0, x = capped_tube(2.0, arm_radius, rings=rings, segments=segments)
@@ -285,8 +273,8 @@ def fps_for(frames: int, duration: float = CLIP_DURATION) -> float:
 # measurements
 
 def bench_skinning(n: int, frames: int, k: int, repeats: int) -> dict:
-    """:func:`dwskin.bench_skinning.bench_kernels`: medians and ratios copy_s / kernel_s."""
-    from dwskin.bench_skinning import bench_kernels
+    """:func:`benchmarks.skinning.bench_kernels`: medians and ratios copy_s / kernel_s."""
+    from benchmarks.skinning import bench_kernels
 
     return bench_kernels(n=n, frames=frames, k=k, repeats=repeats)
 
@@ -347,7 +335,7 @@ def _profile(fn, top: int = 12) -> dict:
         module = Path(file).parent.name + "/" + Path(file).name if file.startswith("/") else file
         rows.append({"function": f"{module}:{line}({name})", "calls": calls,
                      "own_s": round(own, 3), "cumulative_s": round(cum, 3)})
-    ours = [r for r in rows if r["function"].startswith("dwskin/") and not r["function"].startswith("dwskin/bench")]
+    ours = [r for r in rows if r["function"].startswith("dwskin/") ]
     return {"total_s": round(total, 3),
             "dwskin_by_cumulative": sorted(ours, key=lambda r: -r["cumulative_s"])[:top],
             "by_own": sorted(rows, key=lambda r: -r["own_s"])[:top]}
@@ -400,7 +388,7 @@ def bench_memory(n: int, frame_counts: tuple[int, int], workdir: Path) -> dict:
             "bake_growth": ((many["peak_kib"] - many["import_kib"]) / max(1, few["peak_kib"] - few["import_kib"])
                             - 1.0),
         }
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
 
     result["vertices"] = int(load_asset(asset).vertex_count)
     return result
@@ -438,20 +426,20 @@ def bench_tune(n: int, repeats: int, workdir: Path) -> dict:
     joints = [{"name": tj["name"], "chosen": tj["tuning"]["chosen"], "gain": tj["tuning"]["gain"],
                "objective": tj["tuning"]["best"]["objective"] if tj["tuning"]["chosen"] == "tuned"
                else tj["tuning"]["baseline"]["objective"]} for tj in report["twist_joints"]]
-    from dwskin.gltf_io import load_asset
+    from dwskin.gltf import load_asset
 
     return {"vertices": load_asset(path).vertex_count, "twist_joints": joints, "tuned_s": med["tuned"],
             "untuned_s": med["untuned"], "budget_s": TUNE_BUDGET_S, "ratio": med["tuned"] / TUNE_BUDGET_S}
 
 
 def bench_curvature_case(faces: int, repeats: int) -> dict:
-    from dwskin.bench_curvature import bench_curvature
+    from benchmarks.curvature import bench_curvature
 
     return bench_curvature(n_faces=faces, repeats=repeats)
 
 
 def bench_render_case(triangles: int, size: int, repeats: int) -> dict:
-    from dwskin.bench_render import bench_render
+    from benchmarks.render import bench_render
 
     return bench_render(triangles=triangles, size=size, repeats=repeats)
 
@@ -608,8 +596,8 @@ def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m dwskin.bench``: print the table, write the JSON; exit 1 if a row fails or a section errs."""
-    parser = argparse.ArgumentParser(prog="python -m dwskin.bench", description=__doc__.splitlines()[0])
+    """``python -m benchmarks``: print the table, write the JSON; exit 1 if a row fails or a section errs."""
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (seconds, for the smoke test)")
     parser.add_argument("--out", default="bench-out/bench.json", help="JSON report path (default %(default)s)")
     parser.add_argument("--repeats", type=int, default=None, help="repeats of every timing (default per section)")

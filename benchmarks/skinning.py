@@ -1,13 +1,14 @@
 """Speed of the skinning kernels as rates relative to a numpy copy of the same output size, timed side by side.
 
-``python -m dwskin.bench_skinning [--n N] [--frames F] [--k K] [--worst]`` prints the JSON of
+``python -m benchmarks.skinning [--n N] [--frames F] [--k K] [--worst]`` prints the JSON of
 ``bench_kernels``. A ratio is ``copy_time / kernel_time``: 1.0 means the kernel fills its
 (frames, n, 3) float32 output as fast as ``np.copyto`` copies an array of that size.
 
 The case is a limb-like tube: ``joints`` joints in a chain, vertices in mesh order along it
 (as real meshes store them), each vertex on its ``k`` nearest joints with smooth weights, a
 random rigid pose per joint and frame. ``region_fraction`` of the vertices get a second
-weight set (blended with s in [0, 1]: one factor per frame for ``lbs_region_blend``, per set
+weight set, mixed by ``skinning.lbs_blend`` (switched, s in {0, 1} per frame, for
+``lbs_chosen``; blended with s in [0, 1]: one factor per frame for ``lbs_region_blend``, per set
 of two overlapping regions for ``lbs_region_sets``, per vertex for ``lbs_switched``) and a
 nonzero twist weight τ on each of two twist joints (``dw_twist``); the others use the
 original weights only, as outside the paper's regions. ``worst=True`` gives every vertex random joints, a second weight set
@@ -46,8 +47,9 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
     region = np.ones(n, bool) if worst else (np.arange(n) % int(round(1 / region_fraction)) == 0)
     wb = w.copy()
     wb[region] = np.roll(w[region], 1, axis=1)
-    select = np.zeros((frames, n), np.float32)
-    select[:, region] = rng.random((frames, int(region.sum())))
+    # a factor per vertex: each region vertex its own group
+    own_group = np.where(region, np.cumsum(region) - 1, -1)
+    own_factors = rng.random((frames, int(region.sum()))).astype(np.float32)
     tau = np.zeros((n, 2))
     tau[region] = rng.random((int(region.sum()), 2))
     # two overlapping twist regions: the region's vertices in the first, the second, or both
@@ -57,7 +59,7 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
     return dict(positions=pos, normals=nrm, joints=jnt, weights=w, joint_mats=mats, joints_b=jnt, weights_b=wb,
                 region=region, factors=rng.random((frames, 1)), region_set=region_set,
                 set_factors=np.concatenate([two, two.max(axis=1, keepdims=True)], axis=1),
-                select=select, tau=tau, axis_origin=rng.normal(size=(frames, 2, 3)),
+                own_group=own_group, own_factors=own_factors, tau=tau, axis_origin=rng.normal(size=(frames, 2, 3)),
                 axis_dir=rng.normal(size=(frames, 2, 3)), theta=rng.uniform(-np.pi, np.pi, (frames, 2)))
 
 
@@ -93,22 +95,23 @@ def bench_kernels(n: int = 100_000, frames: int = 240, k: int = 4, repeats: int 
         "copy": lambda: np.copyto(out, src),
         "lbs": lambda: skinning.lbs(c["positions"], c["joints"], c["weights"], c["joint_mats"], out=out),
         # dw: the first half of the frames bends (set A), the second half twists (set B in the region)
-        "lbs_chosen": lambda: skinning.lbs_chosen(c["positions"], c["joints"], c["weights"], c["joints_b"],
-                                                  c["weights_b"], np.stack([np.zeros(n, bool), c["region"]]),
-                                                  (np.arange(frames) >= frames // 2).astype(int), c["joint_mats"],
-                                                  out=out),
+        "lbs_chosen": lambda: skinning.lbs_blend(c["positions"], c["joints"], c["weights"], c["joints_b"],
+                                                 c["weights_b"], np.where(c["region"], 0, -1),
+                                                 (np.arange(frames) >= frames // 2)[:, None].astype(float),
+                                                 c["joint_mats"], out=out),
         # dw-blend: one factor per frame for the twist region
-        "lbs_region_blend": lambda: skinning.lbs_region_blend(c["positions"], c["joints"], c["weights"],
-                                                              c["joints_b"], c["weights_b"],
-                                                              np.where(c["region"], 0, -1), c["factors"],
-                                                              c["joint_mats"], out=out),
+        "lbs_region_blend": lambda: skinning.lbs_blend(c["positions"], c["joints"], c["weights"],
+                                                       c["joints_b"], c["weights_b"],
+                                                       np.where(c["region"], 0, -1), c["factors"],
+                                                       c["joint_mats"], out=out),
         # dw-blend with vertices in two regions: one factor per frame and set of regions
-        "lbs_region_sets": lambda: skinning.lbs_region_blend(c["positions"], c["joints"], c["weights"],
-                                                             c["joints_b"], c["weights_b"], c["region_set"],
-                                                             c["set_factors"], c["joint_mats"], out=out),
-        # a dense (frames, n) blend factor per vertex: the general API, which no method needs
-        "lbs_switched": lambda: skinning.lbs_switched(c["positions"], c["joints"], c["weights"], c["joints_b"],
-                                                      c["weights_b"], c["select"], c["joint_mats"], out=out),
+        "lbs_region_sets": lambda: skinning.lbs_blend(c["positions"], c["joints"], c["weights"],
+                                                      c["joints_b"], c["weights_b"], c["region_set"],
+                                                      c["set_factors"], c["joint_mats"], out=out),
+        # a blend factor per vertex and frame (each vertex its own group), which no method needs
+        "lbs_switched": lambda: skinning.lbs_blend(c["positions"], c["joints"], c["weights"], c["joints_b"],
+                                                   c["weights_b"], c["own_group"], c["own_factors"],
+                                                   c["joint_mats"], out=out),
         "dqs": lambda: skinning.dqs(c["positions"], c["joints"], c["weights"], c["joint_mats"], out=out),
         "dw_twist": lambda: skinning.dw_twist(c["positions"], c["joints"], c["weights"], c["joint_mats"], c["tau"],
                                               c["axis_origin"], c["axis_dir"], c["theta"], out=out),

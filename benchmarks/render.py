@@ -1,6 +1,6 @@
 """Speed of :func:`dwskin.render.render`: median milliseconds per 512×512 thumbnail.
 
-Run as ``python -m dwskin.bench_render [TRIANGLES] [SIZE]``.
+Run as ``python -m benchmarks.render [TRIANGLES] [SIZE]``.
 """
 
 from __future__ import annotations
