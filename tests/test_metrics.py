@@ -4,13 +4,11 @@ import numpy as np
 import pytest
 
 from dwskin.metrics.measures import (
-    bend_fidelity,
     collapse_ratio,
     enclosed_volume,
     frame_steps,
     limb_slabs,
     pop,
-    volume_ratio,
 )
 
 
@@ -82,8 +80,6 @@ def test_enclosed_volume_of_a_box():
 
     box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
     assert enclosed_volume(box.vertices, box.faces) == pytest.approx(6.0)
-    scaled = np.stack([box.vertices, box.vertices * 2.0])
-    np.testing.assert_allclose(volume_ratio(scaled, box.vertices, box.faces), [1.0, 8.0])
 
 
 def test_volume_and_steps_of_frames_agree_with_the_closed_forms():
@@ -114,12 +110,21 @@ def test_pop_finds_a_jump():
     assert worst == pytest.approx(np.hypot(0.01, 0.5) / expected_mean)
 
 
-def test_bend_fidelity_only_counts_bend_frames():
-    a = np.zeros((3, 2, 3))
-    b = a.copy()
-    b[2, 0, 0] = 0.25
-    assert bend_fidelity(a, b, np.array([True, True, False])) == 0.0
-    assert bend_fidelity(a, b, np.array([False, False, True])) == pytest.approx(0.25)
+def test_bend_distances_count_each_joint_s_region_in_its_bend_frames_only():
+    # bend fidelity (SPEC §4): per twist joint, the largest |p - p_lbs| over its region's
+    # vertices in the frames its motion is a bend, 0 in the others
+    from dwskin.metrics.accumulate import bend_distances
+
+    lbs = np.zeros((3, 4, 3), np.float32)
+    other = lbs.copy()
+    other[2, 0] = [0.25, 0.0, 0.0]  # vertex 0 (joint 0's region) moved in frame 2
+    other[1, 3] = [0.0, 0.3, 0.4]  # vertex 3 (joint 1's region) moved 0.5 in frame 1
+    other[0, 2] = [9.0, 0.0, 0.0]  # vertex 2 is in no region: never counted
+    regions = [np.array([0, 1]), np.array([3])]
+    bends = np.array([[True, True], [False, True], [True, False]])
+    np.testing.assert_allclose(bend_distances(other, lbs, regions, bends), [[0.0, 0.0, 0.25], [0.0, 0.5, 0.0]],
+                               rtol=1e-6)
+    assert not bend_distances(other, lbs, regions, np.zeros((3, 2), bool)).any()  # no bend frame: 0
 
 
 @pytest.mark.parametrize("method", ["lbs", "dqs", "dw", "dw-twist"])

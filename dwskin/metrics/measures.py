@@ -337,19 +337,6 @@ def split_volume(split: RigidSplit, frames: np.ndarray | None, joint_mats: np.nd
     return (rigid + rest) / 6.0
 
 
-def volume_ratio(frames: np.ndarray, rest: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(f,) enclosed volume of each frame over the rest volume (faces of the welded mesh).
-
-    NaN in every frame when the rest volume is zero (an open or flat mesh, by the rule of
-    :func:`rest_volume_is_zero`): such a ratio has no meaning, and 1.0 would claim the volume
-    was kept.
-    """
-    v0 = float(enclosed_volume(rest, faces))
-    if not np.isfinite(v0) or rest_volume_is_zero(v0, [np.asarray(rest)]):
-        return np.full(np.asarray(frames).shape[0], np.nan)
-    return enclosed_volume(frames, faces) / v0
-
-
 #: the reason beside a volume ratio that has no meaning (see :func:`rest_volume_is_zero`)
 ZERO_VOLUME_REASON = "rest volume is zero (the mesh is open or flat)"
 #: |V_rest| at or below this share of the cube on the rest bounding box's diagonal is "zero"
@@ -483,12 +470,3 @@ def largest_differences(a: np.ndarray, b: np.ndarray, frames: np.ndarray, vertic
                                                    np.ascontiguousarray(b, dtype=np.float32), frames, vertices)
     d = np.asarray(a)[frames][:, vertices].astype(np.float64) - np.asarray(b)[frames][:, vertices]
     return np.linalg.norm(d, axis=-1).max(axis=1)
-
-
-def bend_fidelity(frames_dw: np.ndarray, frames_lbs: np.ndarray, bend_frames: np.ndarray) -> float:
-    """Largest distance between ``dw`` and ``lbs`` over the frames classified as bends (must be 0)."""
-    sel = np.flatnonzero(bend_frames)
-    if sel.size == 0:
-        return 0.0
-    d = np.linalg.norm(np.asarray(frames_dw)[sel].astype(np.float64) - np.asarray(frames_lbs)[sel], axis=-1)
-    return float(d.max())
