@@ -22,7 +22,7 @@ from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf import load_asset
 from dwskin.methods import parse_methods
 from dwskin.metrics.measures import collapse_ratio
-from dwskin.params import CLIP_DEFAULTS, COMPARE_METHODS, DEFAULT_FPS, HEATMAPS, SIZE, VIEWS, frame_items
+from dwskin.params import CLIP_DEFAULTS, COMPARE_METHODS, DEFAULT_FPS, HEATMAPS, SIZE, VIEWS, check_choice, frame_items
 from dwskin.plan import Plan, chunk_frames, plan_clip
 from dwskin.rig import limb_masks
 from dwskin.twist import find_twist_joints
@@ -229,10 +229,9 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = COMPAR
     from dwskin.sheet import colormap, compose_sheet, write_image, writable_extensions
 
     methods = parse_methods(methods)
-    if view not in VIEWS:
-        raise OptionError(f"--view {view}: unknown", hint=f"views: {', '.join(VIEWS)}")
-    if heatmap is not None and heatmap not in HEATMAPS:
-        raise OptionError(f"--heatmap {heatmap}: unknown", hint=f"heatmaps: {', '.join(HEATMAPS)}")
+    check_choice(view, VIEWS, "--view")
+    if heatmap is not None:
+        check_choice(heatmap, HEATMAPS, "--heatmap")
     input_path = Path(input_path)
     output = Path(output) if output is not None else default_output(input_path)
     ext = "png" if is_stream(output) else output.suffix.lower().lstrip(".") or "png"

@@ -277,3 +277,20 @@ def test_help_says_the_effective_defaults_and_the_registry():
     assert "[default: (tuned, or 0.5 with --no-tune)]" in weights and "[default: 3]" in weights
     assert "twists of 90°, 150° and 180°" in weights.replace("- ", "-")
     assert "reach, strength and curvature percentile" in weights
+
+
+def test_choice_check_lists_the_choices():
+    assert params.check_choice("side", params.VIEWS, "--view") == "side"
+    with pytest.raises(OptionError, match=r"^--view x: unknown \(views: front, side, top, three-quarter\)$"):
+        params.check_choice("x", params.VIEWS, "--view")
+
+
+@pytest.mark.parametrize("kw, says", [(dict(view="upside"), "--view upside: unknown"),
+                                      (dict(heatmap="heat"), r"--heatmap heat: unknown \(heatmaps: curvature"),
+                                      (dict(methods="lbs,x"), "unknown method x")])
+def test_compare_in_process_raises_option_errors_before_reading(kw, says, tmp_path):
+    from dwskin.compare import compare
+
+    with pytest.raises(OptionError, match=says):
+        compare(tmp_path / MISSING, "twist90", output=tmp_path / "sheet.png", **kw)
+    assert list(tmp_path.iterdir()) == []
