@@ -116,3 +116,13 @@ def test_a_metric_that_does_not_apply_to_a_method_shows_a_dash():
     header, row = summary_table(summary)
     assert row.endswith(f" {'-':>10}") and header.endswith(f" {'bend fid.':>10}")
     assert row == f"  {'lbs':<9} {'-':>12} {'-':>8}   1.000-1.000      1.50          -"
+
+
+def test_each_metric_names_its_formula_and_its_numba_form():
+    """``measure`` is a formula of :mod:`dwskin.metrics.measures`, ``fast`` a kernel of
+    :mod:`dwskin.metrics._kernels` (the pair the numpy reference and the fast path share)."""
+    from dwskin.metrics import _kernels, measures
+
+    for metric in METRICS:
+        assert getattr(measures, metric.measure.__name__) is metric.measure
+        assert callable(getattr(_kernels, metric.fast))
