@@ -70,9 +70,44 @@ def test_compare_writes_a_deterministic_sheet(tmp_path):
     assert pa.shape == (ra["size"][1], ra["size"][0], 3)
     np.testing.assert_array_equal(pa, pb)
     assert ra["collapse"]["lbs"][1] < 0.1 and ra["collapse"]["dw-twist"][1] > 0.95
-    # a heatmap and another format
-    exr = compare(ARM, "twist180", ["dw"], "180", tmp_path / "h.exr", size=64, heatmap="weights")
-    assert Path(exr["output"]).is_file()
+
+
+#: viridis at 0, ½ and 1 (its published sRGB stops #440154, #21918C, #FDE725)
+VIRIDIS = {0.0: (68, 1, 84), 0.5: (33, 145, 140), 1.0: (253, 231, 37)}
+
+
+def test_weights_heatmap_colours_each_vertex_by_its_weight_change(tmp_path, monkeypatch):
+    # --heatmap weights: every vertex drawn in viridis of ½ Σ_j |w_rot(j) − w(j)| (computed
+    # here on dense (n, J) weights), scaled from 0 to the largest change; into an EXR
+    import dwskin.render
+
+    drawn = []
+    real = dwskin.render.render
+
+    def spy(positions, faces, camera, **kw):
+        drawn.append(kw["colors"])
+        return real(positions, faces, camera, **kw)
+
+    monkeypatch.setattr(dwskin.render, "render", spy)
+    out = compare(ARM, "twist180", ["dw"], "0,180", tmp_path / "h.exr", size=64, heatmap="weights")
+    assert Path(out["output"]).is_file() and out["heatmap"] == "weights"
+    pr = plan_clip(load_asset(ARM), "twist180", fps=10).rig.primitives[0]
+    n, rows = pr.prim.vertex_count, np.arange(pr.prim.vertex_count)[:, None]
+    dense = [np.zeros((n, pr.n_joints)) for _ in range(2)]
+    np.add.at(dense[0], (np.broadcast_to(rows, pr.prim.joints.shape), pr.prim.joints), pr.prim.weights)
+    np.add.at(dense[1], (np.broadcast_to(rows, pr.rot_joints.shape), pr.rot_joints), pr.rot_weights)
+    change = 0.5 * np.abs(dense[1] - dense[0]).sum(axis=1)
+    assert change.max() > 0.1 and (change == 0).any()  # the arm has kept and changed weights
+    assert len(drawn) == 2  # one cell per frame, both coloured the same (the weights do not move)
+    for colors in drawn:
+        srgb = colors * 255
+        np.testing.assert_allclose(srgb[change == 0], np.broadcast_to(VIRIDIS[0.0], srgb[change == 0].shape), atol=1)
+        np.testing.assert_allclose(srgb[np.argmax(change)], VIRIDIS[1.0], atol=1)
+        half = np.argmin(np.abs(change - 0.5 * change.max()))
+        if abs(change[half] - 0.5 * change.max()) < 0.01 * change.max():
+            np.testing.assert_allclose(srgb[half], VIRIDIS[0.5], atol=3)
+        order = np.argsort(change, kind="stable")  # viridis' green rises all the way from 0 to 1
+        assert np.all(np.diff(srgb[order, 1]) >= -1e-9)
 
 
 def test_unwritable_extension_is_refused_before_work(tmp_path):
