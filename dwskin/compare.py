@@ -22,7 +22,8 @@ from dwskin.framing import SheetView, sheet_view
 from dwskin.gltf import load_asset
 from dwskin.methods import parse_methods
 from dwskin.metrics.measures import collapse_ratio
-from dwskin.params import CLIP_DEFAULTS, COMPARE_METHODS, DEFAULT_FPS, HEATMAPS, SIZE, VIEWS, check_choice, frame_items
+from dwskin.params import (CLIP_DEFAULTS, COMPARE_METHODS, DEFAULT_FPS, HEATMAPS, SIZE, VIEWS, check_choice, check_size,
+                           frame_items)
 from dwskin.plan import Plan, chunk_frames, plan_clip
 from dwskin.rig import limb_masks
 from dwskin.twist import find_twist_joints
@@ -232,6 +233,7 @@ def compare(input_path: str | Path, clip: str, methods: list[str] | str = COMPAR
     check_choice(view, VIEWS, "--view")
     if heatmap is not None:
         check_choice(heatmap, HEATMAPS, "--heatmap")
+    check_size(size)
     input_path = Path(input_path)
     output = Path(output) if output is not None else default_output(input_path)
     ext = "png" if is_stream(output) else output.suffix.lower().lstrip(".") or "png"

@@ -229,7 +229,8 @@ def test_stage_defaults_are_the_objects_in_params():
     assert _default(bake.bake, "methods") is params.BAKE_METHODS
     assert _default(bake.bake, "outputs") is params.OUTPUTS
     assert _default(compare.compare, "methods") is params.COMPARE_METHODS
-    assert _default(compare.compare, "size") is params.SIZE and _default(estimate.estimate_compare, "size") is params.SIZE
+    assert _default(compare.compare, "size") is params.SIZE
+    assert _default(estimate.estimate_compare, "size") is params.SIZE
     assert _default(compare.compare, "view") == params.VIEWS[0] and render.VIEWS is params.VIEWS
     assert _default(motion.classify_motion, "bend_tol_deg") is params.BEND_TOLERANCE_DEG
     assert _default(motion.classify_motion, "twist_tol_deg") is params.TWIST_TOLERANCE_DEG
@@ -287,10 +288,18 @@ def test_choice_check_lists_the_choices():
 
 @pytest.mark.parametrize("kw, says", [(dict(view="upside"), "--view upside: unknown"),
                                       (dict(heatmap="heat"), r"--heatmap heat: unknown \(heatmaps: curvature"),
-                                      (dict(methods="lbs,x"), "unknown method x")])
+                                      (dict(methods="lbs,x"), "unknown method x"),
+                                      (dict(size=8), "--size 8: must be a whole number of pixels from 64 to 2048")])
 def test_compare_in_process_raises_option_errors_before_reading(kw, says, tmp_path):
     from dwskin.compare import compare
 
     with pytest.raises(OptionError, match=says):
         compare(tmp_path / MISSING, "twist90", output=tmp_path / "sheet.png", **kw)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_size_check():
+    assert params.check_size(64) == 64 and params.check_size(np.int64(2048)) == 2048 and params.check_size(320.0) == 320
+    for bad in (63, 2049, 100.5, float("inf"), float("nan"), "320", None):
+        with pytest.raises(OptionError, match="^--size "):
+            params.check_size(bad)
