@@ -12,7 +12,7 @@ from dwskin.compare import all_faces, cell_collapse, choose_frames, compare, ski
 from dwskin.errors import OptionError
 from dwskin.gltf import load_asset
 from dwskin.render import frame_camera, render
-from dwskin.sheet import silhouette_width_along
+from tests.silhouette import silhouette_width_along
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM = ROOT / "samples" / "arm.glb"

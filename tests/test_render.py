@@ -16,6 +16,7 @@ import pytest
 from dwskin import render as rd
 from dwskin import sheet as sh
 from dwskin.errors import OutputError, RenderError
+from tests.silhouette import silhouette_width, silhouette_width_along
 
 oiio = pytest.importorskip("OpenImageIO")
 
@@ -98,7 +99,7 @@ def test_sphere_front_fills_image_centred_with_analytic_radius():
     np.testing.assert_allclose(expected, np.tan(np.arcsin(np.sin(half) / 1.15)) / np.tan(half) * size / 2)
     area_radius = np.sqrt(alpha.sum() / np.pi)
     np.testing.assert_allclose(area_radius, expected, atol=1.0)
-    assert abs(sh.silhouette_width(alpha, size // 2) - 2 * expected) <= 2.0
+    assert abs(silhouette_width(alpha, size // 2) - 2 * expected) <= 2.0
     # background stays the background colour
     assert (image[0, 0] == 255).all() and alpha[0, 0] == 0.0
 
@@ -157,9 +158,9 @@ def test_tube_silhouette_width_is_projected_diameter():
     _, alpha = rd.render(pos, faces, cam, size=(size, size), return_alpha=True)
     expected = 2 * projected_half_width_px(r, dist, 30.0, size)
     for row in (size // 4, size // 2, 3 * size // 4):
-        assert abs(sh.silhouette_width(alpha, row) - expected) <= 2.0
+        assert abs(silhouette_width(alpha, row) - expected) <= 2.0
     p0, p1 = cam.project([[-2 * r, 0.0, 0.0], [2 * r, 0.0, 0.0]], (size, size))
-    assert abs(sh.silhouette_width_along(alpha, p0, p1) - expected) <= 1.5
+    assert abs(silhouette_width_along(alpha, p0, p1) - expected) <= 1.5
 
 
 def test_pinched_tube_shows_narrow_silhouette():
@@ -173,14 +174,14 @@ def test_pinched_tube_shows_narrow_silhouette():
     end_y, mid_y = 0.9 * half_len, 0.0
     ends = [cam.project([[-2 * r0, y, 0.0], [2 * r0, y, 0.0]], (size, size)) for y in (end_y, -end_y)]
     mid = cam.project([[-2 * r0, mid_y, 0.0], [2 * r0, mid_y, 0.0]], (size, size))
-    end_w = np.mean([sh.silhouette_width_along(alpha, *e) for e in ends])
-    mid_w = sh.silhouette_width_along(alpha, *mid)
+    end_w = np.mean([silhouette_width_along(alpha, *e) for e in ends])
+    mid_w = silhouette_width_along(alpha, *mid)
     r_end = r0 * abs(np.cos(np.pi * 0.1 / 2))
     dist = np.linalg.norm(cam.eye - cam.target)
     assert abs(end_w - 2 * projected_half_width_px(r_end, dist, cam.fov_y, size)) <= 3.0
     assert mid_w < 0.3 * end_w
     mid_row = int(mid[0, 1])
-    assert sh.silhouette_width(alpha, mid_row) < 0.3 * end_w
+    assert silhouette_width(alpha, mid_row) < 0.3 * end_w
 
 
 def test_key_light_side_is_brighter():
@@ -270,14 +271,14 @@ def test_empty_mesh_renders_background():
 def test_silhouette_width_on_hand_masks():
     alpha = np.zeros((40, 50))
     alpha[10:20, 5:25] = 1.0
-    assert sh.silhouette_width(alpha, 15) == 20
-    assert sh.silhouette_width(alpha, 30) == 0
-    np.testing.assert_allclose(sh.silhouette_width_along(alpha, (0.0, 15.0), (40.0, 15.0)), 20.0, atol=0.5)
+    assert silhouette_width(alpha, 15) == 20
+    assert silhouette_width(alpha, 30) == 0
+    np.testing.assert_allclose(silhouette_width_along(alpha, (0.0, 15.0), (40.0, 15.0)), 20.0, atol=0.5)
     # a disk of radius 12 centred at (25, 20): a chord through the centre is its diameter
     ys, xs = np.mgrid[0:40, 0:50] + 0.5
     disk = ((xs - 25) ** 2 + (ys - 20) ** 2 <= 12**2).astype(float)
     d = np.array([1.0, 1.0]) / np.sqrt(2.0)
-    width = sh.silhouette_width_along(disk, np.array([25.0, 20.0]) - 18 * d, np.array([25.0, 20.0]) + 18 * d)
+    width = silhouette_width_along(disk, np.array([25.0, 20.0]) - 18 * d, np.array([25.0, 20.0]) + 18 * d)
     np.testing.assert_allclose(width, 24.0, atol=1.0)
 
 
