@@ -1,9 +1,8 @@
 """JSON text for people and programs: objects a key a line, lists on one line.
 
-``json.dumps(obj, indent=1)`` runs json's pure-Python encoder (an indent disables the C one):
-40 ms for the manifest of a 240-frame bake, most of it in the per-frame lists. Here only the
-outer objects are laid out by hand; every list, and every object inside a list, is encoded
-by the C encoder on one line.
+``json.dumps(obj, indent=1)`` runs json's pure-Python encoder (an indent disables the C one),
+slow on a manifest's long per-frame lists. Here only the outer objects are laid out by hand;
+every list, and every object inside a list, is encoded by the C encoder on one line.
 """
 
 from __future__ import annotations

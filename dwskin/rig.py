@@ -90,8 +90,8 @@ def region_sets(regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The sets of twist regions vertices lie in: ``region`` (n,) int, the index of each vertex's
     set (−1 for none), and ``sets`` (S, T) bool, the sets with at least one region.
 
-    Rows are packed into integers (one bit per region) and the integers made unique: sorting
-    (n, T) rows as rows is ~50× slower.
+    Rows are packed into integers (one bit per region) and the integers made unique: one sort
+    of (n,) integers, where ``np.unique(axis=0)`` would sort (n, T) rows as structured rows.
     """
     regions = np.asarray(regions, dtype=bool)
     t = regions.shape[1]
