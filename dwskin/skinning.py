@@ -504,7 +504,9 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
     pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
     n, f = pos.shape[0], mats.shape[0]
     group = np.asarray(group)
-    factors = np.asarray(factors, dtype=np.float64)
+    factors = np.asarray(factors)
+    if factors.dtype.kind != "f":
+        factors = factors.astype(np.float64)
     if group.shape != (n,) or not np.issubdtype(group.dtype, np.integer):
         raise InputError(f"skinning: group must be ({n},) integers, got {group.shape} {group.dtype}")
     ng = factors.shape[1] if factors.ndim == 2 else -1
@@ -520,10 +522,10 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
     nout = None if nrm is None else _output(normals_out, shape, "normals_out")
     if f == 0 or n == 0:
         return _finish(out, nout)
-    if np.all((factors == 0) | (factors == 1)):
+    if _switches(factors):
         _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, factors == 1, mats)
     elif fast:
-        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
+        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors),
              np.ascontiguousarray(group, dtype=np.int32), _mats12(mats), f, nrm is not None)
     else:
         ju, wua, wub = union_influences(ja, wa, jb, wb)
@@ -535,6 +537,13 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
 
         _numpy_frames(out, nout, n, f, blended)
     return _finish(out, nout)
+
+
+def _switches(factors: np.ndarray) -> bool:
+    """Whether every factor is 0 or 1; the first frame's answer first (a blend's factors, which
+    may be one per vertex, rarely all are)."""
+    first = factors[:1]
+    return bool(np.all((first == 0) | (first == 1))) and bool(np.all((factors == 0) | (factors == 1)))
 
 
 def _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, on_b, mats) -> None:
