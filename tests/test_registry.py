@@ -95,12 +95,6 @@ def plain_dw(monkeypatch):
                             bend_fidelity=False, skin="dwskin.deform:skin_dw")
     monkeypatch.setitem(methods.METHODS, record.name, record)
     monkeypatch.setattr(methods, "NAMES", methods.NAMES + (record.name,))
-    try:
-        import dwskin.params as params  # the options' copy of the names, when there is one
-    except ImportError:
-        params = None
-    if params is not None and getattr(params, "METHODS", None) == SPEC_METHODS:
-        monkeypatch.setattr(params, "METHODS", methods.NAMES)
     yield record
     skin_function.cache_clear()
 
