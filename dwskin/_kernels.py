@@ -8,17 +8,17 @@ Layout (why it is fast):
   float32: frames last, in blocks of ``FB``. Every inner loop runs over the FB frames of one
   block with unit stride, so LLVM vectorises it (SIMD across frames), and one block of the
   joints' matrices stays in L1 while a tile of vertices is skinned.
-- Vertices are processed in tiles of ``TILE`` (512 for the LBS kernels: longer output runs
-  per frame measured ~10 % faster than 256; ``TILE_DQS`` = 256 for dqs). A tile's result is
+- Vertices are processed in tiles of ``TILE`` (512 for the LBS kernels: longer contiguous
+  output runs per frame; ``TILE_DQS`` = 256 for dqs). A tile's result is
   built in a ``(3 * TILE, FB)`` buffer and written to ``out[f, v, :]`` with 8×8 in-register
   transposes (``_transpose8``, LLVM shuffles), so the output is written in contiguous runs.
-  (Non-temporal stores were tried: the runs are too short for write-combining, 2.5× slower.)
+  Plain stores, not non-temporal ones: the runs are too short for write-combining.
 - The buffers are allocated with ``np.empty`` inside the kernel. LLVM cannot tell that they
   do not overlap the input arrays, so the LBS rows are read with ``_ld`` (alias scope
   "inputs") and written with ``_st`` (declared not to alias it): no runtime overlap checks.
 - The [A|t] rows are read with ``_ld`` at flat offsets (joint base + constant row offset):
-  numba's 3-D indexing multiplies by runtime strides, which cost one spilled pointer per
-  matrix entry and made the LBS loop ~1.5× slower.
+  numba's 3-D indexing multiplies by runtime strides, which costs one spilled pointer per
+  matrix entry in the LBS loop.
 - Influences are taken four at a time (callers pad k to a multiple of 4 with zero weights)
   and summed in registers.
 - Every kernel is serial over a range of tiles ``[t0, t1)`` and releases the GIL; the caller
@@ -38,7 +38,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-TILE = 512  # lbs kernels: longer contiguous runs of output per frame (measured faster than 256)
+TILE = 512  # lbs kernels: longer contiguous runs of output per frame
 TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
 FB = 64
 _JROW = 12 * FB  # floats per joint in one block of [A|t] rows
