@@ -530,10 +530,11 @@ def lbs_blend(t0, t1, pos, nrm, ja, wa, jb, wb, factors, group, mats, nframes, w
 
     Normals blend the two 3×3 sums, ``(1 − s) Σ wa A + s Σ wb A``, before the inverse transpose.
 
-    factors: (F, G) float32 and ``group`` (n,) int32 the vertex's group (−1: none, s = 0):
-    ``s[f, v] = factors[f, group[v]]``, copied per vertex and block of frames into a (TILE, FB)
-    buffer so that the inner loops still run over frames; the (F, n) array of s is never built
-    or read. The caller checks the factors.
+    factors: flat (G*F,) float32, group by group, and ``group`` (n,) int32 the vertex's group (−1:
+    none, s = 0): ``s[f, v] = factors[group[v] * F + f]``. A group's frames are contiguous, so
+    they are copied at unit stride (vectorised) into a (TILE, FB) buffer and the inner loops
+    still run over frames; the (F, n) array of s is never built or read. The caller checks the
+    factors.
     """
     n = pos.shape[0]
     b2 = np.empty((3 * TILE, FB), np.float32)
@@ -567,8 +568,9 @@ def lbs_blend(t0, t1, pos, nrm, ja, wa, jb, wb, factors, group, mats, nframes, w
                         continue  # s is not read for it
                     g = group[v0 + vi]
                     if g >= 0:
+                        o = g * nframes + f0
                         for f in range(nf):
-                            s2[vi, f] = factors[f0 + f, g]
+                            s2[vi, f] = _ld(factors, o + f)
                     else:
                         for f in range(nf):
                             s2[vi, f] = _F0

@@ -525,7 +525,7 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
     if _switches(factors):
         _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, factors == 1, mats)
     elif fast:
-        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors),
+        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
              np.ascontiguousarray(group, dtype=np.int32), _mats12(mats), f, nrm is not None)
     else:
         ju, wua, wub = union_influences(ja, wa, jb, wb)
