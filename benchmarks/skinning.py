@@ -47,9 +47,9 @@ def make_case(n: int = 100_000, frames: int = 240, k: int = 4, joints: int = 64,
     region = np.ones(n, bool) if worst else (np.arange(n) % int(round(1 / region_fraction)) == 0)
     wb = w.copy()
     wb[region] = np.roll(w[region], 1, axis=1)
-    # a factor per vertex: each region vertex its own group
+    # a factor per vertex: each region vertex its own group (Fortran order: lbs_blend reads it as is)
     own_group = np.where(region, np.cumsum(region) - 1, -1)
-    own_factors = rng.random((frames, int(region.sum()))).astype(np.float32)
+    own_factors = np.asfortranarray(rng.random((frames, int(region.sum()))).astype(np.float32))
     tau = np.zeros((n, 2))
     tau[region] = rng.random((int(region.sum()), 2))
     # two overlapping twist regions: the region's vertices in the first, the second, or both

@@ -493,7 +493,9 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
     joints_a, weights_a : (n, ka) int, (n, ka) float   set A (the original weights)
     joints_b, weights_b : (n, kb) int, (n, kb) float   set B (the rotation weights)
     group : (n,) int                                   the vertex's group, −1 for none
-    factors : (f, G) float in [0, 1]                   the share of set B per frame and group
+    factors : (f, G) float in [0, 1]                   the share of set B per frame and group (the
+                                                       kernel reads it group by group: a float32
+                                                       Fortran-ordered array is not copied)
     joint_mats : (f, J, 4, 4) float
     normals, out, normals_out : as ``lbs``
 
