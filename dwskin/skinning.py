@@ -555,7 +555,7 @@ def _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, on_b, mats) 
     on set B where its group's factor is 1, else on set A, over each consecutive run of the
     pattern's frames (skinned in place).
     """
-    n, f = pos.shape[0], mats.shape[0]
+    f = mats.shape[0]
     if on_b.shape[1]:
         rows, pattern = np.unique(on_b, axis=0, return_inverse=True)
         pattern = np.asarray(pattern).reshape(-1)
