@@ -561,14 +561,14 @@ def _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, on_b, mats) 
         pattern = np.asarray(pattern).reshape(-1)
     else:
         rows, pattern = np.zeros((1, 0), bool), np.zeros(f, np.int64)
-    choose_b = np.concatenate([np.zeros((len(rows), 1), bool), rows], axis=1)[:, group + 1]  # (patterns, n)
+    padded = np.concatenate([np.zeros((len(rows), 1), bool), rows], axis=1)  # column 0: no group
     width = max(ja.shape[1], jb.shape[1])
     if ja.shape[1] != jb.shape[1]:  # zero-weight padding on joint 0 adds nothing
         ja, wa, jb, wb = (np.ascontiguousarray(np.pad(a, ((0, 0), (0, width - a.shape[1]))))
                           for a in (ja, wa, jb, wb))
     for g in range(len(rows)):
         frames = np.flatnonzero(pattern == g)
-        pick = choose_b[g][:, None]
+        pick = padded[g][group + 1][:, None]  # (n, 1), contiguous: np.where reads it at unit stride
         j, w = np.where(pick, jb, ja), np.where(pick, wb, wa)
         for run in np.split(frames, np.flatnonzero(np.diff(frames) != 1) + 1):
             if not run.size:
