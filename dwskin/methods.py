@@ -32,6 +32,14 @@ class Method:
     weights : str         "original" or "both" (original and rotation weights)
     bend_fidelity : bool  measured against ``lbs`` in bend frames (must be 0 there)
     skin : str            ``"module:function"`` that skins a primitive with it
+    volume_form : str     the metrics' fast volume, a fact of the skinning function: "lbs" (LBS
+                          of the file's weights: a cubic form in the joint matrices), "patterns"
+                          (LBS of one weight-set pattern per frame: one cubic form per pattern),
+                          or "" (the faces are summed; right for any method)
+    nested_exact : bool   a vertex on one joint alone moves by exactly that joint's matrix also
+                          when twist joints are nested (False for ``dw-twist``, which applies the
+                          nested twists one after another: the same motion, not the same bits),
+                          so the metrics may treat it as rigid
     """
 
     name: str
@@ -39,6 +47,8 @@ class Method:
     weights: str = "original"
     bend_fidelity: bool = False
     skin: str = ""
+    volume_form: str = ""
+    nested_exact: bool = True
 
     @property
     def uses_rotation_weights(self) -> bool:
@@ -48,13 +58,13 @@ class Method:
 #: every method, in the order outputs and tables list them
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("lbs", "linear blend skinning with the asset's weights (glTF 2.0 §3.7.3)",
-           skin="dwskin.deform:skin_lbs"),
+           skin="dwskin.deform:skin_lbs", volume_form="lbs"),
     Method("dw", "the paper: LBS with the weights switched per frame by the bend/twist test",
-           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw"),
+           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw", volume_form="patterns"),
     Method("dw-blend", "the two weight sets blended by the pose's twist share from the bind pose",
            weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw_blend"),
     Method("dw-twist", "the swing by LBS, the twist as a rotation about the bone by τ(v)·θ",
-           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw_twist"),
+           weights="both", bend_fidelity=True, skin="dwskin.deform:skin_dw_twist", nested_exact=False),
     Method("dqs", "dual quaternion skinning (Kavan et al. 2007)", skin="dwskin.deform:skin_dqs"),
 )}
 

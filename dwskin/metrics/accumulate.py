@@ -61,9 +61,9 @@ def mesh_measures(prim, method: str, single: np.ndarray | None) -> MeshMeasures:
     if single is None:
         return MeshMeasures(faces, None, None, None)
     split = rigid_faces(prim.positions, faces, single)
-    # lbs's positions are LBS of the file's weights: the other faces have a cubic form (a fact of
-    # that skinning function, not of what the method reads: dqs reads the same weights)
-    if method == "lbs":
+    # LBS of the file's weights: the other faces have a cubic form (a fact of the skinning
+    # function, not of what the method reads: dqs reads the same weights)
+    if METHODS[method].volume_form == "lbs":
         split.lbs = lbs_volume_form(prim.positions, prim.joints, prim.weights, split.faces)
     return MeshMeasures(faces, single, split, rigid_points(prim.positions, single))
 
@@ -270,7 +270,8 @@ class VolumeRatio(Metric):
         rest_volume = float(sum(enclosed_volume_frames(r[None], m.volume_faces)[0]
                                 for r, m in zip(plan.rest, measures) if m is not None))
         # dw's frames are LBS of one weight-set pattern each: a cubic form per pattern
-        patterns = [pattern_volume_forms(plan, pr, m.split) if method == "dw" and m is not None and m.split is not None
+        patterns = [pattern_volume_forms(plan, pr, m.split)
+                    if METHODS[method].volume_form == "patterns" and m is not None and m.split is not None
                     else None for pr, m in zip(plan.rig.primitives, measures)]
         return VolumeState(plan, measures, [None if m is None else m.volume_faces for m in measures],
                            plan.asset.vertex_offsets(), patterns, rest_volume,
@@ -446,12 +447,11 @@ def single_joints(prim, method: str, rot: tuple[np.ndarray, np.ndarray] | None =
     exactly that joint's matrix under every method here: ``lbs`` and ``dqs`` read the file's
     weights alone; ``dw``, ``dw-blend`` and ``dw-twist`` also the rotation weights ``rot``
     (joints, weights), when they differ. None where that does not hold for every such vertex:
-    a morphed primitive (its rest shape changes per frame), or ``dw-twist`` with one twist
-    joint below another (``nested_twists``: the twists are applied one after the other about
-    the swing pose's axes).
+    a morphed primitive (its rest shape changes per frame), or a method whose record says
+    ``nested_exact`` False (``dw-twist``) with one twist joint below another
+    (``nested_twists``: the twists are applied one after the other about the swing pose's axes).
     """
-    # dw-twist applies nested twists one after the other (its skinning function): not one matrix
-    if prim.targets or (method == "dw-twist" and nested_twists):
+    if prim.targets or (nested_twists and not METHODS[method].nested_exact):
         return None
     a = single_influence(prim.joints, prim.weights)
     if not METHODS[method].uses_rotation_weights or rot is None or (rot[0] is prim.joints and rot[1] is prim.weights):
