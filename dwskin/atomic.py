@@ -87,10 +87,10 @@ def is_stream(path) -> bool:
 def protected_files(inputs: Iterable) -> list[Path]:
     """Real paths of every file the ``inputs`` read: each input and its external buffers and images.
 
-    From :func:`dwskin.external.referenced_files`; an input whose references are refused (it
+    From :func:`dwskin.gltf.container.referenced_files`; an input whose references are refused (it
     will fail to load with its own error line) or missing protects just itself.
     """
-    from dwskin.external import referenced_files  # why: the loader's side; not needed to import atomic
+    from dwskin.gltf.container import referenced_files  # why: the loader's side; not needed to import atomic
 
     out: list[Path] = []
     for source in inputs:

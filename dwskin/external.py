@@ -16,8 +16,9 @@ the writers (`dwskin.gltf.write`, `dwskin.gltf.copy`) alike:
 * only what the document uses is read: a buffer that no used bufferView references, an image
   no texture uses (`used_buffers`, `used_images`).
 
-`referenced_files` lists every file a load would read, from the JSON alone, so outputs can be
-kept from replacing or containing any of them.
+`files_of` lists every file a load of a parsed document would read, so outputs can be kept
+from replacing or containing any of them (`dwskin.gltf.container.referenced_files` parses the
+document's JSON for it: the container's bytes are the glTF layer's).
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ import io
 import os
 import re
 import stat
-import struct
 import urllib.parse
 from pathlib import Path
 from typing import Any, Callable
@@ -284,47 +284,6 @@ def external_uris(doc: dict) -> list[tuple[str, str]]:
             if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
                 found.append((f"{kind} {i}", uri))
     return found
-
-
-def _json_part(name: str) -> bytes | bytearray:
-    """A .gltf's bytes, or a .glb's header and JSON chunk only: the BIN chunk (most of a GLB)
-    is not read to list what the file refers to."""
-    if not _starts_as_glb(name):
-        return read_input(name)  # a .gltf, or not a glTF at all: the parser says which
-    try:
-        start = read_regular(name, 20, name, "the file")
-    except InputError:
-        return read_input(name)  # shorter than a GLB header: the parser words the error
-    json_length = struct.unpack_from("<I", start, 12)[0]
-    data = read_regular(name, 20 + json_length, name, "the file")
-    # the header's total set to what was read, so the GLB parser takes the JSON chunk alone
-    struct.pack_into("<I", data, 8, len(data))
-    return data
-
-
-def _starts_as_glb(name: str) -> bool:
-    try:
-        with open(name, "rb", buffering=0, opener=lambda p, f: os.open(p, f | getattr(os, "O_NONBLOCK", 0))) as fh:
-            return stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and fh.read(4) == b"glTF"
-    except OSError:
-        return False
-
-
-def referenced_files(path: str | os.PathLike) -> list[Path]:
-    """The input's realpath and the realpath of every external file a load of it reads.
-
-    From the JSON alone (no buffer is read): the used buffers' and images' URIs, resolved
-    under the rules above.
-
-    Raises
-    ------
-    InputError
-        The file cannot be read or parsed, or one of its URIs is refused.
-    """
-    from dwskin.gltf.container import parse_json  # why: the container layer imports this module
-
-    name = os.fspath(path)
-    return files_of(parse_json(_json_part(name), name), name)
 
 
 def files_of(doc: dict, name: str) -> list[Path]:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dwskin.errors import InputError, LimitError
-from dwskin.external import referenced_files
+from dwskin.gltf.container import referenced_files
 from dwskin.gltf import load_asset
 
 from .gltf_builder import two_joint_strip

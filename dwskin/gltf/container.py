@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import shutil
+import stat
 import struct
 from pathlib import Path
 
@@ -314,3 +316,42 @@ def image_bytes(name: str, buffers: list, doc: dict, image: dict, what: str) -> 
                                          head=magic)
         return data, media
     raise InputError(f"{what} has neither uri nor bufferView", path=name)
+
+
+def _json_part(name: str) -> bytes | bytearray:
+    """A .gltf's bytes, or a .glb's header and JSON chunk only: the BIN chunk (most of a GLB)
+    is not read to list what the file refers to."""
+    if not _starts_as_glb(name):
+        return external.read_input(name)  # a .gltf, or not a glTF at all: the parser says which
+    try:
+        start = external.read_regular(name, 20, name, "the file")
+    except InputError:
+        return external.read_input(name)  # shorter than a GLB header: the parser words the error
+    json_length = struct.unpack_from("<I", start, 12)[0]
+    data = external.read_regular(name, 20 + json_length, name, "the file")
+    # the header's total set to what was read, so the GLB parser takes the JSON chunk alone
+    struct.pack_into("<I", data, 8, len(data))
+    return data
+
+
+def _starts_as_glb(name: str) -> bool:
+    try:
+        with open(name, "rb", buffering=0, opener=lambda p, f: os.open(p, f | getattr(os, "O_NONBLOCK", 0))) as fh:
+            return stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and fh.read(4) == b"glTF"
+    except OSError:
+        return False
+
+
+def referenced_files(path: str | os.PathLike) -> list[Path]:
+    """The input's realpath and the realpath of every external file a load of it reads.
+
+    From the JSON alone (no buffer is read): the used buffers' and images' URIs, resolved
+    under :mod:`dwskin.external`'s rules.
+
+    Raises
+    ------
+    InputError
+        The file cannot be read or parsed, or one of its URIs is refused.
+    """
+    name = os.fspath(path)
+    return external.files_of(parse_json(_json_part(name), name), name)
