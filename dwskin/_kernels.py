@@ -5,9 +5,10 @@ Importing this module needs numba; dwskin.skinning falls back to numpy when it c
 Layout (why it is fast):
 
 - Per-joint per-frame data is pre-arranged by ``arrange_frames`` as ``(blocks, J, R, FB)``
-  float32: frames last, in blocks of ``FB``. Every inner loop runs over the FB frames of one
+  float32: frames last, in blocks of ``FB``. Every inner loop runs over the frames of one
   block with unit stride, so LLVM vectorises it (SIMD across frames), and one block of the
-  joints' matrices stays in L1 while a tile of vertices is skinned.
+  joints' matrices stays in L1 while a tile of vertices is skinned. A block computes ``nl``
+  lanes, its frames rounded up to 8 (``_lanes``): a large mesh's chunk holds fewer than FB.
 - Vertices are processed in tiles of ``TILE`` (512 for the LBS kernels: longer contiguous
   output runs per frame; ``TILE_DQS`` = 256 for dqs). A tile's result is
   built in a ``(3 * TILE, FB)`` buffer and written to ``out[f, v, :]`` with 8×8 in-register
@@ -37,6 +38,10 @@ import numpy as np
 from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
+
+from dwskin.kernel_switch import listen_for_compiles
+
+listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
 
 TILE = 512  # lbs kernels: longer contiguous runs of output per frame
 TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
@@ -219,13 +224,25 @@ def _store_tile(buf, out, n, v0, nv, f0, nf):
 
 
 @nb.njit(inline="always", **_JIT)
+def _lanes(nf):
+    """Frame lanes a block computes: its nf frames rounded up to whole 8-lane vectors.
+
+    A chunk of a large mesh holds fewer than FB frames (its last block, or its only one): the
+    lanes past its frames would be computed from the zero padding and thrown away. Each lane
+    is computed on its own (no sums across frames), so computing fewer changes no bits of the
+    ones computed.
+    """
+    return min(FB, (nf + 7) // 8 * 8)
+
+
+@nb.njit(inline="always", **_JIT)
 def _row(mf, o, wx, wy, wz, w, f):
     """Row of [A|t] at flat offset o (row start), frame f, dotted with (wx, wy, wz, w)."""
     return _ld(mf, o + f) * wx + _ld(mf, o + FB + f) * wy + _ld(mf, o + 2 * FB + f) * wz + _ld(mf, o + 3 * FB + f) * w
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z):
+def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z, nl):
     """buf[(r+c)*FB + f] = sum_i w_i J_i (x, y, z, 1), c < 3, buf flat (rows*FB,).
 
     mf: the flat mats, this block at mf[mb:] as (J, 12, FB) rows of [A|t].
@@ -254,24 +271,24 @@ def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z):
             # one or two influences (most vertices of a character): the zero terms of the full
             # sum below add exactly 0, so leaving them out gives the same bits at half the work
             if w1 == _F0:
-                for f in range(FB):
+                for f in range(nl):
                     for c in range(3):
                         _st(buf, (r + c) * FB + f, _row(mf, o0 + 4 * FB * c, x0, y0, z0, w0, f))
             else:
-                for f in range(FB):
+                for f in range(nl):
                     for c in range(3):
                         q = 4 * FB * c
                         _st(buf, (r + c) * FB + f,
                             _row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
         elif i0 == 0:
-            for f in range(FB):
+            for f in range(nl):
                 for c in range(3):
                     q = 4 * FB * c
                     p = (((_row(mf, o0 + q, x0, y0, z0, w0, f) + _row(mf, o1 + q, x1, y1, z1, w1, f))
                           + _row(mf, o2 + q, x2, y2, z2, w2, f)) + _row(mf, o3 + q, x3, y3, z3, w3, f))
                     _st(buf, (r + c) * FB + f, p)
         else:
-            for f in range(FB):
+            for f in range(nl):
                 for c in range(3):
                     q = 4 * FB * c
                     _st(buf, (r + c) * FB + f, buf[(r + c) * FB + f] + (
@@ -280,7 +297,7 @@ def _lbs_rows(buf, r, mf, mb, jr, wr, x, y, z):
 
 
 @nb.njit(inline="always", **_JIT)
-def _lbs_rows_mixed(buf, r, mf, mb, jr, wa, wb, s2, vi, x, y, z):
+def _lbs_rows_mixed(buf, r, mf, mb, jr, wa, wb, s2, vi, x, y, z, nl):
     """_lbs_rows with the per-frame weights w_i = (1 − s) wa_i + s wb_i, s = s2[vi, f], on one joint list jr.
 
     Per frame the weights are blended, then the very expression of ``_lbs_rows`` is
@@ -302,7 +319,7 @@ def _lbs_rows_mixed(buf, r, mf, mb, jr, wa, wb, s2, vi, x, y, z):
         b1 = wb[i0 + 1]
         b2 = wb[i0 + 2]
         b3 = wb[i0 + 3]
-        for f in range(FB):
+        for f in range(nl):
             s = s2[vi, f]
             t = _F1 - s
             w0 = t * a0 + s * b0
@@ -337,10 +354,10 @@ def _set_relation(ja, wa, jb, wb, v):
 
 
 @nb.njit(inline="always", **_JIT)
-def _blend3(a, m, jr, wr, row_step):
+def _blend3(a, m, jr, wr, row_step, nl):
     """a[3c+d, f] = sum_i w_i m[j_i, row_step*c + d, f]: the blended 3×3 (row_step 4 for [A|t] rows, 3 for 3×3 rows)."""
     for rr in range(9):
-        for f in range(FB):
+        for f in range(nl):
             a[rr, f] = _F0
     for i in range(jr.shape[0]):
         w = wr[i]
@@ -350,12 +367,12 @@ def _blend3(a, m, jr, wr, row_step):
         for c in range(3):
             for d in range(3):
                 src = row_step * c + d
-                for f in range(FB):
+                for f in range(nl):
                     a[3 * c + d, f] += w * m[j, src, f]
 
 
 @nb.njit(inline="always", **_JIT)
-def _dq_blend(b, q, jr, wr, jref):
+def _dq_blend(b, q, jr, wr, jref, nl):
     """b[0:8, f] = sum_i ±w_i q̂_i[f], the sign making q_i's real part point into the hemisphere of q_ref's.
 
     q (J, 8, FB) one block of unit dual quaternions; four influences at a time, in registers.
@@ -371,7 +388,7 @@ def _dq_blend(b, q, jr, wr, jref):
         w1 = wr[i0 + 1]
         w2 = wr[i0 + 2]
         w3 = wr[i0 + 3]
-        for f in range(FB):
+        for f in range(nl):
             rx = q[jref, 0, f]
             ry = q[jref, 1, f]
             rz = q[jref, 2, f]
@@ -410,9 +427,9 @@ def _dq_blend(b, q, jr, wr, jref):
 
 
 @nb.njit(inline="always", **_JIT)
-def _cofactor_normals(a, nx, ny, nz, nbuf, r):
+def _cofactor_normals(a, nx, ny, nz, nbuf, r, nl):
     """nbuf[r:r+3, f] = normalize(sign(det A) cof(A) n) = normalize(A⁻ᵀ n) for the 3×3 A = a[0:9, f] (row-major)."""
-    for f in range(FB):
+    for f in range(nl):
         a0 = a[0, f]
         a1 = a[1, f]
         a2 = a[2, f]
@@ -492,25 +509,26 @@ def lbs(t0, t1, pos, nrm, joints, weights, mats, tau, twist, nframes, with_norma
             m = mats[blk]
             mb = blk * mats.shape[1] * _JROW
             tw = twist[blk]
+            f0 = blk * FB
+            nf = min(FB, nframes - f0)
+            nl = _lanes(nf)
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi
-                _lbs_rows(buf, r, mf, mb, joints[v], weights[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                _lbs_rows(buf, r, mf, mb, joints[v], weights[v], pos[v, 0], pos[v, 1], pos[v, 2], nl)
                 if with_normals:
-                    _blend3(a, m, joints[v], weights[v], 4)
-                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
+                    _blend3(a, m, joints[v], weights[v], 4, nl)
+                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r, nl)
                 for ti in range(tau.shape[1]):
                     tv = tau[v, ti]
                     if tv == _F0:
                         continue
-                    for f in range(FB):
+                    for f in range(nl):
                         sa, va = _sin_versin(tv * tw[ti, 6, f])
                         _rotate_rows(b2, r, sa, va, tw[ti, 3, f], tw[ti, 4, f], tw[ti, 5, f],
                                      tw[ti, 0, f], tw[ti, 1, f], tw[ti, 2, f], f)
                         if with_normals:
                             _rotate_rows(n2, r, sa, va, tw[ti, 3, f], tw[ti, 4, f], tw[ti, 5, f], _F0, _F0, _F0, f)
-            f0 = blk * FB
-            nf = min(FB, nframes - f0)
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
@@ -562,6 +580,7 @@ def lbs_blend(t0, t1, pos, nrm, ja, wa, jb, wb, factors, group, mats, nframes, w
             mb = blk * mats.shape[1] * _JROW
             f0 = blk * FB
             nf = min(FB, nframes - f0)
+            nl = _lanes(nf)
             if tile_varies:  # a tile whose vertices' sets all agree never reads s
                 for vi in range(nv):
                     if varies[vi] == 0:
@@ -580,33 +599,33 @@ def lbs_blend(t0, t1, pos, nrm, ja, wa, jb, wb, factors, group, mats, nframes, w
                 for vi in range(nv):
                     if varies[vi] == 0:
                         v = v0 + vi
-                        _lbs_rows(buf, 3 * vi, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                        _lbs_rows(buf, 3 * vi, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2], nl)
             for vi in range(nv):
                 if not with_normals and varies[vi] == 0:
                     continue
                 v = v0 + vi
                 r = 3 * vi
                 if varies[vi] == 1:
-                    _lbs_rows_mixed(b2, r, mf, mb, ja[v], wa[v], wb[v], s2, vi, pos[v, 0], pos[v, 1], pos[v, 2])
+                    _lbs_rows_mixed(b2, r, mf, mb, ja[v], wa[v], wb[v], s2, vi, pos[v, 0], pos[v, 1], pos[v, 2], nl)
                 else:
-                    _lbs_rows(buf, r, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2])
+                    _lbs_rows(buf, r, mf, mb, ja[v], wa[v], pos[v, 0], pos[v, 1], pos[v, 2], nl)
                 if with_normals:
-                    _blend3(a, m, ja[v], wa[v], 4)
+                    _blend3(a, m, ja[v], wa[v], 4, nl)
                 if varies[vi] == 2:
-                    _lbs_rows(pb.reshape(-1), 0, mf, mb, jb[v], wb[v], pos[v, 0], pos[v, 1], pos[v, 2])
-                    for f in range(FB):
+                    _lbs_rows(pb.reshape(-1), 0, mf, mb, jb[v], wb[v], pos[v, 0], pos[v, 1], pos[v, 2], nl)
+                    for f in range(nl):
                         s = s2[vi, f]
                         b2[r, f] = (_F1 - s) * b2[r, f] + s * pb[0, f]
                         b2[r + 1, f] = (_F1 - s) * b2[r + 1, f] + s * pb[1, f]
                         b2[r + 2, f] = (_F1 - s) * b2[r + 2, f] + s * pb[2, f]
                 if varies[vi] != 0 and with_normals:
-                        _blend3(ab, m, jb[v], wb[v], 4)
+                        _blend3(ab, m, jb[v], wb[v], 4, nl)
                         for rr in range(9):
-                            for f in range(FB):
+                            for f in range(nl):
                                 s = s2[vi, f]
                                 a[rr, f] = (_F1 - s) * a[rr, f] + s * ab[rr, f]
                 if with_normals:
-                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r)
+                    _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n2, r, nl)
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)
@@ -635,6 +654,9 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
         nv = min(n, v0 + TILE_DQS) - v0
         for blk in range(dq.shape[0]):
             q = dq[blk]
+            f0 = blk * FB
+            nf = min(FB, nframes - f0)
+            nl = _lanes(nf)
             for vi in range(nv):
                 v = v0 + vi
                 r = 3 * vi
@@ -642,19 +664,19 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
                 wr = weights[v]
                 if with_scale:
                     # phase 1: p1 = (sum_i w_i S_i) p, normals by its inverse transpose
-                    _blend3(a, scale[blk], jr, wr, 3)
+                    _blend3(a, scale[blk], jr, wr, 3, nl)
                     for c in range(3):
-                        for f in range(FB):
+                        for f in range(nl):
                             p1[c, f] = a[3 * c, f] * pos[v, 0] + a[3 * c + 1, f] * pos[v, 1] + a[3 * c + 2, f] * pos[v, 2]
                     if with_normals:
-                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n1, 0)
+                        _cofactor_normals(a, nrm[v, 0], nrm[v, 1], nrm[v, 2], n1, 0, nl)
                 else:
                     for c in range(3):
-                        for f in range(FB):
+                        for f in range(nl):
                             p1[c, f] = pos[v, c]
                             n1[c, f] = nrm[v, c] if with_normals else _F0
-                _dq_blend(b, q, jr, wr, ref[v])
-                for f in range(FB):
+                _dq_blend(b, q, jr, wr, ref[v], nl)
+                for f in range(nl):
                     s = _F1 / math.sqrt(max(b[0, f] * b[0, f] + b[1, f] * b[1, f] + b[2, f] * b[2, f] + b[3, f] * b[3, f], _TINY))
                     qx = b[0, f] * s
                     qy = b[1, f] * s
@@ -685,8 +707,6 @@ def dqs(t0, t1, pos, nrm, joints, weights, ref, dq, scale, nframes, with_scale, 
                     n2[r, f] = nx + _F2 * (qy * cz - qz * cy)
                     n2[r + 1, f] = ny + _F2 * (qz * cx - qx * cz)
                     n2[r + 2, f] = nz + _F2 * (qx * cy - qy * cx)
-            f0 = blk * FB
-            nf = min(FB, nframes - f0)
             _store_tile(buf, out, n, v0, nv, f0, nf)
             if with_normals:
                 _store_tile(nbuf, out_n, n, v0, nv, f0, nf)

@@ -23,6 +23,7 @@ skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``fact
 
 from __future__ import annotations
 
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -81,11 +82,36 @@ def kernel_influences(joints, weights, n_joints: int) -> tuple[np.ndarray, np.nd
     """(n, k) joints and weights as the kernels take them: (n, k padded to 4s) int32 / float32.
 
     Checked as every skinning function checks them. Given back to those functions, they are
-    only checked again, not copied: a caller that skins one mesh chunk after chunk converts
-    its influences once.
+    neither copied nor checked again: a caller that skins one mesh chunk after chunk converts
+    and checks its influences once. Treat them as read-only.
     """
     j = np.asarray(joints)
-    return _influences32(j, weights, j.shape[0] if j.ndim == 2 else -1, n_joints)
+    w = np.asarray(weights)
+    j32, w32 = _influences32(j, w, j.shape[0] if j.ndim == 2 else -1, n_joints)
+    if j32 is j or w32 is w:
+        j32, w32 = j32.copy(), w32.copy()  # the caller's arrays: ours to remember only as copies
+    _remember_checked(j32, w32, n_joints)
+    return j32, w32
+
+
+#: id(joints) -> (weakref to joints, weakref to weights, n_joints): the pairs kernel_influences
+#: made and checked. A chunked bake hands them to the kernels once per chunk; the check is a
+#: pass over all influences, so it is done once per primitive, not once per chunk.
+_CHECKED: dict[int, tuple] = {}
+
+
+def _remember_checked(j32: np.ndarray, w32: np.ndarray, n_joints: int) -> None:
+    """Record a checked (joints, weights) pair; the entry goes when the joints array does."""
+    key = id(j32)
+    _CHECKED[key] = (weakref.ref(j32, lambda _ref, key=key: _CHECKED.pop(key, None)), weakref.ref(w32),
+                     int(n_joints))
+
+
+def _known_checked(j: np.ndarray, w: np.ndarray, n_joints: int) -> bool:
+    """True when (j, w) are a pair kernel_influences made for n_joints joints (arrays nothing else
+    holds writable unless its caller wrote into them, which the kernels' forms are not for)."""
+    entry = _CHECKED.get(id(j))
+    return entry is not None and entry[0]() is j and entry[1]() is w and entry[2] == n_joints
 
 
 def kernel_points(points) -> np.ndarray:
@@ -98,7 +124,7 @@ def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") 
 
     The common case (integer joints, finite weights, out-of-range joints only with weight 0)
     is converted by ``_kernels.prepare_influences``; influences already in that form
-    (:func:`kernel_influences`) are only checked; anything else goes through
+    are only checked, and those :func:`kernel_influences` made not even that; anything else goes through
     ``_as_influences`` for its checks and messages.
     """
     j = np.asarray(joints)
@@ -108,7 +134,7 @@ def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") 
         return _pad4(*_as_influences(joints, weights, n, n_joints, name))
     if (j.dtype == np.int32 and w.dtype == np.float32 and j.shape[1] % 4 == 0 and j.shape[1]
             and j.flags.c_contiguous and w.flags.c_contiguous
-            and _kernels.influences_status(j, w, n_joints) == 0):
+            and (_known_checked(j, w, n_joints) or _kernels.influences_status(j, w, n_joints) == 0)):
         return j, w
     kp = max(4, -(-j.shape[1] // 4) * 4)
     j32, w32, status = _kernels.prepare_influences(j, w, n_joints, kp)

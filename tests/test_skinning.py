@@ -595,3 +595,63 @@ def test_region_sets_give_dw_blend_the_larger_factor_where_regions_overlap():
     none, no_sets = region_sets(np.zeros((n, 0), bool))
     empty = set_factors(no_sets, np.zeros((f, 0)))
     assert (none == -1).all() and empty.shape == (f, 0)
+
+
+def test_a_chunk_shorter_than_a_frame_block_gives_the_same_bits_as_the_whole():
+    # a large mesh's chunk holds fewer frames than a kernel block (FB): the kernels then compute
+    # only its lanes (rounded up to 8), and each frame's result is the same bits as when it is
+    # skinned in a full block, for every kernel, positions and normals
+    if sk._kernels is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(33)
+    n, nj, f = 600, 6, sk._kernels.FB + 9
+    pos = rng.normal(size=(n, 3))
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    jnt, w = random_skin(rng, n, nj)
+    mats = random_rigid(rng, f, nj)
+    mats[..., :3, :3] *= rng.uniform(0.8, 1.2, size=(f, nj, 1, 1))  # scaled joints: dqs's phase 1 too
+    wb = w[:, [1, 0, 2, 3]]
+    jb = jnt.copy()
+    jb[::3, 0] = (jb[::3, 0] + 1) % nj  # other joints for a third of the vertices
+    group, factors = (np.arange(n) % 3 - 1), rng.random((f, 2))
+    tau, origin, axis, theta = (rng.random((n, 2)), rng.normal(size=(f, 2, 3)), rng.normal(size=(f, 2, 3)),
+                                rng.normal(size=(f, 2)))
+
+    def every_kernel(s):
+        return [*sk.lbs(pos, jnt, w, mats[s], normals=nrm), *sk.dqs(pos, jnt, w, mats[s], normals=nrm),
+                *sk.lbs_blend(pos, jnt, w, jb, wb, group, factors[s], mats[s], normals=nrm),
+                sk.lbs_blend(pos, jnt, w, jnt, wb, group, factors[s], mats[s]),
+                *sk.dw_twist(pos, jnt, w, mats[s], tau, origin[s], axis[s], theta[s], normals=nrm)]
+
+    whole = every_kernel(slice(None))
+    for s in (slice(0, 1), slice(3, 8), slice(10, 31), slice(sk._kernels.FB, f), slice(60, f)):
+        for part, full in zip(every_kernel(s), whole):
+            np.testing.assert_array_equal(part.view(np.uint32), full[s].view(np.uint32))
+
+
+def test_influences_kernel_influences_made_are_not_checked_again(monkeypatch):
+    # a chunked bake passes the same converted influences once per chunk: the pass over them
+    # is made once, when kernel_influences converts them; any other array is still checked
+    if sk._kernels is None:
+        pytest.skip("numba is not installed")
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
+    rng = np.random.default_rng(34)
+    n, nj = 300, 4
+    jnt, w = random_skin(rng, n, nj)
+    j32, w32 = sk.kernel_influences(jnt, w, nj)
+    mine, theirs = sk.kernel_influences(j32, w32, nj)  # already in the kernels' form: copied, then known
+    assert mine is not j32 and np.array_equal(mine, j32) and np.array_equal(theirs, w32)
+    calls = []
+    real = sk._kernels.influences_status
+    monkeypatch.setattr(sk._kernels, "influences_status", lambda *a: calls.append(1) or real(*a))
+    pos, mats = rng.normal(size=(n, 3)), random_rigid(rng, 3, nj)
+    for _ in range(3):
+        again = sk._influences32(j32, w32, n, nj)
+        assert again[0] is j32 and again[1] is w32
+    assert calls == []
+    sk._influences32(j32, w32.copy(), n, nj)  # not the pair it made: checked
+    assert calls == [1]
+    with pytest.raises(InputError, match="uses joint"):
+        sk._influences32(j32, w32, n, nj - 1)  # made for more joints than these mats have
+    np.testing.assert_array_equal(sk.lbs(pos, j32, w32, mats), sk.lbs(pos, jnt, w, mats))
