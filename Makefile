@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	@# numba compiles dwskin's kernels into its cache now, not silently on the first command
+	$(PY) -m dwskin.kernel_switch --warm samples/arm.glb
 	touch $(STAMP)
 
 $(NODE_STAMP): package.json

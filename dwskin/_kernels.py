@@ -43,6 +43,10 @@ from dwskin.kernel_switch import listen_for_compiles
 
 listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
 
+from dwskin.kernel_switch import listen_for_compiles
+
+listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
+
 TILE = 512  # lbs kernels: longer contiguous runs of output per frame
 TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
 FB = 64

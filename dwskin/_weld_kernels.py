@@ -10,6 +10,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dwskin.kernel_switch import listen_for_compiles
+
+listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
+
 # must match dwskin.weld
 _BITS = 21
 _COARSE_CELLS = 128

@@ -56,3 +56,119 @@ def one_kernel_thread() -> Iterator[None]:
         yield
     finally:
         numba.set_num_threads(before)
+
+
+#: environment switch the CLI sets for ``--quiet`` (batch workers inherit it)
+_QUIET_VAR = "DWSKIN_QUIET_COMPILE"
+#: what a first run compiles, measured by ``python -m dwskin.kernel_switch --warm`` on a 2-core Xeon
+COMPILE_SECONDS = 120
+_listening = False
+_shown = False
+
+
+def set_compile_notice(enabled: bool) -> None:
+    """Turn the one-line compile notice off (``--quiet``) in this process and its workers.
+
+    Only ever off: ``DWSKIN_QUIET_COMPILE=1`` in the environment (the test suite's) stays.
+    """
+    if not enabled:
+        os.environ[_QUIET_VAR] = "1"
+
+
+def compile_notice() -> str:
+    """The line printed on stderr before the first kernel compile of a process."""
+    return f"compiling dwskin's kernels once (about {COMPILE_SECONDS} s)…"
+
+
+def _on_compile() -> None:
+    """First compile of this process: say so once (a cache hit never gets here)."""
+    global _shown
+    if _shown or os.environ.get(_QUIET_VAR):
+        return
+    _shown = True
+    import sys
+
+    print(compile_notice(), file=sys.stderr, flush=True)
+
+
+def listen_for_compiles() -> None:
+    """Have numba tell us when a kernel misses the cache and compiles; idempotent.
+
+    numba fires ``numba:compile`` only after its on-disk cache had no matching overload, so a
+    full cache (the Makefile's install step) prints nothing. Called by the kernel modules,
+    which import numba anyway.
+    """
+    global _listening
+    if _listening:
+        return
+    from numba.core import event
+
+    class _Notice(event.Listener):
+        def on_start(self, ev):
+            _on_compile()
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _Notice())
+    _listening = True
+
+
+def warm(sample: str | os.PathLike) -> None:
+    """Compile (or load) every kernel once by running the product on ``sample``.
+
+    ``weights`` with tuning, a bake of every method with the default outputs and a small
+    comparison sheet, in this process, then the large-mesh influence check on small arrays
+    of each type it is given.
+    """
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from dwskin import _kernels, _weld_kernels  # noqa: F401 - the notice listens from here on
+    from dwskin.cli.main import main as cli
+
+    with tempfile.TemporaryDirectory() as tmp:
+        weighted = str(Path(tmp) / "w.glb")
+        for args in (["weights", str(sample), "-o", weighted, "--quiet"],
+                     ["bake", weighted, "--clip", "bend90-twist180", "--method", "lbs,dw,dw-blend,dw-twist,dqs",
+                      "-o", str(Path(tmp) / "b.bake"), "--quiet"],
+                     ["compare", weighted, "--clip", "twist180", "--methods", "lbs,dw,dw-blend,dw-twist,dqs",
+                      "--size", "64", "-o", str(Path(tmp) / "c.png"), "--quiet"]):
+            try:
+                cli(args)
+            except SystemExit as exc:  # click ends every command this way
+                if exc.code:
+                    raise
+    # the large-mesh check of gltf.read (the sample is below its size): numba compiles one
+    # overload per joint type and per read-only (a view of the buffer) or writable joints
+    weights = np.full((4, 4), 0.25)
+    for dtype in (np.uint8, np.uint16):
+        for writeable in (False, True):
+            joints = np.zeros((4, 4), dtype=dtype)
+            joints.flags.writeable = writeable
+            _kernels.checked_influences(joints, weights, 1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m dwskin.kernel_switch --warm [SAMPLE]``: fill numba's kernel cache, say how long."""
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(prog="python -m dwskin.kernel_switch")
+    parser.add_argument("--warm", action="store_true", help="compile every kernel into the cache")
+    parser.add_argument("sample", nargs="?", default="samples/arm.glb")
+    args = parser.parse_args(argv)
+    if not args.warm:
+        parser.print_help()
+        return 0
+    print("compiling dwskin's kernels into numba's cache (a few minutes the first time)…", flush=True)
+    t0 = time.perf_counter()
+    warm(args.sample)
+    print(f"dwskin's kernels ready ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -20,16 +20,19 @@ joint may have its own parameters (``dwskin weights`` tunes them, :mod:`dwskin.t
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
-import scipy.sparse as sp
 
 from dwskin.asset import Asset
 from dwskin.curvature import mixed_voronoi_area
 from dwskin.params import WEIGHT_DEFAULTS, check_weights
 from dwskin.twist import TwistJoint, rest_global_matrices
 from dwskin.weld import first_copies
+
+if TYPE_CHECKING:  # scipy is imported where it is used: a bake without rotation weights needs none
+    import scipy.sparse as sp
+
 
 @dataclass(frozen=True)
 class WeightParams:
@@ -158,6 +161,8 @@ def vertex_adjacency(faces: np.ndarray, n: int,
     ``weld_inverse`` (n,) maps each vertex to its welded vertex (seams closed); None means
     ``u = n`` and the identity map. Edges are triangle sides; self loops are dropped.
     """
+    import scipy.sparse as sp  # here: a bake without rotation weights never needs scipy
+
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     inv = np.arange(n) if weld_inverse is None else np.asarray(weld_inverse, dtype=np.int64)
     u = int(inv.max()) + 1 if n else 0
@@ -181,6 +186,8 @@ def smooth_in_region(beta: np.ndarray, region: np.ndarray, adj: sp.csr_matrix, w
     """
     if iterations <= 0 or not np.any(region):
         return beta
+    import scipy.sparse as sp
+
     copies = np.asarray(weld.sum(axis=0)).ravel()
     rw = (weld.T @ region.astype(np.float64)) > 0
     bw = (weld.T @ beta) / np.maximum(copies, 1.0)

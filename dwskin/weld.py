@@ -9,8 +9,6 @@ onto the merged vertices.
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError
 from .kernel_switch import kernels_allowed
@@ -197,6 +195,9 @@ def _grid_labels(p, tol, packed):
     shifts = tol * np.array(list(np.ndindex(2, 2, 2)), dtype=np.float64)
     links = [_first_of_cell(np.floor((sub + s) / h).astype(np.int64), packed) for s in shifts]
     rows = np.tile(np.arange(k), len(links))
+    from scipy.sparse import coo_matrix  # here: scipy's import is a tenth of a bake's start-up
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, np.concatenate(links))),
                        shape=(k, k))
     comp = connected_components(graph, directed=False)[1]

@@ -20,6 +20,7 @@ import click
 from dwskin.batch import BatchInterrupted, Outcome, check_scheduler_address, expand_inputs, is_pattern, run_batch
 from dwskin.cli.options import Progress, emit_json, show_progress
 from dwskin.errors import OptionError, OutputError, printable
+from dwskin.kernel_switch import set_compile_notice
 
 
 @dataclass
@@ -49,6 +50,7 @@ def is_batch(inputs: tuple[str, ...]) -> bool:
 def run_inputs(ctx: click.Context, command: Command, inputs: tuple[str, ...], output: str | None, options: dict,
                jobs: int, scheduler: str | None, as_json: bool, quiet: bool) -> None:
     """Run ``command`` on ``inputs`` (one, or a batch), print the report, set the exit status."""
+    set_compile_notice(not quiet)
     if scheduler is not None:
         # a malformed address is a usage error, found before any input is read
         try:

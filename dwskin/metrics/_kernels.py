@@ -10,6 +10,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dwskin.kernel_switch import listen_for_compiles
+
+listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
+
 #: running maxima / sums kept per SIMD lane: one accumulator is a dependency chain that stays scalar
 _LANES = 16
 

@@ -1,0 +1,140 @@
+"""Start-up: what a command imports before it works, and the one line a kernel compile prints.
+
+The compile notice is tested with one small cached numba function in a module of its own,
+in fresh processes over an empty ``NUMBA_CACHE_DIR``: a cold cache prints the line once (two
+kernels compiled, one line), a cache the first run filled prints nothing, and ``--quiet``'s
+switch silences it. A full compile of dwskin's kernels takes minutes, so the warm step itself
+is measured by hand (README), not here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from dwskin import kernel_switch
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: libraries a command needs only for some of its work, imported where used
+HEAVY = ("numba", "scipy", "scipy.sparse", "trimesh", "OpenImageIO", "moderngl", "pygltflib")
+
+
+def _run(code: str, env: dict | None = None, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env={**os.environ, **(env or {})}, capture_output=True,
+                          text=True, timeout=120)
+
+
+def _loaded_after(statement: str) -> list[str]:
+    code = f"import sys\n{statement}\nimport json; print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))"
+    out = _run(code)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_cli_imports_no_stage():
+    """The group and every command's module load without numba, scipy or the renderers."""
+    assert _loaded_after("import dwskin.cli.main, dwskin.cli.bake_cmd, dwskin.cli.weights_cmd, "
+                         "dwskin.cli.compare_cmd, dwskin.cli.inspect_cmd") == []
+
+
+def test_help_imports_no_stage():
+    code = ("from dwskin.cli.main import main\n"
+            "try:\n    main(['bake', '--help'])\nexcept SystemExit:\n    pass")
+    assert _loaded_after(code) == []
+
+
+def test_bake_stage_imports_no_sparse_or_renderer():
+    """A bake needs numba and (through it) scipy's top, not scipy.sparse, trimesh or OpenImageIO."""
+    loaded = _loaded_after("import dwskin.bake")
+    assert "scipy.sparse" not in loaded
+    assert not {"trimesh", "OpenImageIO", "moderngl"} & set(loaded)
+
+
+def test_kernel_switch_imports_no_numba():
+    assert _loaded_after("import dwskin.kernel_switch") == []
+
+
+_KERNEL = textwrap.dedent("""
+    import numba
+
+    from dwskin.kernel_switch import listen_for_compiles
+
+    listen_for_compiles()
+    listen_for_compiles()  # idempotent: still one listener
+
+
+    @numba.njit(cache=True)
+    def twice(x):
+        return 2 * x
+
+
+    @numba.njit(cache=True)
+    def thrice(x):
+        return 3 * x
+""")
+
+
+@pytest.fixture()
+def kernel_dir(tmp_path):
+    (tmp_path / "mod").mkdir()
+    (tmp_path / "mod" / "tiny_kernel.py").write_text(_KERNEL)
+    (tmp_path / "cache").mkdir()
+    return tmp_path
+
+
+def _call_kernels(kernel_dir: Path, **env) -> subprocess.CompletedProcess:
+    code = (f"import sys; sys.path.insert(0, {str(kernel_dir / 'mod')!r}); sys.path.insert(0, {str(ROOT)!r})\n"
+            "import tiny_kernel\n"
+            "print(tiny_kernel.twice(21), tiny_kernel.thrice(2.0))")
+    base = {k: v for k, v in os.environ.items() if k != "DWSKIN_QUIET_COMPILE"}
+    full = {**base, "NUMBA_CACHE_DIR": str(kernel_dir / "cache"), **env}
+    return subprocess.run([sys.executable, "-c", code], env=full, capture_output=True, text=True, timeout=120)
+
+
+def test_notice_once_on_a_cold_cache_then_silent(kernel_dir):
+    first = _call_kernels(kernel_dir)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.split() == ["42", "6.0"]
+    # two kernels compiled, one line
+    assert first.stderr.splitlines().count(kernel_switch.compile_notice()) == 1
+    assert list((kernel_dir / "cache").rglob("*.nbi")), "numba wrote no cache"
+    second = _call_kernels(kernel_dir)
+    assert second.returncode == 0, second.stderr
+    assert second.stdout.split() == ["42", "6.0"]
+    assert kernel_switch.compile_notice() not in second.stderr
+
+
+def test_quiet_silences_the_notice(kernel_dir):
+    quiet = _call_kernels(kernel_dir, DWSKIN_QUIET_COMPILE="1")
+    assert quiet.returncode == 0, quiet.stderr
+    assert kernel_switch.compile_notice() not in quiet.stderr
+
+
+def test_set_compile_notice_only_turns_it_off(monkeypatch):
+    """--quiet turns it off for this process and its workers; no flag never turns it back on."""
+    monkeypatch.delenv("DWSKIN_QUIET_COMPILE", raising=False)
+    kernel_switch.set_compile_notice(True)
+    assert "DWSKIN_QUIET_COMPILE" not in os.environ
+    kernel_switch.set_compile_notice(False)
+    assert os.environ["DWSKIN_QUIET_COMPILE"] == "1"
+    kernel_switch.set_compile_notice(True)
+    assert os.environ["DWSKIN_QUIET_COMPILE"] == "1"
+
+
+def test_notice_says_how_long():
+    line = kernel_switch.compile_notice()
+    assert line.startswith("compiling dwskin's kernels once (about ")
+    assert f"{kernel_switch.COMPILE_SECONDS} s" in line and "\n" not in line
+
+
+def test_warm_usage_without_flag():
+    out = subprocess.run([sys.executable, "-m", "dwskin.kernel_switch"], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0 and "--warm" in out.stdout
