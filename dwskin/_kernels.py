@@ -8,7 +8,7 @@ Layout (why it is fast):
   float32: frames last, in blocks of ``FB``. Every inner loop runs over the frames of one
   block with unit stride, so LLVM vectorises it (SIMD across frames), and one block of the
   joints' matrices stays in L1 while a tile of vertices is skinned. A block computes ``nl``
-  lanes, its frames rounded up to 8 (``_lanes``): a large mesh's chunk holds fewer than FB.
+  lanes, its frames rounded up to 32 (``_lanes``): a large mesh's chunk holds fewer than FB.
 - Vertices are processed in tiles of ``TILE`` (512 for the LBS kernels: longer contiguous
   output runs per frame; ``TILE_DQS`` = 256 for dqs). A tile's result is
   built in a ``(3 * TILE, FB)`` buffer and written to ``out[f, v, :]`` with 8×8 in-register
@@ -38,10 +38,6 @@ import numpy as np
 from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
-
-from dwskin.kernel_switch import listen_for_compiles
-
-listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
 
 from dwskin.kernel_switch import listen_for_compiles
 
@@ -229,14 +225,16 @@ def _store_tile(buf, out, n, v0, nv, f0, nf):
 
 @nb.njit(inline="always", **_JIT)
 def _lanes(nf):
-    """Frame lanes a block computes: its nf frames rounded up to whole 8-lane vectors.
+    """Frame lanes a block computes: its nf frames rounded up to 32 (FB = 64: 32 or 64).
 
     A chunk of a large mesh holds fewer than FB frames (its last block, or its only one): the
     lanes past its frames would be computed from the zero padding and thrown away. Each lane
     is computed on its own (no sums across frames), so computing fewer changes no bits of the
-    ones computed.
+    ones computed. Why 32, not 8: LLVM vectorises a loop of runtime length 8 lanes wide and
+    interleaved up to 4 times, and leaves a remainder under 32 to scalar code (measured: 24
+    lanes cost about what 48 vectorised lanes do).
     """
-    return min(FB, (nf + 7) // 8 * 8)
+    return min(FB, (nf + 31) // 32 * 32)
 
 
 @nb.njit(inline="always", **_JIT)

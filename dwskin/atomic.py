@@ -69,6 +69,8 @@ _KIND_NAMES = {"glb": "a GLB", "image": "an image", "bake": "a dwskin bake folde
 #: ``.NAME.tmp-PID`` / ``.NAME.bin-PID`` names of earlier versions)
 _TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?P<kind>tmp|old|bin)-(?P<pid>[0-9]{1,10})(?:-[a-z0-9_]+)?")
 _FRAME_FILE = re.compile(r"frame_[0-9]{4,}\.glb")
+#: the frames' images, written once per method into frames/textures/ (dwskin.gltf.write.external_images)
+_TEXTURE_FILE = re.compile(r"image[0-9]+\.(png|jpg|webp|ktx2)")
 #: what a bake writes into each METHOD/ folder
 _METHOD_ENTRIES = {"baked.glb": "file", "positions.npy": "file", "frames": "folder"}
 #: a manifest larger than this is not one dwskin wrote (it holds a few records per frame)
@@ -150,7 +152,8 @@ def file_kind_matches(path: Path, kind: str) -> bool:
 def is_bake_folder(folder: Path) -> bool:
     """Whether ``folder`` is a bake dwskin wrote: a ``manifest.json`` object with its ``"dwskin"``
     version and ``"methods"``, and nothing else but those METHOD/ folders, each holding only
-    ``baked.glb``, ``positions.npy`` and ``frames/frame_NNNN.glb`` (no symbolic link anywhere)."""
+    ``baked.glb``, ``positions.npy``, ``frames/frame_NNNN.glb`` and ``frames/textures/imageN.EXT``
+    (no symbolic link anywhere)."""
     folder = Path(folder)
     try:
         info = os.lstat(folder / "manifest.json")
@@ -173,6 +176,11 @@ def is_bake_folder(folder: Path) -> bool:
                 if want != "folder" or not part.is_dir(follow_symlinks=False):
                     return False
                 for frame in os.scandir(part.path):
+                    if frame.name == "textures" and frame.is_dir(follow_symlinks=False):
+                        if not all(_TEXTURE_FILE.fullmatch(image.name) and image.is_file(follow_symlinks=False)
+                                   for image in os.scandir(frame.path)):
+                            return False
+                        continue
                     if not (_FRAME_FILE.fullmatch(frame.name) and frame.is_file(follow_symlinks=False)):
                         return False
     except (OSError, ValueError):  # unreadable, or not JSON

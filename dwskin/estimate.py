@@ -22,6 +22,12 @@ Per chunk of frames (:func:`dwskin.plan.chunk_frames`, at most 64): float32 (row
 buffers for the positions, a copy the metrics read, the normals when written, all primitives
 side by side when there are several, and the ``lbs`` positions bend fidelity compares with.
 
+Files (:func:`output_bytes`): each method's ``baked.glb`` (rest mesh, one morph target per
+frame, the one-hot weights), its frames and ``positions.npy``, counted from the geometry alone
+(an at-least figure: images, texture coordinates and the JSON are left out). A ``baked.glb``
+over GLB's 4 GiB (its header's uint32 length) and a bake larger than the output disk's free
+space are refused before the work, not found minutes into it.
+
 Example
 -------
 >>> check_bake(asset, "twist180", fps=30.0, methods=["lbs", "dw"], outputs=["positions"])  # doctest: +SKIP
@@ -29,7 +35,9 @@ Example
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
+from pathlib import Path
 
 from dwskin.animation import frame_count
 from dwskin.asset import Asset
@@ -138,12 +146,92 @@ def _check(est: Estimate, clip: str, what: str, path: str | None, limits: Limits
                 hint="lower --fps or --duration, or use fewer methods")
 
 
+#: the largest GLB: its header's total length is a uint32 (glTF 2.0 §4.4.2)
+GLB_LIMIT = 2**32 - 1
+
+
+@dataclass(frozen=True)
+class OutputBytes:
+    """At least how many bytes one method's files of a bake take (geometry only).
+
+    baked : float       baked.glb (0 when not written)
+    frames : float      all frame .glb files (0 when not written)
+    positions : float   positions.npy (0 when not written)
+    """
+
+    baked: float
+    frames: float
+    positions: float
+
+    @property
+    def total(self) -> float:
+        return self.baked + self.frames + self.positions
+
+
+def output_bytes(asset: Asset, frames: float, outputs: list[str]) -> OutputBytes:
+    """:class:`OutputBytes` of one method baking ``frames`` frames of ``asset`` into ``outputs``.
+
+    Per frame a morph target of float32 (V, 3) positions, and normals when every primitive has
+    them (``dwskin.bake.baked_has_normals``); the rest mesh and its indices once; the one-hot
+    weights ``4 · frames²``. A frame file holds its positions, the normals of the primitives
+    that have them and the indices.
+    """
+    v = asset.vertex_count
+    with_normals = sum(p.vertex_count for p in asset.primitives if p.normals is not None)
+    # uint16 unless an index reaches 65535 (the primitive-restart value), as the writers store them
+    indices = sum(0 if p.indices is None or not len(p.indices)
+                  else (4 if p.indices.max() >= 65535 else 2) * len(p.indices) for p in asset.primitives)
+    mesh = 12 * v + 12 * with_normals  # one mesh's POSITION and NORMAL
+    baked_normals = with_normals == v
+    baked = (frames * 12 * v * (1 + baked_normals) + 4.0 * frames * frames + 4 * frames
+             + mesh + indices) if "baked" in outputs else 0.0
+    per_frame = mesh + indices
+    return OutputBytes(baked, frames * per_frame if "frames" in outputs else 0.0,
+                       128 + frames * 12 * v if "positions" in outputs else 0.0)
+
+
+def _free_bytes(outdir: Path) -> float:
+    """Free bytes of the disk ``outdir`` will be made on (its nearest existing folder)."""
+    folder = Path(outdir).absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return float(shutil.disk_usage(folder).free)
+
+
+def check_outputs(asset: Asset, frames: float, methods: list[str], outputs: list[str],
+                  outdir: str | Path | None) -> None:
+    """LimitError when a method's ``baked.glb`` would pass GLB's 4 GiB, or when the bake would
+    not fit the free space of ``outdir``'s disk (not checked when ``outdir`` is None)."""
+    size = output_bytes(asset, frames, outputs)
+    if size.baked > GLB_LIMIT:
+        raise LimitError(f"baked.glb would hold at least {format_amount('memory', size.baked)} "
+                         f"({format_amount('frames', frames)} of {asset.vertex_count:,} vertices), "
+                         f"over the GLB format's limit of {format_amount('memory', GLB_LIMIT)}",
+                         path=asset.path, hint="leave baked out (--outputs frames,positions) or bake fewer "
+                         "frames (lower --fps or --duration)")
+    if outdir is None:
+        return
+    need, free = size.total * len(methods), _free_bytes(outdir)
+    if need > free:
+        raise LimitError(f"the bake needs at least {format_amount('memory', need)} on disk, and "
+                         f"{format_amount('memory', free)} is free where {Path(outdir).name} goes",
+                         path=asset.path, hint="free space or choose another -o, or write less "
+                         "(fewer --outputs or methods, lower --fps or --duration)")
+
+
 def check_bake(asset: Asset, clip: str, fps: float, methods: list[str], outputs: list[str],
                joints: list[str] | None = None, duration: float = CLIP_DEFAULTS["duration"],
-               keys: int = CLIP_DEFAULTS["keys"]) -> Estimate:
-    """:func:`estimate_bake`, refused with a LimitError when over a limit; the estimate otherwise."""
+               keys: int = CLIP_DEFAULTS["keys"], outdir: str | Path | None = None) -> Estimate:
+    """:func:`estimate_bake`, refused with a LimitError when over a limit, when a ``baked.glb``
+    would pass GLB's 4 GiB or when the files would not fit ``outdir``'s disk
+    (:func:`check_outputs`); the estimate otherwise."""
     est = estimate_bake(asset, clip, fps, methods, outputs, joints, duration, keys)
     check_estimate(est, clip, f"baking clip {clip} at {fps:g} fps", asset.path)
+    try:
+        check_outputs(asset, est.frames, methods, outputs, outdir)
+    except LimitError:
+        forget_read_ahead()  # a clip file read for its size will not be parsed now
+        raise
     return est
 
 

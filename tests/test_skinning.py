@@ -599,7 +599,7 @@ def test_region_sets_give_dw_blend_the_larger_factor_where_regions_overlap():
 
 def test_a_chunk_shorter_than_a_frame_block_gives_the_same_bits_as_the_whole():
     # a large mesh's chunk holds fewer frames than a kernel block (FB): the kernels then compute
-    # only its lanes (rounded up to 8), and each frame's result is the same bits as when it is
+    # only its lanes (rounded up to 32), and each frame's result is the same bits as when it is
     # skinned in a full block, for every kernel, positions and normals
     if sk._kernels is None:
         pytest.skip("numba is not installed")
@@ -625,7 +625,7 @@ def test_a_chunk_shorter_than_a_frame_block_gives_the_same_bits_as_the_whole():
                 *sk.dw_twist(pos, jnt, w, mats[s], tau, origin[s], axis[s], theta[s], normals=nrm)]
 
     whole = every_kernel(slice(None))
-    for s in (slice(0, 1), slice(3, 8), slice(10, 31), slice(sk._kernels.FB, f), slice(60, f)):
+    for s in (slice(0, 1), slice(3, 8), slice(10, 31), slice(5, 38), slice(sk._kernels.FB, f), slice(60, f)):
         for part, full in zip(every_kernel(s), whole):
             np.testing.assert_array_equal(part.view(np.uint32), full[s].view(np.uint32))
 

@@ -18,7 +18,7 @@ import io
 import re
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +66,9 @@ class FrameSource:
         TEXCOORD_n / COLOR_n of each input primitive: ((n, w) stored values, normalized)
     node_names : list[str]                        every input node's name (``node{i}`` if none)
     extensions_used, extensions_required : list[str]   the input's, for the copied parts
+    image_uris : list[str] or None
+        Where each image was written (`external_images`), relative to the .glb files that
+        refer to it; None: images are embedded in each file's BIN chunk
     """
 
     materials: list = field(default_factory=list)
@@ -76,6 +79,33 @@ class FrameSource:
     node_names: list = field(default_factory=list)
     extensions_used: list = field(default_factory=list)
     extensions_required: list = field(default_factory=list)
+    image_uris: list | None = None
+
+
+#: file name ending of each image kind `image_mime` finds
+IMAGE_SUFFIX = {"image/png": "png", "image/jpeg": "jpg", "image/webp": "webp", "image/ktx2": "ktx2"}
+#: the folder beside a bake's frames that holds their images, once per method
+TEXTURES = "textures"
+
+
+def external_images(source: FrameSource, folder: Path) -> FrameSource:
+    """``source`` with its images written once into ``folder/textures/imageN.EXT`` (created
+    exclusively) and referred to by the relative URI ``textures/imageN.EXT``: the .glb files
+    written into ``folder`` then carry their geometry only (a GLB may name external images,
+    glTF 2.0 §3.6.2.1). ``source`` itself when it has no images. The names are dwskin's own
+    (never the input's, which could hold anything); the index is the image's in the output.
+    """
+    if not source.images:
+        return source
+    textures = Path(folder) / TEXTURES
+    textures.mkdir()
+    uris = []
+    for i, (_, data, mime) in enumerate(source.images):
+        name = f"image{i}.{IMAGE_SUFFIX[mime]}"
+        with open(textures / name, "xb") as out:  # why: the bake's private temporary folder, synced with it
+            out.write(data)
+        uris.append(f"{TEXTURES}/{name}")
+    return replace(source, image_uris=uris)
 
 
 def frame_source(asset: Asset) -> FrameSource:
@@ -150,16 +180,42 @@ def _per_primitive(primitives, arrays, name: str, optional: bool = False) -> lis
         if not np.isfinite(a).all():
             raise OutputError(f"{name} of primitive {i} hold NaN or infinity",
                               hint="the skinning produced invalid values")
-        out.append(a.astype(np.float32))
+        out.append(a.astype(np.float32, copy=False))  # why: a kernel's float32 rows are written as they are
     return out
 
 
 def unit_normals(normals: np.ndarray) -> np.ndarray:
-    """(n, 3) float32 ``n / |n|``; a zero normal becomes +Z (the validator requires unit length)."""
+    """(n, 3) float32 ``n / |n|``; a zero normal becomes +Z (the validator requires unit length).
+
+    The length is ``sqrt((x² + y²) + z²)`` in float64, the sum in that order: bit for bit what
+    ``np.linalg.norm(axis=1)`` gives, at a third of its cost (no generic reduction over 3).
+    """
     n64 = np.asarray(normals, dtype=np.float64)
-    length = np.linalg.norm(n64, axis=1, keepdims=True)
-    out = np.where(length > 0, n64 / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+    sq = n64 * n64
+    length = np.sqrt((sq[:, 0] + sq[:, 1]) + sq[:, 2])[:, None]
+    zero = length == 0
+    out = n64 / np.where(zero, 1.0, length)
+    if zero.any():
+        out[zero[:, 0]] = (0.0, 0.0, 1.0)
     return out.astype(np.float32)
+
+
+def column_bounds(matrix: np.ndarray) -> tuple[list[float], list[float]]:
+    """(min, max) per column of a finite (count, width) float32 ``matrix``, as Python floats: what
+    ``matrix.min(axis=0)`` / ``.max(axis=0)`` give (an accessor's bounds), at a tenth of the cost.
+
+    Each column is reduced as its own strided 1-D run (numpy's reduction over axis 0 of a
+    narrow array is ~10× slower). The value of a minimum is unique except for the sign of a
+    zero, which depends on the reduction's order: a column whose bound is zero is reduced
+    the original way, so the written bytes never depend on this shortcut.
+    """
+    flat = matrix.reshape(-1)
+    width = matrix.shape[1]
+    low = [flat[c::width].min() for c in range(width)]
+    high = [flat[c::width].max() for c in range(width)]
+    if not all(low) or not all(high):
+        low, high = list(matrix.min(axis=0)), list(matrix.max(axis=0))
+    return [float(v) for v in low], [float(v) for v in high]
 
 
 def _index_array(indices: np.ndarray, vertex_count: int) -> np.ndarray:
@@ -219,13 +275,17 @@ def _static_document(primitives, positions, normals, source: FrameSource | None,
 
 
 def _add_materials(doc: dict, source: FrameSource, chunk: BinChunk) -> None:
-    """Copy the input's materials, textures, samplers and images (embedded as bufferViews)."""
+    """Copy the input's materials, textures, samplers and images (embedded as bufferViews, or
+    by the URIs `external_images` wrote them under)."""
     parts = {"materials": source.materials, "textures": source.textures,
              "samplers": source.samplers}
     images = []
-    for entry, data, mime in source.images:
+    for i, (entry, data, mime) in enumerate(source.images):
         image = dict(entry)
-        image["bufferView"] = chunk.view(data)
+        if source.image_uris is not None:
+            image["uri"] = source.image_uris[i]
+        else:
+            image["bufferView"] = chunk.view(data)
         image["mimeType"] = mime
         images.append(image)
     used = _extension_names([parts, images])
@@ -285,15 +345,76 @@ def write_frame_glb(path, primitives: Sequence[SkinnedPrimitive], positions, nor
     Path
     """
     check_output(path, force, protect, kind="glb")  # before any work
-    source = _as_source(materials_source)
     positions = _per_primitive(primitives, positions, "positions")
     normals = _per_primitive(primitives, normals, "normals", optional=True)
-    chunk = BinChunk(io.BytesIO())
-    doc, _ = _static_document(primitives, positions, normals, source, node_names, chunk)
-    chunk.align()
-    with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
-        write_container(out, _finish(doc, chunk), chunk.length, chunk.sink.getvalue())
-    return Path(path)
+    frames = FrameWriter(primitives, [n is not None for n in normals], materials_source, node_names)
+    return frames.write(path, positions, normals, force=force, protect=protect, sync=sync)
+
+
+class FrameWriter:
+    """Frame meshes of one asset, each written into a container prepared once.
+
+    Every frame of a bake has the same document but for its POSITION bounds, and the same
+    BIN chunk but for its positions and normals: the document, the index buffers, the
+    borrowed attributes and images are laid out once here (by `_static_document`, so a
+    frame's bytes are those `write_frame_glb` always wrote), and `write` only puts a
+    frame's float32 rows into their places and its bounds into the JSON.
+
+    primitives : sequence of SkinnedPrimitive
+    with_normals : sequence of bool, one per primitive: whether its frames carry NORMAL
+    materials_source, node_names : as for `write_frame_glb`
+    """
+
+    def __init__(self, primitives: Sequence[SkinnedPrimitive], with_normals: Sequence[bool],
+                 materials_source=None, node_names: Sequence[str] | None = None):
+        self.primitives = list(primitives)
+        self.with_normals = [bool(w) for w in with_normals]
+        if len(self.with_normals) != len(self.primitives):
+            raise ValueError(f"with_normals: {len(self.with_normals)} flags for {len(self.primitives)} primitives")
+        zeros = [np.zeros((p.vertex_count, 3), np.float32) for p in self.primitives]
+        chunk = BinChunk(io.BytesIO())
+        doc, where = _static_document(self.primitives, zeros,
+                                      [z if w else None for z, w in zip(zeros, self.with_normals)],
+                                      _as_source(materials_source), node_names, chunk)
+        chunk.align()
+        self._doc = _finish(doc, chunk)
+        self._length = chunk.length
+        self._bin = bytearray(chunk.sink.getvalue())
+        # per primitive: (its POSITION accessor's JSON entry, the byte ranges of its rows)
+        self._slots = []
+        for m, p in where:
+            attributes = doc["meshes"][m]["primitives"][p]["attributes"]
+            position = doc["accessors"][attributes["POSITION"]]
+            spans = [self._span(doc, attributes[name]) if name in attributes else None
+                     for name in ("POSITION", "NORMAL")]
+            self._slots.append((position, spans))
+
+    @staticmethod
+    def _span(doc: dict, accessor: int) -> slice:
+        """The bytes of an accessor's bufferView (tightly packed float32 VEC3: no byteStride)."""
+        view = doc["bufferViews"][doc["accessors"][accessor]["bufferView"]]
+        return slice(view["byteOffset"], view["byteOffset"] + view["byteLength"])
+
+    def write(self, path, positions, normals=None, *, force: bool = False, protect=(),
+              sync: bool = True, unit: bool = False) -> Path:
+        """Write one frame (arguments as for `write_frame_glb`); ``unit``: the normals are
+        `unit_normals` already (a bake normalizes them once for the frame and baked.glb)."""
+        check_output(path, force, protect, kind="glb")  # before any work
+        positions = _per_primitive(self.primitives, positions, "positions")
+        normals = _per_primitive(self.primitives, normals, "normals", optional=True)
+        for i, ((position, (rows, normal_rows)), p, n) in enumerate(zip(self._slots, positions, normals)):
+            self._bin[rows] = memoryview(np.ascontiguousarray(p, dtype="<f4")).cast("B")
+            if len(p):
+                position["min"], position["max"] = column_bounds(p)
+            if (normal_rows is None) != (n is None):
+                raise ValueError(f"normals[{i}]: {'given' if normal_rows is None else 'required'} "
+                                 "(this writer was made with_normals=" f"{self.with_normals[i]})")
+            if normal_rows is not None:
+                n = n if unit else unit_normals(n)
+                self._bin[normal_rows] = memoryview(np.ascontiguousarray(n, dtype="<f4")).cast("B")
+        with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
+            write_container(out, self._doc, self._length, self._bin)
+        return Path(path)
 
 
 # --------------------------------------------------------------------------- baked morph file
@@ -308,14 +429,19 @@ def exact_delta(target: np.ndarray, base: np.ndarray) -> np.ndarray:
     """
     target = np.asarray(target, dtype=np.float32)
     base = np.asarray(base, dtype=np.float32)
-    delta = (target.astype(np.float64) - base).astype(np.float32)
+    target64 = target.astype(np.float64)  # once: every comparison below is against it
+    delta = (target64 - base).astype(np.float32)
     for _ in range(2):
-        miss = (base + delta) - target.astype(np.float64)
-        if not np.any(miss):
+        miss = (base + delta) - target64
+        if not miss.any():
             break
-        step = np.nextafter(delta, np.where(miss > 0, -np.inf, np.inf).astype(np.float32))
-        better = np.abs((base + step) - target.astype(np.float64)) < np.abs(miss)
-        delta = np.where(better, step, delta)
+        # why: only the missed entries are nudged (the others keep their delta), so the
+        # nextafter and the second comparison run over those few, not over every vertex
+        where = np.flatnonzero(miss)
+        d, m = delta.reshape(-1)[where], miss.reshape(-1)[where]
+        step = np.nextafter(d, np.where(m > 0, -np.inf, np.inf).astype(np.float32))
+        better = np.abs((base.reshape(-1)[where] + step) - target64.reshape(-1)[where]) < np.abs(m)
+        delta.reshape(-1)[where] = np.where(better, step, d)
     return delta
 
 
@@ -406,11 +532,12 @@ class BakedGlbWriter:
         else:
             self.abort()
 
-    def add_frame(self, positions, normals=None) -> None:
+    def add_frame(self, positions, normals=None, unit: bool = False) -> None:
         """Append frame ``frames_added``: morph target = these minus the rest arrays.
 
         positions : (V, 3) float or sequence of (n_i, 3) float, world space, metres
         normals : like positions, or None; required where ``rest_normals`` was given
+        unit : the normals are `unit_normals` already (normalized once for frames and baked.glb)
         """
         if self._closed:
             raise ValueError("add_frame after close")
@@ -420,13 +547,17 @@ class BakedGlbWriter:
             positions = _per_primitive(self.primitives, positions, "positions")
             normals = _per_primitive(self.primitives, normals, "normals", optional=True)
             for i, (rest, rest_n) in enumerate(zip(self._rest, self._rest_normals)):
-                target = {"POSITION": self._chunk.accessor(exact_delta(positions[i], rest),
-                                                           bounds=True)}
+                delta = exact_delta(positions[i], rest)
+                target = {"POSITION": self._chunk.accessor(delta)}
+                if len(delta):
+                    # the bounds of the stored float32 values (set after: the key order BinChunk writes)
+                    entry = self._chunk.accessors[-1]
+                    entry["min"], entry["max"] = column_bounds(delta)
                 if rest_n is not None:
                     if normals[i] is None:
                         raise ValueError(f"normals[{i}]: required (rest_normals were given)")
-                    target["NORMAL"] = self._chunk.accessor(
-                        exact_delta(unit_normals(normals[i]), rest_n))
+                    n = normals[i] if unit else unit_normals(normals[i])
+                    target["NORMAL"] = self._chunk.accessor(exact_delta(n, rest_n))
                 self._targets[i].append(target)
             self._bin.flush()  # the frame is on disk, not in a growing buffer
         self.frames_added += 1
