@@ -19,8 +19,8 @@ from dwskin.asset import Asset
 from dwskin.atomic import atomic_directory, check_output, protected_files, start_writeback
 from dwskin.deform import skin_chunk
 from dwskin.estimate import check_bake
-from dwskin.gltf import BakedGlbWriter, frame_source, load_asset, write_frame_glb
-from dwskin.gltf.write import external_images
+from dwskin.gltf import BakedGlbWriter, frame_source, load_asset
+from dwskin.gltf.write import FrameWriter, unit_normals
 from dwskin.jsonio import readable_json
 from dwskin.kernel_switch import one_kernel_thread
 from dwskin.manifest import manifest_of
@@ -63,7 +63,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = BAKE_METH
     check_output(outdir, force, protect=protected_files([input_path]), kind="bake")
     asset = load_asset(input_path)
     # the clip's keys, frames and memory, refused over a limit before any of it is made
-    check_bake(asset, clip, fps, methods, outputs, joints, duration, keys, outdir=outdir)
+    check_bake(asset, clip, fps, methods, outputs, joints, duration, keys)
     need_lbs = uses_rotation_weights(methods)
     # two helper threads beside the main one: for the methods that read no rotation weights,
     # the metrics' mesh measures are made while the clip is planned; then each method's
@@ -215,11 +215,8 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     asset = plan.asset
     f = len(plan.times)
     folder.mkdir()
-    frame_images = source
     if "frames" in outputs:
         (folder / "frames").mkdir()
-        # each image once per method, beside the frames that name it (a frame costs its geometry)
-        frame_images = None if source is None else external_images(source, folder / "frames")
     with_normals, normals_for_baked = _normals_wanted(plan, outputs)
     positions = (PositionsWriter(folder / "positions.npy", (f, asset.vertex_count, 3))
                  if "positions" in outputs else None)
@@ -228,6 +225,9 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             materials_source=source, animation_name=f"{plan.clip_name} ({method})",
                             sync=False)
              if "baked" in outputs else None)
+    # the frames' container laid out once: each frame only puts its rows and bounds into it
+    frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers.normals],
+                                source) if "frames" in outputs else None)
     # each chunk is written on a thread (positions.npy) while it is measured here
     bend_fidelity = METHODS[method].bend_fidelity
     try:
@@ -248,12 +248,13 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             for k in range(frames.stop - frames.start):
                 pk = [p[k] for p, _ in chunk]
-                nk = [None if n is None else n[k] for _, n in chunk]
-                if "frames" in outputs:
-                    write_frame_glb(folder / "frames" / f"frame_{start + k:04d}.glb", asset.primitives, pk, nk,
-                                    materials_source=frame_images, sync=False)
+                # normalized once for the frame and baked.glb
+                nk = [None if n is None else unit_normals(n[k]) for _, n in chunk]
+                if frame_writer is not None:
+                    frame_writer.write(folder / "frames" / f"frame_{start + k:04d}.glb", pk, nk, sync=False,
+                                       unit=True)
                 if baked is not None:
-                    baked.add_frame(pk, nk if normals_for_baked else None)
+                    baked.add_frame(pk, nk if normals_for_baked else None, unit=True)
             counter["done"] += frames.stop - frames.start
             if progress is not None:
                 progress(counter["done"], counter["total"])

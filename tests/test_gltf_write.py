@@ -643,3 +643,96 @@ def test_weights_copy_reads_back_through_load_asset(tmp_path):
                             np.concatenate([p.positions for p in asset.primitives]),
                             [p.normals for p in asset.primitives], materials_source=asset)
     assert assert_valid(frame)["issues"]["numWarnings"] == 0
+
+
+# ----------------------------------------------------------------- the prepared frame container
+
+
+def test_unit_normals_match_linalg_norm_bit_for_bit():
+    """The fast length (x² + y²) + z² in float64 is numpy's norm, bit for bit; zero -> +Z."""
+    from dwskin.gltf.write import unit_normals
+
+    rng = np.random.default_rng(3)
+    n = (rng.normal(size=(20000, 3)) * rng.uniform(1e-3, 1e3, size=(20000, 1))).astype(np.float32)
+    n[::97] = 0.0
+    n64 = n.astype(np.float64)
+    length = np.linalg.norm(n64, axis=1, keepdims=True)
+    expect = np.where(length > 0, n64 / np.where(length > 0, length, 1.0), [0.0, 0.0, 1.0])
+    got = unit_normals(n)
+    assert got.dtype == np.float32
+    assert got.tobytes() == expect.astype(np.float32).tobytes()
+    np.testing.assert_array_equal(got[::97], np.tile([0.0, 0.0, 1.0], (len(got[::97]), 1)))
+
+
+def test_column_bounds_are_numpys_axis0_bounds_signed_zeros_included():
+    """The per-column shortcut gives matrix.min(axis=0) / max(axis=0) exactly, also where a
+    bound is a zero whose sign depends on the order of the reduction."""
+    from dwskin.gltf.write import column_bounds
+
+    rng = np.random.default_rng(4)
+    m = rng.normal(size=(5000, 3)).astype(np.float32)
+    m[:, 1] = np.abs(m[:, 1])
+    m[rng.choice(5000, 40, replace=False), 1] = rng.choice([0.0, -0.0], 40)  # min of y is a zero
+    for matrix in (m, -m, m[:1], np.zeros((7, 3), np.float32), -np.zeros((7, 3), np.float32)):
+        low, high = column_bounds(matrix)
+        assert [np.float32(v).tobytes() for v in low] == [v.tobytes() for v in matrix.min(axis=0)]
+        assert [np.float32(v).tobytes() for v in high] == [v.tobytes() for v in matrix.max(axis=0)]
+        assert all(type(v) is float for v in low + high)
+
+
+def reference_exact_delta(target, base):
+    """exact_delta as first written (every entry nudged over whole arrays): the bytes to keep."""
+    target = np.asarray(target, dtype=np.float32)
+    base = np.asarray(base, dtype=np.float32)
+    delta = (target.astype(np.float64) - base).astype(np.float32)
+    for _ in range(2):
+        miss = (base + delta) - target.astype(np.float64)
+        if not np.any(miss):
+            break
+        step = np.nextafter(delta, np.where(miss > 0, -np.inf, np.inf).astype(np.float32))
+        better = np.abs((base + step) - target.astype(np.float64)) < np.abs(miss)
+        delta = np.where(better, step, delta)
+    return delta
+
+
+def test_exact_delta_keeps_its_bytes_and_lands_on_the_target():
+    from dwskin.gltf.write import exact_delta
+
+    rng = np.random.default_rng(5)
+    base = (rng.normal(size=(30000, 3)) * rng.uniform(1e-4, 1e4, size=(30000, 1))).astype(np.float32)
+    target = (base + rng.normal(size=base.shape) * rng.uniform(1e-6, 1e2, size=(30000, 1))).astype(np.float32)
+    target[::11] = base[::11]  # no motion: a zero delta
+    d = exact_delta(target, base)
+    assert d.tobytes() == reference_exact_delta(target, base).tobytes()
+    # the sum a viewer computes lands on the target wherever float32 allows (almost everywhere)
+    assert np.mean((base + d) == target) > 0.99
+
+
+def test_frame_writer_reused_writes_what_a_fresh_write_writes(tmp_path):
+    """One prepared container, many frames: each file is byte for byte the one-off writer's,
+    and decodes to its own frame (no row or bound left from the frame before)."""
+    from dwskin.gltf.write import FrameWriter
+
+    prims = primitives()
+    rng = np.random.default_rng(6)
+    writer = FrameWriter(prims, [p.normals is not None for p in prims])
+    for k in range(3):
+        positions, normals = random_frame(prims, rng)
+        reused = writer.write(tmp_path / f"reused{k}.glb", positions, normals)
+        fresh = write_frame_glb(tmp_path / f"fresh{k}.glb", prims, positions, normals)
+        assert reused.read_bytes() == fresh.read_bytes()
+        gltf, blobs = load(reused)
+        prim = mesh_primitives(gltf, 0)[0]
+        got = decode(gltf, blobs, prim.attributes.POSITION)
+        np.testing.assert_array_equal(got, positions[0].astype(np.float32))
+        acc = gltf.accessors[prim.attributes.POSITION]
+        np.testing.assert_array_equal(acc.min, got.min(axis=0))
+        np.testing.assert_array_equal(acc.max, got.max(axis=0))
+    assert_valid(tmp_path / "reused2.glb")
+    # normals where the writer has no NORMAL, or none where it has: refused, nothing written
+    positions, normals = random_frame(prims, rng)
+    with pytest.raises(ValueError, match=r"normals\[1\]: given"):
+        writer.write(tmp_path / "bad.glb", positions, [normals[0], np.tile([0.0, 0.0, 1.0], (6, 1)), normals[2]])
+    with pytest.raises(ValueError, match=r"normals\[0\]: required"):
+        writer.write(tmp_path / "bad.glb", positions, [None, None, normals[2]])
+    assert not (tmp_path / "bad.glb").exists()
