@@ -20,7 +20,7 @@ from dwskin.atomic import atomic_directory, check_output, protected_files, start
 from dwskin.deform import skin_chunk
 from dwskin.estimate import check_bake
 from dwskin.gltf import BakedGlbWriter, frame_source, load_asset
-from dwskin.gltf.write import FrameWriter, unit_normals
+from dwskin.gltf.write import FrameWriter, external_images, unit_normals
 from dwskin.jsonio import readable_json
 from dwskin.kernel_switch import one_kernel_thread
 from dwskin.manifest import manifest_of
@@ -63,7 +63,7 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = BAKE_METH
     check_output(outdir, force, protect=protected_files([input_path]), kind="bake")
     asset = load_asset(input_path)
     # the clip's keys, frames and memory, refused over a limit before any of it is made
-    check_bake(asset, clip, fps, methods, outputs, joints, duration, keys)
+    check_bake(asset, clip, fps, methods, outputs, joints, duration, keys, outdir=outdir)
     need_lbs = uses_rotation_weights(methods)
     # two helper threads beside the main one: for the methods that read no rotation weights,
     # the metrics' mesh measures are made while the clip is planned; then each method's
@@ -215,8 +215,11 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     asset = plan.asset
     f = len(plan.times)
     folder.mkdir()
+    frame_images = source
     if "frames" in outputs:
         (folder / "frames").mkdir()
+        # each image once per method, beside the frames that name it (a frame costs its geometry)
+        frame_images = None if source is None else external_images(source, folder / "frames")
     with_normals, normals_for_baked = _normals_wanted(plan, outputs)
     positions = (PositionsWriter(folder / "positions.npy", (f, asset.vertex_count, 3))
                  if "positions" in outputs else None)
@@ -227,7 +230,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
              if "baked" in outputs else None)
     # the frames' container laid out once: each frame only puts its rows and bounds into it
     frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers.normals],
-                                source) if "frames" in outputs else None)
+                                frame_images) if "frames" in outputs else None)
     # each chunk is written on a thread (positions.npy) while it is measured here
     bend_fidelity = METHODS[method].bend_fidelity
     try:

@@ -18,7 +18,7 @@ import io
 import re
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +66,9 @@ class FrameSource:
         TEXCOORD_n / COLOR_n of each input primitive: ((n, w) stored values, normalized)
     node_names : list[str]                        every input node's name (``node{i}`` if none)
     extensions_used, extensions_required : list[str]   the input's, for the copied parts
+    image_uris : list[str] or None
+        Where each image was written (`external_images`), relative to the .glb files that
+        refer to it; None: images are embedded in each file's BIN chunk
     """
 
     materials: list = field(default_factory=list)
@@ -76,6 +79,33 @@ class FrameSource:
     node_names: list = field(default_factory=list)
     extensions_used: list = field(default_factory=list)
     extensions_required: list = field(default_factory=list)
+    image_uris: list | None = None
+
+
+#: file name ending of each image kind `image_mime` finds
+IMAGE_SUFFIX = {"image/png": "png", "image/jpeg": "jpg", "image/webp": "webp", "image/ktx2": "ktx2"}
+#: the folder beside a bake's frames that holds their images, once per method
+TEXTURES = "textures"
+
+
+def external_images(source: FrameSource, folder: Path) -> FrameSource:
+    """``source`` with its images written once into ``folder/textures/imageN.EXT`` (created
+    exclusively) and referred to by the relative URI ``textures/imageN.EXT``: the .glb files
+    written into ``folder`` then carry their geometry only (a GLB may name external images,
+    glTF 2.0 §3.6.2.1). ``source`` itself when it has no images. The names are dwskin's own
+    (never the input's, which could hold anything); the index is the image's in the output.
+    """
+    if not source.images:
+        return source
+    textures = Path(folder) / TEXTURES
+    textures.mkdir()
+    uris = []
+    for i, (_, data, mime) in enumerate(source.images):
+        name = f"image{i}.{IMAGE_SUFFIX[mime]}"
+        with open(textures / name, "xb") as out:  # why: the bake's private temporary folder, synced with it
+            out.write(data)
+        uris.append(f"{TEXTURES}/{name}")
+    return replace(source, image_uris=uris)
 
 
 def frame_source(asset: Asset) -> FrameSource:
@@ -245,13 +275,17 @@ def _static_document(primitives, positions, normals, source: FrameSource | None,
 
 
 def _add_materials(doc: dict, source: FrameSource, chunk: BinChunk) -> None:
-    """Copy the input's materials, textures, samplers and images (embedded as bufferViews)."""
+    """Copy the input's materials, textures, samplers and images (embedded as bufferViews, or
+    by the URIs `external_images` wrote them under)."""
     parts = {"materials": source.materials, "textures": source.textures,
              "samplers": source.samplers}
     images = []
-    for entry, data, mime in source.images:
+    for i, (entry, data, mime) in enumerate(source.images):
         image = dict(entry)
-        image["bufferView"] = chunk.view(data)
+        if source.image_uris is not None:
+            image["uri"] = source.image_uris[i]
+        else:
+            image["bufferView"] = chunk.view(data)
         image["mimeType"] = mime
         images.append(image)
     used = _extension_names([parts, images])
