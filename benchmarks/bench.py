@@ -20,7 +20,13 @@ mean the same on a laptop and on a loaded 2-core CI box:
   100 ms budget;
 * ``dwskin weights`` with tuning (:mod:`dwskin.tune`) of a generated 30k-vertex character (four
   tube limbs, four twist joints), a fresh process each time as a user runs it: seconds against
-  a 10 s budget, beside the same command with ``--no-tune``.
+  a 10 s budget, beside the same command with ``--no-tune``;
+* whole processes as a user runs them (:func:`bench_process`, issue 15): ``dwskin bake`` of 2
+  frames of a 10k tube against ``python -c "import numpy, scipy"`` (target ≤ 2); ``bake
+  --outputs positions`` of 100k × 241 for each method against a process doing ``numpy.save``
+  of the same array, and one doing ``numpy.save`` + ``fsync`` (targets ≤ 1.5 for lbs, dw,
+  dw-blend, ≤ 2 for dw-twist, dqs); 1M × 241's time per vertex-frame against 100k × 241's
+  (≤ 1.3); ``--jobs 2`` over 20 small tubes against ``--jobs 1`` (speed-up ≥ 1.6).
 
 Run ``python -m benchmarks [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
 the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
@@ -56,13 +62,17 @@ SIZES = {
                  curv_faces=1_000_000, curv_repeats=3,
                  mem_n=20_000, mem_frames=(60, 600),
                  render_triangles=50_000, render_size=512, render_repeats=15,
-                 tune_n=30_000, tune_repeats=3),
+                 tune_n=30_000, tune_repeats=3,
+                 proc_fixed_n=10_000, proc_n=100_000, proc_frames=241, proc_large_n=1_000_000,
+                 proc_batch_n=2_000, proc_batch_assets=20, proc_batch_frames=31, proc_repeats=3),
     "quick": dict(skin_n=2_000, skin_frames=24, skin_k=4, skin_repeats=2,
                   bake_n=2_000, bake_frames=24, bake_repeats=2,
                   curv_faces=20_000, curv_repeats=2,
                   mem_n=1_000, mem_frames=(6, 60),
                   render_triangles=2_000, render_size=64, render_repeats=2,
-                  tune_n=2_000, tune_repeats=1),
+                  tune_n=2_000, tune_repeats=1,
+                  proc_fixed_n=1_000, proc_n=2_000, proc_frames=13, proc_large_n=8_000,
+                  proc_batch_n=500, proc_batch_assets=3, proc_batch_frames=3, proc_repeats=1),
 }
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
@@ -72,6 +82,10 @@ TARGETS = {
     "dw_twist": ("min", 0.1),
     "bake": ("max", 2.0), "curvature": ("max", 1.0), "memory": ("max", 1.2), "render": ("max", 1.0),
     "tune": ("max", 1.0),
+    # whole processes (issue 15): fixed cost against the imports, positions bakes against a
+    # numpy.save process, per vertex-frame at 1M against 100k, --jobs 2's speed-up
+    "proc_fixed": ("max", 2.0), "proc_lbs": ("max", 1.5), "proc_dw": ("max", 1.5), "proc_dw-blend": ("max", 1.5),
+    "proc_dw-twist": ("max", 2.0), "proc_dqs": ("max", 2.0), "proc_large": ("max", 1.3), "proc_jobs": ("min", 1.6),
 }
 #: which SPEC methods each kernel serves
 KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
@@ -447,6 +461,127 @@ def bench_render_case(triangles: int, size: int, repeats: int) -> dict:
 # ---------------------------------------------------------------------------------------------
 # the report
 
+# ---------------------------------------------------------------------------------------------
+# whole processes, as a user runs them (issue 15)
+
+#: the methods a user bakes, each against the numpy.save process (issue 15's targets)
+PROCESS_METHODS = ("lbs", "dw", "dw-blend", "dw-twist", "dqs")
+
+
+def _timed_process(argv: list[str]) -> float:
+    """Wall seconds of one fresh process ``argv`` (it must exit 0)."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv[:4])} … failed ({proc.returncode}): {proc.stderr.strip()[-300:]}")
+    return seconds
+
+
+def _bake_argv(inputs: list[Path], outdir: Path, frames: int, *extra: str) -> list[str]:
+    """``python -m dwskin bake INPUT… --clip twist180`` over :data:`CLIP_DURATION` s at ``frames`` frames."""
+    return [sys.executable, "-m", "dwskin", "bake", *map(str, inputs), "--clip", CLIP,
+            "--duration", str(CLIP_DURATION), "--fps", repr(fps_for(frames)), "-o", str(outdir), "--force",
+            "--quiet", *extra]
+
+
+def _save_argv(path: Path, frames: int, n: int, sync: bool) -> list[str]:
+    """A process that only writes a (frames, n, 3) float32 array with numpy.save (then fsyncs it)."""
+    code = ("import os, sys, numpy as np\n"
+            f"a = np.ones(({frames}, {n}, 3), np.float32)\n"
+            "with open(sys.argv[1], 'wb') as fh:\n"
+            "    np.save(fh, a)\n"
+            + ("    fh.flush()\n    os.fsync(fh.fileno())\n" if sync else ""))
+    return [sys.executable, "-c", code, str(path)]
+
+
+def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int, batch_assets: int,
+                  batch_frames: int, repeats: int, workdir: Path) -> dict:
+    """Median wall seconds of whole ``dwskin`` processes against processes doing the floor's work.
+
+    * fixed cost: ``bake`` of 2 frames of a ``fixed_n`` tube (lbs, default outputs) against
+      ``python -c "import numpy, scipy"``;
+    * each of :data:`PROCESS_METHODS`: ``bake --outputs positions`` of an ``n`` × ``frames`` tube
+      against a process that ``numpy.save``s the same (frames, n, 3) float32 array, and one that
+      also fsyncs it (a bake syncs before renaming into place);
+    * large meshes: lbs positions of a ``large_n`` tube against the ``n`` one, per vertex-frame;
+    * batches: ``--jobs 2`` against ``--jobs 1`` over ``batch_assets`` tubes of ``batch_n``.
+
+    The runs compared in a row alternate, round by round, so a change of load hits them alike.
+    """
+    small = tube_glb(workdir / "proc-small.glb", fixed_n)
+    tube = tube_glb(workdir / "proc-tube.glb", n)
+    large = tube_glb(workdir / "proc-large.glb", large_n)
+    batch = [tube_glb(workdir / f"proc-batch-{i:02d}.glb", batch_n) for i in range(batch_assets)]
+    out = workdir / "proc.bake"
+    run = _timed_process
+
+    def timed(runs: dict) -> dict:
+        # rounds of one process each, alternating; no warm-up round: a user's process is cold
+        # too (the kernel cache is on disk, the files in the page cache after the first round)
+        seconds = {name: [] for name in runs}
+        for _ in range(repeats):
+            for name, argv in runs.items():
+                seconds[name].append(run(argv))
+        return {name: float(np.median(ts)) for name, ts in seconds.items()}
+
+    result = {"vertices": {}, "frames": frames}
+    for name, path in (("fixed", small), ("tube", tube), ("large", large), ("batch", batch[0])):
+        result["vertices"][name] = load_vertex_count(path)
+    fixed = timed({"bake": _bake_argv([small], out, 2, "--method", "lbs"),
+                   "imports": [sys.executable, "-c", "import numpy, scipy"]})
+    result["fixed"] = {**fixed, "ratio": fixed["bake"] / fixed["imports"]}
+    result["methods"] = {}
+    for method in PROCESS_METHODS:
+        med = timed({"bake": _bake_argv([tube], out, frames, "--method", method, "--outputs", "positions"),
+                     "save": _save_argv(workdir / "proc-save.npy", frames, result["vertices"]["tube"], False),
+                     "durable": _save_argv(workdir / "proc-durable.npy", frames, result["vertices"]["tube"], True)})
+        result["methods"][method] = {**med, "ratio": med["bake"] / med["save"],
+                                     "durable_ratio": med["bake"] / med["durable"]}
+    sizes = timed({name: _bake_argv([path], out, frames, "--method", "lbs", "--outputs", "positions")
+                   for name, path in (("large", large), ("tube", tube))})
+    small_vf = sizes["tube"] / (result["vertices"]["tube"] * frames)
+    large_vf = sizes["large"] / (result["vertices"]["large"] * frames)
+    result["large"] = {"seconds": sizes["large"], "reference_s": sizes["tube"], "ns_per_vf": 1e9 * large_vf,
+                       "reference_ns_per_vf": 1e9 * small_vf, "ratio": large_vf / small_vf}
+    jobs = timed({f"jobs{j}": _bake_argv(batch, workdir / f"proc-batch-{j}", batch_frames, "--method", "lbs",
+                                         "--jobs", str(j)) for j in (1, 2)})
+    result["batch"] = {"assets": batch_assets, "frames": batch_frames, **jobs, "ratio": jobs["jobs1"] / jobs["jobs2"]}
+    _rmtree(out)
+    return result
+
+
+def load_vertex_count(path: Path) -> int:
+    from dwskin.gltf import load_asset
+
+    return int(load_asset(path).vertex_count)
+
+
+def process_rows(proc: dict) -> list[dict]:
+    """The process section's rows: fixed cost, each method against save and save+fsync, large meshes, jobs."""
+    rows = []
+    v = proc["vertices"]
+    fixed = proc["fixed"]
+    rows.append(_row(f"process: bake 2 f, {v['fixed'] // 1000}k v: time / python -c 'import numpy, scipy'",
+                     "proc_fixed", _ms(fixed["bake"]), f"imports {_ms(fixed['imports'])}", fixed["ratio"]))
+    case = f"{v['tube'] // 1000}k v x {proc['frames']} f"
+    for method, med in proc["methods"].items():
+        key = f"proc_{method}"
+        rows.append(_row(f"process: bake {method} positions, {case}: time / numpy.save process", key,
+                         _ms(med["bake"]), f"np.save {_ms(med['save'])}", med["ratio"]))
+        rows.append(_row(f"process: bake {method} positions, {case}: time / (numpy.save + fsync) process", key,
+                         _ms(med["bake"]), f"save+fsync {_ms(med['durable'])}", med["durable_ratio"]))
+    large = proc["large"]
+    rows.append(_row(f"process: bake lbs positions, {v['large'] / 1e6:.3g}M v x {proc['frames']} f: "
+                     f"time per vertex-frame / {case}'s", "proc_large", f"{large['ns_per_vf']:.2f} ns",
+                     f"{large['reference_ns_per_vf']:.2f} ns", large["ratio"]))
+    batch = proc["batch"]
+    rows.append(_row(f"process: bake --jobs 2, {batch['assets']} assets of {v['batch'] // 1000}k v x "
+                     f"{batch['frames']} f: speed-up over --jobs 1", "proc_jobs", _ms(batch["jobs2"]),
+                     f"--jobs 1 {_ms(batch['jobs1'])}", batch["ratio"]))
+    return rows
+
+
 def _passes(key: str, ratio: float | None) -> bool:
     if ratio is None or not np.isfinite(ratio):
         return False
@@ -517,6 +652,8 @@ def table_rows(results: dict) -> list[dict]:
         rows.append(_row(f"weights with tuning, {round(tune['vertices'] / 1000)}k v, {len(tune['twist_joints'])} twist "
                          "joints (fresh process): time / budget", "tune", _ms(tune["tuned_s"]),
                          f"budget {tune['budget_s']:g} s; --no-tune {_ms(tune['untuned_s'])}", tune["ratio"]))
+    if results.get("process"):
+        rows += process_rows(results["process"])
     return rows
 
 
@@ -550,7 +687,7 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune")
+SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune", "process")
 
 
 def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats: int | None = None,
@@ -581,6 +718,9 @@ def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats
             "render": lambda: bench_render_case(size["render_triangles"], size["render_size"],
                                                 size["render_repeats"]),
             "tune": lambda: bench_tune(size["tune_n"], size["tune_repeats"], tmp),
+            "process": lambda: bench_process(size["proc_fixed_n"], size["proc_n"], size["proc_frames"],
+                                             size["proc_large_n"], size["proc_batch_n"], size["proc_batch_assets"],
+                                             size["proc_batch_frames"], size["proc_repeats"], tmp),
         }
         for name in sections:
             t0 = time.perf_counter()

@@ -52,9 +52,10 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
         assert key in machine
     assert set(report["results"]) == set(bench.SECTIONS)
     rows = report["rows"]
-    # four kernels, bake, curvature, two memory cases, render
-    assert len(rows) == 13  # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
-    # weights with tuning
+    # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
+    # weights with tuning; whole processes: the fixed cost, five methods against a save and a
+    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1
+    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")
@@ -64,6 +65,12 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     bake = report["results"]["bake"]
     assert bake["frames"] == report["sizes"]["bake_frames"]
     assert bake["positions_shape"] == [bake["frames"], bake["vertices"], 3]
+    proc = report["results"]["process"]
+    assert set(proc["methods"]) == set(bench.PROCESS_METHODS)
+    assert proc["vertices"]["large"] > proc["vertices"]["tube"] > 0 and proc["batch"]["assets"] >= 2
+    for med in proc["methods"].values():  # ratio = the bake's seconds / the floor process's
+        assert med["ratio"] == med["bake"] / med["save"] and med["durable_ratio"] == med["bake"] / med["durable"]
+    assert proc["batch"]["ratio"] == proc["batch"]["jobs1"] / proc["batch"]["jobs2"]
     tune = report["results"]["tune"]
     assert tune["vertices"] >= report["sizes"]["tune_n"] * 0.9 and len(tune["twist_joints"]) == 4
     for case in report["results"]["memory"]["cases"].values():
