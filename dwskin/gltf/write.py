@@ -429,19 +429,21 @@ def exact_delta(target: np.ndarray, base: np.ndarray) -> np.ndarray:
     """
     target = np.asarray(target, dtype=np.float32)
     base = np.asarray(base, dtype=np.float32)
-    target64 = target.astype(np.float64)  # once: every comparison below is against it
-    delta = (target64 - base).astype(np.float32)
+    delta = np.subtract(target, base, dtype=np.float64).astype(np.float32)
+    # why: a float32 sum misses iff it differs from the target, so the misses are found in
+    # float32 over every entry, and the float64 work (the error, the nudge, the second
+    # comparison) runs over the missed entries alone; the others keep their delta unchanged
+    flat_delta, flat_base, flat_target = delta.reshape(-1), base.reshape(-1), target.reshape(-1)
+    where = np.flatnonzero((base + delta) != target)
     for _ in range(2):
-        miss = (base + delta) - target64
-        if not miss.any():
+        if not where.size:
             break
-        # why: only the missed entries are nudged (the others keep their delta), so the
-        # nextafter and the second comparison run over those few, not over every vertex
-        where = np.flatnonzero(miss)
-        d, m = delta.reshape(-1)[where], miss.reshape(-1)[where]
-        step = np.nextafter(d, np.where(m > 0, -np.inf, np.inf).astype(np.float32))
-        better = np.abs((base.reshape(-1)[where] + step) - target64.reshape(-1)[where]) < np.abs(m)
-        delta.reshape(-1)[where] = np.where(better, step, d)
+        b, t64, d = flat_base[where], flat_target[where].astype(np.float64), flat_delta[where]
+        miss = (b + d) - t64
+        step = np.nextafter(d, np.where(miss > 0, -np.inf, np.inf).astype(np.float32))
+        better = np.abs((b + step) - t64) < np.abs(miss)
+        flat_delta[where] = np.where(better, step, d)
+        where = where[(b + flat_delta[where]) != flat_target[where]]
     return delta
 
 
