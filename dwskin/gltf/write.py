@@ -202,19 +202,24 @@ def unit_normals(normals: np.ndarray) -> np.ndarray:
 
 def column_bounds(matrix: np.ndarray) -> tuple[list[float], list[float]]:
     """(min, max) per column of a finite (count, width) float32 ``matrix``, as Python floats: what
-    ``matrix.min(axis=0)`` / ``.max(axis=0)`` give (an accessor's bounds), at a tenth of the cost.
+    ``matrix.min(axis=0)`` / ``.max(axis=0)`` give (an accessor's bounds), at a fifth of the cost.
 
-    Each column is reduced as its own strided 1-D run (numpy's reduction over axis 0 of a
-    narrow array is ~10× slower). The value of a minimum is unique except for the sign of a
-    zero, which depends on the reduction's order: a column whose bound is zero is reduced
-    the original way, so the written bytes never depend on this shortcut.
+    The columns are reduced as contiguous rows of the transposed copy (numpy's reduction over
+    axis 0 of a narrow array is ~10× slower). A bound's value is unique except for the sign
+    of a zero, which depends on the order of the reduction: where a bound is zero and the
+    column holds zeros of both signs, the original reduction decides, so the written bytes
+    never depend on this shortcut.
     """
-    flat = matrix.reshape(-1)
-    width = matrix.shape[1]
-    low = [flat[c::width].min() for c in range(width)]
-    high = [flat[c::width].max() for c in range(width)]
-    if not all(low) or not all(high):
-        low, high = list(matrix.min(axis=0)), list(matrix.max(axis=0))
+    columns = np.ascontiguousarray(matrix.T)
+    low, high = columns.min(axis=1), columns.max(axis=1)
+    for bound in (low, high):
+        for c in np.flatnonzero(bound == 0):
+            signs = np.signbit(columns[c][columns[c] == 0])
+            if signs.all() == signs.any():
+                bound[c] = -0.0 if signs[0] else 0.0
+            else:
+                reference = matrix.min(axis=0) if bound is low else matrix.max(axis=0)
+                bound[c] = reference[c]
     return [float(v) for v in low], [float(v) for v in high]
 
 
