@@ -1,0 +1,11 @@
+"""Suite-wide settings.
+
+A kernel that misses numba's cache prints one notice line on stderr (``dwskin.kernel_switch``);
+many tests assert a command's stderr exactly, and which test first meets a kernel the warm step
+did not compile depends on the order they run in. The notice's own tests
+(``tests/test_startup.py``) clear the variable where they need it.
+"""
+
+import os
+
+os.environ.setdefault("DWSKIN_QUIET_COMPILE", "1")
