@@ -25,8 +25,9 @@ mean the same on a laptop and on a loaded 2-core CI box:
   frames of a 10k tube against ``python -c "import numpy, scipy"`` (target ≤ 2); ``bake
   --outputs positions`` of 100k × 241 for each method against a process doing ``numpy.save``
   of the same array, and one doing ``numpy.save`` + ``fsync`` (targets ≤ 1.5 for lbs, dw,
-  dw-blend, ≤ 2 for dw-twist, dqs); 1M × 241's time per vertex-frame against 100k × 241's
-  (≤ 1.3); ``--jobs 2`` over 20 small tubes against ``--jobs 1`` (speed-up ≥ 1.6).
+  dw-blend, ≤ 2 for dw-twist, dqs); 1M × 241's time per vertex-frame against 100k × 241's,
+  both past the fixed cost (≤ 1.3); ``--jobs 2`` over 20 small tubes against ``--jobs 1``
+  (speed-up ≥ 1.6).
 
 Run ``python -m benchmarks [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
 the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
@@ -504,7 +505,8 @@ def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int,
     * each of :data:`PROCESS_METHODS`: ``bake --outputs positions`` of an ``n`` × ``frames`` tube
       against a process that ``numpy.save``s the same (frames, n, 3) float32 array, and one that
       also fsyncs it (a bake syncs before renaming into place);
-    * large meshes: lbs positions of a ``large_n`` tube against the ``n`` one, per vertex-frame;
+    * large meshes: lbs positions of a ``large_n`` tube against the ``n`` one, per vertex-frame
+      past the fixed cost (a 2-frame positions bake of the small tube);
     * batches: ``--jobs 2`` against ``--jobs 1`` over ``batch_assets`` tubes of ``batch_n``.
 
     The runs compared in a row alternate, round by round, so a change of load hits them alike.
@@ -538,12 +540,21 @@ def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int,
                      "durable": _save_argv(workdir / "proc-durable.npy", frames, result["vertices"]["tube"], True)})
         result["methods"][method] = {**med, "ratio": med["bake"] / med["save"],
                                      "durable_ratio": med["bake"] / med["durable"]}
-    sizes = timed({name: _bake_argv([path], out, frames, "--method", "lbs", "--outputs", "positions")
-                   for name, path in (("large", large), ("tube", tube))})
-    small_vf = sizes["tube"] / (result["vertices"]["tube"] * frames)
-    large_vf = sizes["large"] / (result["vertices"]["large"] * frames)
-    result["large"] = {"seconds": sizes["large"], "reference_s": sizes["tube"], "ns_per_vf": 1e9 * large_vf,
-                       "reference_ns_per_vf": 1e9 * small_vf, "ratio": large_vf / small_vf}
+    # per vertex-frame past the fixed cost (the 2-frame bake of the small tube, alternated with
+    # them): at 100k × 241 the start-up is most of the process, and would hide the kernels' cost
+    sizes = timed({**{name: _bake_argv([path], out, frames, "--method", "lbs", "--outputs", "positions")
+                      for name, path in (("large", large), ("tube", tube))},
+                   "fixed": _bake_argv([small], out, 2, "--method", "lbs", "--outputs", "positions")})
+    def past_fixed(seconds):
+        # floored at 5% of the run: --quick's work is within the start-up's noise
+        return max(seconds - sizes["fixed"], 0.05 * seconds)
+
+    small_vf = past_fixed(sizes["tube"]) / (result["vertices"]["tube"] * frames)
+    large_vf = past_fixed(sizes["large"]) / (result["vertices"]["large"] * frames)
+    result["large"] = {"seconds": sizes["large"], "reference_s": sizes["tube"], "fixed_s": sizes["fixed"],
+                       "ns_per_vf": 1e9 * large_vf, "reference_ns_per_vf": 1e9 * small_vf,
+                       "raw_ratio": (sizes["large"] / result["vertices"]["large"])
+                       / (sizes["tube"] / result["vertices"]["tube"]), "ratio": large_vf / small_vf}
     jobs = timed({f"jobs{j}": _bake_argv(batch, workdir / f"proc-batch-{j}", batch_frames, "--method", "lbs",
                                          "--jobs", str(j)) for j in (1, 2)})
     result["batch"] = {"assets": batch_assets, "frames": batch_frames, **jobs, "ratio": jobs["jobs1"] / jobs["jobs2"]}
@@ -573,8 +584,8 @@ def process_rows(proc: dict) -> list[dict]:
                          _ms(med["bake"]), f"save+fsync {_ms(med['durable'])}", med["durable_ratio"]))
     large = proc["large"]
     rows.append(_row(f"process: bake lbs positions, {v['large'] / 1e6:.3g}M v x {proc['frames']} f: "
-                     f"time per vertex-frame / {case}'s", "proc_large", f"{large['ns_per_vf']:.2f} ns",
-                     f"{large['reference_ns_per_vf']:.2f} ns", large["ratio"]))
+                     f"time per vertex-frame past the fixed cost / {case}'s", "proc_large",
+                     f"{large['ns_per_vf']:.2f} ns", f"{large['reference_ns_per_vf']:.2f} ns", large["ratio"]))
     batch = proc["batch"]
     rows.append(_row(f"process: bake --jobs 2, {batch['assets']} assets of {v['batch'] // 1000}k v x "
                      f"{batch['frames']} f: speed-up over --jobs 1", "proc_jobs", _ms(batch["jobs2"]),
