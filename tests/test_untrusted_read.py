@@ -379,7 +379,10 @@ def test_a_valid_png_is_carried_into_frames_and_baked(tmp_path):
                      "--outputs", "frames,baked", "-o", out, "-q")
     assert result.exit_code == 0, result.output
     frames = sorted((out / "lbs" / "frames").glob("*.glb"))
-    assert frames and all(tiny_png() in f.read_bytes() for f in frames)
+    # the frames name the image, written once beside them; baked.glb embeds it
+    assert (out / "lbs" / "frames" / "textures" / "image0.png").read_bytes() == tiny_png()
+    assert frames and all(b'"uri": "textures/image0.png"' in f.read_bytes().replace(b'":"', b'": "')
+                          and tiny_png() not in f.read_bytes() for f in frames)
     assert tiny_png() in (out / "lbs" / "baked.glb").read_bytes()
     result = run_cli("weights", path, "-o", tmp_path / "arm.dw.glb", "-q")
     assert result.exit_code == 0 and tiny_png() in (tmp_path / "arm.dw.glb").read_bytes()
