@@ -24,10 +24,9 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from dwskin.asset import Asset
 from dwskin.curvature import mixed_voronoi_area
 from dwskin.params import WEIGHT_DEFAULTS, check_weights
-from dwskin.twist import TwistJoint, rest_global_matrices
+from dwskin.twist import TwistJoint
 from dwskin.weld import first_copies
 
 if TYPE_CHECKING:  # scipy is imported where it is used: a bake without rotation weights needs none
@@ -392,25 +391,6 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     for entry, region in zip(info, regions):
         entry["changed_vertices"] = changed_vertices(joints, weights, j2, w2, region)
     return j2, w2, info
-
-
-def asset_rotation_weights(asset: Asset, curvatures: list[np.ndarray], twist_joints: list[TwistJoint],
-                           params: WeightParams = DEFAULTS,
-                           weld_inverses: list[np.ndarray | None] | None = None,
-                           rest_global: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray, list[dict]]]:
-    """:func:`rotation_weights` for every skinned primitive of ``asset``, in ``asset.primitives`` order.
-
-    ``curvatures[i]`` (n_i,) and ``weld_inverses[i]`` (n_i,) or None belong to primitive i.
-    """
-    rest_global = rest_global_matrices(asset) if rest_global is None else rest_global
-    weld_inverses = weld_inverses or [None] * len(asset.primitives)
-    out = []
-    for prim, curv, weld_inv in zip(asset.primitives, curvatures, weld_inverses, strict=True):
-        skin = asset.skins[prim.skin]
-        out.append(rotation_weights(prim.positions, prim.faces, prim.joints, prim.weights, curv,
-                                    twist_joints, rest_global, skin.joints, params,
-                                    inverse_bind=skin.inverse_bind, weld_inverse=weld_inv))
-    return out
 
 
 def weight_change(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray) -> np.ndarray:

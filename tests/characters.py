@@ -271,12 +271,6 @@ def humanoid(folder, name: str = "character", style: str = "mixamo", centimetres
     return Character(path, names, joint_node, twist, 0.01 if centimetres else 1.0, every)
 
 
-def twist_keys(degrees: float, seconds: float = 1.0, keys: int = 7, axis=(1.0, 0.0, 0.0)):
-    """(times, quaternions) of a turn from 0 to ``degrees`` about ``axis`` (rest-relative)."""
-    times = np.linspace(0.0, seconds, keys)
-    return times, np.array([_quat(axis, a) for a in np.linspace(0.0, degrees, keys)])
-
-
 def wiggle_keys(degrees: float, seconds: float = 1.0, keys: int = 11, axis=(0.0, 1.0, 0.0)):
     """(times, quaternions) of a tiny back-and-forth turn (an idle animation)."""
     times = np.linspace(0.0, seconds, keys)

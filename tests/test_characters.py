@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 from dwskin.cli.main import cli
 
-from tests.characters import humanoid, twist_keys, wiggle_keys
+from tests.characters import humanoid, wiggle_keys
 
 CHARACTERS = {
     # Mixamo in centimetres under an Armature scaled 0.01, facing −Z

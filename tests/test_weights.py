@@ -208,7 +208,6 @@ def test_real_asset_rotation_weights(rel):
     import os
 
     from dwskin.gltf import load_asset
-    from dwskin.weights import asset_rotation_weights
 
     path = os.path.join(str(ASSETS), rel)
     if not os.path.exists(path):
@@ -221,7 +220,10 @@ def test_real_asset_rotation_weights(rel):
     _, first, weld = np.unique(prim.positions, axis=0, return_index=True, return_inverse=True)
     rng = np.random.default_rng(1)
     k = rng.normal(size=len(first))[weld.reshape(-1)]
-    (j2, w2, info), = asset_rotation_weights(a, [k], tjs, DEFAULTS, [weld.reshape(-1)])
+    skin = a.skins[prim.skin]
+    j2, w2, info = rotation_weights(prim.positions, prim.faces, prim.joints, prim.weights, k, tjs,
+                                    rest_global_matrices(a), skin.joints, DEFAULTS,
+                                    inverse_bind=skin.inverse_bind, weld_inverse=weld.reshape(-1))
     np.testing.assert_array_equal(prim.joints, j0)
     np.testing.assert_array_equal(prim.weights, w0)
     np.testing.assert_allclose(w2.sum(axis=1), 1, atol=1e-9)
