@@ -122,7 +122,8 @@ def test_uri_outside_the_folder_is_refused_and_says_nothing_of_the_target(tmp_pa
     # the same line when the target does not exist: nothing about it (size, existence) leaks
     secret.unlink()
     assert refused(path, uri) == line
-    assert str(len(SECRET)) not in line
+    # the folder's own name may hold any digits (pytest-204): look only past it
+    assert str(len(SECRET)) not in line.replace(str(tmp_path), "<tmp>")
 
 
 def printable_uri(uri: str) -> str:
