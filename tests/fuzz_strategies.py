@@ -28,6 +28,7 @@ import functools
 import json
 import math
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -588,7 +589,9 @@ def assert_one_line(line: str, path: Path | str, secret: Secret | None = None) -
     assert "Traceback" not in line and "internal error" not in line, line
     if secret is not None:
         assert not secret.leaked_into(line), f"the secret's marker is in the error line: {line}"
-        assert str(secret.size) not in line, f"the error line discloses the secret's size: {line}"
+        # paths may hold any digits (pytest-1234): look for the size outside them
+        words = re.sub(r"/[^\s'\"]*", "<path>", line)
+        assert str(secret.size) not in words, f"the error line discloses the secret's size: {line}"
 
 
 def finite_metrics(value, where: str = "metrics") -> None:
