@@ -75,6 +75,13 @@ TUNE_SWEEP_DEG = (90.0, 150.0, 180.0)
 TUNE_GRID = {"reach": (0.25, 0.5, 0.75, 1.0), "strength": (0.4, 0.6, 0.8, 1.0),
              "curvature_percentile": (0.0, 25.0, 50.0, 75.0, 90.0)}
 
+# --------------------------------------------------------------------------- twist helper joints (``rig``)
+
+#: ``dwskin rig --twist-bones``: helper fractions per twist joint (2N helper nodes: N on each side)
+DEFAULT_TWIST_BONES = 3
+#: the most ``--twist-bones`` takes (a joint's every two blended helpers then differ by θ/(N+1))
+MAX_TWIST_BONES = 16
+
 # --------------------------------------------------------------------------- the motion test (SPEC §1.4)
 
 #: a bone whose direction changes by more than this between frames BENDS (paper §4)
@@ -246,6 +253,14 @@ def check_frames(spec: str | None) -> str | None:
     """``spec`` if every item of it is well formed (:func:`frame_items`)."""
     frame_items(spec)
     return spec
+
+
+def check_twist_bones(value) -> int:
+    """``--twist-bones``: a whole number from 1 to :data:`MAX_TWIST_BONES`."""
+    number = _real(value)
+    if number is None or not math.isfinite(number) or number != int(number) or not 1 <= number <= MAX_TWIST_BONES:
+        raise OptionError(f"--twist-bones {value}: must be a whole number from 1 to {MAX_TWIST_BONES}")
+    return int(number)
 
 
 def check_size(value) -> int:
