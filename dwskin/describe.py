@@ -39,11 +39,22 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
               "paths": sorted({c.path for c in a.channels})} for a in asset.animations]
     return {
         "file": asset.path, "sha256": asset.sha256, "nodes": len(asset.nodes), "skins": skins,
-        "joint_tree": _tree(asset, joints, twist), "primitives": prims, "animations": anims,
+        "joint_tree": _tree(asset, joints, twist, helper_entries(asset)), "primitives": prims, "animations": anims,
         "unskinned_meshes": unskinned_meshes(asset, joints),
         "twist_joints": [tj.to_json() for tj in twist.values()],
         "skipped_twist_joints": skipped,
+        "twist_helpers": helper_entries(asset),
     }
+
+
+def helper_entries(asset: Asset) -> list[dict]:
+    """The twist helper joints ``dwskin rig`` recorded: node, name, its twist joint, side
+    (``parent`` / ``twist``) and share of the twist (``fraction``); empty for other files."""
+    from dwskin.twist_helpers import recorded_helpers
+
+    return [{"node": h.node, "name": h.name, "twist_joint": h.twist_joint,
+             "twist_joint_name": asset.nodes[h.twist_joint].name if 0 <= h.twist_joint < len(asset.nodes) else None,
+             "side": h.side, "fraction": h.fraction} for h in recorded_helpers(asset.extras)]
 
 
 def unskinned_meshes(asset: Asset, joints: set[int]) -> list[dict]:
@@ -69,12 +80,18 @@ def unskinned_meshes(asset: Asset, joints: set[int]) -> list[dict]:
     return list(out.values())
 
 
-def _tree(asset: Asset, joints: set[int], twist: dict) -> list[dict]:
-    """Joints as a forest (roots: joints whose parent is not a joint), twist joints marked."""
+def _tree(asset: Asset, joints: set[int], twist: dict, helpers: list[dict] = ()) -> list[dict]:
+    """Joints as a forest (roots: joints whose parent is not a joint), twist joints and twist
+    helpers (``dwskin rig``'s) marked."""
+    helper = {h["node"]: h for h in helpers}
+
     def entry(i: int) -> dict:
         made = {"node": i, "name": asset.nodes[i].name, "children": []}
         if i in twist:
             made["twist"] = twist[i].reason
+        if i in helper:
+            h = helper[i]
+            made["helper"] = f"{h['fraction']:.0%} of {h['twist_joint_name']}'s twist, {h['side']} side"
         return made
 
     forest = [entry(j) for j in sorted(joints) if asset.nodes[j].parent not in joints]
@@ -102,6 +119,7 @@ def tree_lines(forest: list[dict], indent: str = "") -> list[str]:
     while stack:  # why: iterative, as `_tree`
         entry, last, pad, depth = stack.pop()
         mark = f"  * twist ({entry['twist']})" if "twist" in entry else ""
+        mark += f"  + helper ({entry['helper']})" if "helper" in entry else ""
         deep = f"(depth {depth}) " if depth > TREE_INDENT_LEVELS else ""
         lines.append(f"{pad}{'└─ ' if last else '├─ '}{deep}{entry['name']} [{entry['node']}]{mark}")
         kids = entry["children"]

@@ -19,6 +19,7 @@ import numpy as np
 from dwskin.animation import frame_times
 from dwskin.asset import Animation, Asset
 from dwskin.clips import procedural_twist_angles, resolve_clip
+from dwskin.twist_helpers import with_recorded_helpers
 from dwskin.deform import Motion, analyse_motion, rest_frame
 from dwskin.errors import OptionError
 from dwskin.metrics.measures import LimbSlabs, limb_slabs
@@ -103,6 +104,8 @@ def plan_clip(asset: Asset, clip: str, fps: float = DEFAULT_FPS, joints: list[st
                           path=asset.path, hint=f"name one with --joint; the joints are: {names}")
     animation = resolve_clip(asset, clip, [t.joint for t in tj], {t.joint: t.axis_local for t in tj},
                              duration=duration, keys=keys)
+    # a rigged file's helper joints follow their twist joint in any clip (dwskin.twist_helpers)
+    animation = with_recorded_helpers(asset, animation)
     times = frame_times(animation.start, animation.end, fps)
     posed = pose(asset, animation, times)
     motion = analyse_motion(rig, posed)

@@ -15,6 +15,7 @@ from dwskin.asset import Asset, SkinnedPrimitive
 from dwskin.curvature import gaussian_curvature
 from dwskin.motion import twist_fraction
 from dwskin.skinning import kernel_influences, kernel_points
+from dwskin.twist_helpers import recorded_helpers
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, skin_joint_set, subtree_skin_indices
 from dwskin.weights import DEFAULTS, WeightParams, changed_vertices, joint_params, rotation_weights, twist_region
 
@@ -294,5 +295,7 @@ def limb_masks(asset: Asset, primitives: list[SkinnedPrimitive], tj: TwistJoint,
         member = np.zeros(len(skin.joints), dtype=bool)
         member[subtree_skin_indices(asset, skin.joints, tj.joint)] = True
         member[skin.joints == tj.parent] = True
+        # a rigged file's helpers of this joint (``dwskin rig``): the parent side's hang on p
+        member[np.isin(skin.joints, [h.node for h in recorded_helpers(asset.extras) if h.twist_joint == tj.joint])] = True
         masks.append(np.sum(np.where(member[prim.joints], prim.weights, 0.0), axis=1) > 0.5)
     return masks

@@ -591,7 +591,10 @@ def detect_twist_joints(asset: Asset, names: list[str] | None = None,
                         rest_global: np.ndarray | None = None) -> tuple[list[TwistJoint], list[dict]]:
     """:func:`find_twist_joints`, and the joints detection skipped: ``[{"joint", "name", "reason"}]``
     (a zero-length bone, :func:`bone_problem`); ``dwskin inspect`` shows them."""
-    joints = skin_joint_set(asset)
+    from dwskin.twist_helpers import recorded_helper_nodes
+
+    # the helper joints ``dwskin rig`` added are no limb's: detection sees the input's skeleton
+    joints = skin_joint_set(asset) - recorded_helper_nodes(asset.extras)
     rest_global = rest_global_matrices(asset) if rest_global is None else np.asarray(rest_global)
     if names:
         picked = [(j, "--joint") for j in _match_names(asset, names, joints)]

@@ -129,7 +129,8 @@ def humanoid(folder, name: str = "character", style: str = "mixamo", centimetres
     centimetres : joint translations and vertices in cm under an ``Armature`` root scaled 0.01
     facing : +1 faces +Z (glTF), −1 faces −Z (an ``Armature`` turned 180° about +Y)
     a_pose : rest pose ≠ bind pose: the upper arms rest turned 40° down from the T-pose bind
-    influences : 4, or 2 (each vertex on its two nearest joints only, as game exports trim)
+    influences : 4, 2 (each vertex on its two nearest joints only, as game exports trim) or 8
+                 (JOINTS_1 / WEIGHTS_1: 2% on the chest and 4% on the spine besides)
     blend : width (m) of the weight blend across each elbow and knee (0.5 / 0.5 at the joint)
     rigid_limbs : forearm and shin vertices 100% on their joint (no blend: lbs cannot collapse)
     animations : name → {canonical joint: (times (k,), quaternions (k, 4) *relative to rest*)}
@@ -183,8 +184,11 @@ def humanoid(folder, name: str = "character", style: str = "mixamo", centimetres
     def add_mesh(positions, faces, joints=None, weights=None):
         attrs = {"POSITION": b.add_accessor(positions.astype(np.float32), FLOAT, min_max=True, target=ARRAY_BUFFER)}
         if joints is not None:
-            attrs["JOINTS_0"] = b.add_accessor(joints.astype(np.uint16), UNSIGNED_SHORT, target=ARRAY_BUFFER)
-            attrs["WEIGHTS_0"] = b.add_accessor(weights.astype(np.float32), FLOAT, target=ARRAY_BUFFER)
+            for s in range(joints.shape[1] // 4):  # JOINTS_1 / WEIGHTS_1 with 8 influences
+                attrs[f"JOINTS_{s}"] = b.add_accessor(joints[:, 4 * s:4 * s + 4].astype(np.uint16), UNSIGNED_SHORT,
+                                                      target=ARRAY_BUFFER)
+                attrs[f"WEIGHTS_{s}"] = b.add_accessor(weights[:, 4 * s:4 * s + 4].astype(np.float32), FLOAT,
+                                                       target=ARRAY_BUFFER)
         return b.add("meshes", {"primitives": [{"attributes": attrs, "indices": b.add_accessor(
             faces.reshape(-1).astype(np.uint16), UNSIGNED_SHORT, target=ELEMENT_ARRAY_BUFFER)}]})
 
@@ -234,6 +238,16 @@ def humanoid(folder, name: str = "character", style: str = "mixamo", centimetres
             j2, w2 = joints[rows, keep], weights[rows, keep]
             joints, weights = np.zeros_like(joints), np.zeros_like(weights)
             joints[:, :2], weights[:, :2] = j2, w2 / w2.sum(axis=1, keepdims=True)
+        if influences == 8:
+            # a second set, as 8-influence exports write: 4% of every vertex on the spine and
+            # 2% on the chest, the other weights scaled to keep the sum 1
+            spine, chest = skin_joints.index("spine"), skin_joints.index("chest")
+            on = (joints[:, :4] == spine) & (weights[:, :4] > 0)
+            extra_j = np.tile([chest, spine, 0, 0], (len(joints), 1))
+            extra_w = np.tile([0.02, 0.04, 0.0, 0.0], (len(joints), 1))
+            extra_w[on.any(axis=1)] = 0.0  # why: no joint twice in one vertex (the body on the spine)
+            weights = np.concatenate([weights * (1.0 - extra_w.sum(axis=1, keepdims=True)), extra_w], axis=1)
+            joints = np.concatenate([joints, extra_j], axis=1)
         joints = np.where(weights > 0, joints, 0)  # the validator warns of a joint with no weight
         mesh = add_mesh(np.concatenate(parts), np.concatenate(faces_all), joints, weights)
         inverse_bind = np.tile(np.eye(4), (len(skin_joints), 1, 1))

@@ -111,6 +111,7 @@ class DwskinGroup(click.Group):
 COMMANDS = {
     "inspect": "dwskin.cli.inspect_cmd:inspect_command",
     "weights": "dwskin.cli.weights_cmd:weights_command",
+    "rig": "dwskin.cli.rig_cmd:rig_command",
     "bake": "dwskin.cli.bake_cmd:bake_command",
     "compare": "dwskin.cli.compare_cmd:compare_command",
 }
@@ -168,6 +169,7 @@ def cli(ctx: click.Context, debug: bool) -> None:
     Examples:
       dwskin inspect model.glb
       dwskin weights model.glb -o model.dw.glb
+      dwskin rig model.glb -o model.rig.glb --clip twist180
       dwskin bake model.dw.glb --clip twist180 --method lbs,dw,dw-twist,dqs
       dwskin compare model.glb --clip twist180 -o compare.png
     """

@@ -31,6 +31,15 @@ def weights_task(item: dict, progress: Callable[[int, int], None] | None = None)
                                   item["force"], tune=bool(item.get("tune", False)))
 
 
+def rig_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
+    """``dwskin rig`` for one input: the report of :func:`dwskin.twist_rig.rig_asset`."""
+    from dwskin.twist_rig import rig_asset
+
+    return rig_asset(item["input"], item["output"], item["joints"], weight_params(item["params"]),
+                     twist_bones=item["twist_bones"], clips=item["clips"], duration=item["duration"],
+                     keys=item["keys"], force=item["force"])
+
+
 def bake_task(item: dict, progress: Callable[[int, int], None] | None = None) -> dict:
     """``dwskin bake`` for one input: the manifest's ``--json`` form (:func:`dwskin.manifest.json_summary`)."""
     from dwskin.bake import bake

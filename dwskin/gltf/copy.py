@@ -52,7 +52,7 @@ def _attribute_values(name: str, values) -> tuple[np.ndarray, str]:
 
 def write_weights_copy(asset: Asset, output_path,
                        per_primitive_attributes: Mapping[tuple[int, int], Mapping[str, np.ndarray]],
-                       extras: dict, *, force: bool = False, protect=()) -> Path:
+                       extras: dict, *, force: bool = False, protect=(), edit=None) -> Path:
     """Write a loaded asset back as one .glb with new vertex attributes and asset extras.
 
     Everything the input had is kept: the JSON is the input's own dict (materials, textures,
@@ -83,6 +83,10 @@ def write_weights_copy(asset: Asset, output_path,
     protect : iterable of str or Path
         Other files the output may not be, replace or contain (the input and every file it
         reads are always protected).
+    edit : callable or None
+        ``edit(doc, chunk)`` after the attributes are placed and before the header is written:
+        a writer that changes more than attributes (:mod:`dwskin.gltf.rigged`: nodes, skins,
+        animations) adds its accessors through ``chunk`` (:class:`~dwskin.gltf.accessors.BinChunk`).
 
     Returns
     -------
@@ -129,6 +133,8 @@ def write_weights_copy(asset: Asset, output_path,
             image["mimeType"] = mime
     for prim, attribute, values in plan:
         prim["attributes"][attribute] = chunk.accessor(values)
+    if edit is not None:
+        edit(doc, chunk)
     header = doc.setdefault("asset", {"version": "2.0"})
     old = header.get("extras")
     header["extras"] = dict(old) if isinstance(old, dict) else (
