@@ -211,6 +211,9 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
 
     Every chunk is skinned into ``buffers``; ``metrics`` gives the method's empty
     :class:`MetricsAccumulator` (made on a helper thread while the first chunk is skinned).
+    The frame files and baked.glb's morph targets are written on a thread each
+    (:class:`InOrder`) while the main thread skins and measures: both read the chunk's
+    buffers, so each chunk waits for them before it is skinned into the buffers again.
     """
     asset = plan.asset
     f = len(plan.times)
@@ -231,15 +234,19 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     # the frames' container laid out once: each frame only puts its rows and bounds into it
     frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers.normals],
                                 frame_images) if "frames" in outputs else None)
-    # each chunk is written on a thread (positions.npy) while it is measured here
+    writers = [InOrder("dwskin-frames") if frame_writer is not None else None,
+               InOrder("dwskin-baked") if baked is not None else None]
+    frames_out, baked_out = writers
     bend_fidelity = METHODS[method].bend_fidelity
     try:
         for frames in chunk_frames(f, asset.vertex_count):
             start, fc = frames.start, frames.stop - frames.start
             into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
                     for p, n in zip(buffers.positions, buffers.normals)]
-            if positions is not None:
-                positions.wait()  # the write that read these buffers is done
+            # the writes that read these buffers are done
+            for writer in [positions, *writers]:
+                if writer is not None:
+                    writer.wait()
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             # bend fidelity compares with lbs in the frames classified as bends, only there
             bends = plan.motion.classes[frames] == "bend"
@@ -248,29 +255,72 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
                 positions.write(everything)
-            metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
-            for k in range(frames.stop - frames.start):
+            for k in range(fc):
                 pk = [p[k] for p, _ in chunk]
                 # normalized once for the frame and baked.glb
                 nk = [None if n is None else unit_normals(n[k]) for _, n in chunk]
-                if frame_writer is not None:
-                    frame_writer.write(folder / "frames" / f"frame_{start + k:04d}.glb", pk, nk, sync=False,
-                                       unit=True)
-                if baked is not None:
-                    baked.add_frame(pk, nk if normals_for_baked else None, unit=True)
-            counter["done"] += frames.stop - frames.start
+                if frames_out is not None:
+                    frames_out.submit(frame_writer.write, folder / "frames" / f"frame_{start + k:04d}.glb", pk, nk,
+                                      sync=False, unit=True)
+                if baked_out is not None:
+                    baked_out.submit(baked.add_frame, pk, nk if normals_for_baked else None, unit=True)
+            # measured while the chunk is written
+            metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
+            counter["done"] += fc
             if progress is not None:
                 progress(counter["done"], counter["total"])
+        for writer in writers:
+            if writer is not None:
+                writer.wait()
         if baked is not None:
             baked.close()
     except BaseException:
+        for writer in writers:
+            if writer is not None:
+                writer.stop()  # nothing is written into the folder once it is being removed
         if baked is not None:
             baked.abort()
         raise
     finally:
+        for writer in writers:
+            if writer is not None:
+                writer.stop()
         if positions is not None:
             positions.close()
     return metrics.result()
+
+
+class InOrder:
+    """Calls run one after another, in the order given, on a thread of their own.
+
+    For a bake's file writers: what they do (copies into the page cache, numba passes) releases
+    the GIL, so they run beside the main thread's skinning. :meth:`wait` blocks until every
+    call given so far has returned (the first error is raised there); :meth:`stop` drops the
+    calls not yet started and waits for the running one.
+    """
+
+    def __init__(self, name: str):
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._pending: list[Future] = []
+
+    def submit(self, fn, *args, **kwargs) -> None:
+        self._pending.append(self._thread.submit(fn, *args, **kwargs))
+
+    def wait(self) -> None:
+        pending, self._pending = self._pending, []
+        try:
+            for future in pending:
+                future.result()
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+
+    def stop(self) -> None:
+        for future in self._pending:
+            future.cancel()
+        self._pending = []
+        self._thread.shutdown(wait=True, cancel_futures=True)
 
 
 def concatenated(chunk: list, out: np.ndarray | None = None) -> np.ndarray:

@@ -648,7 +648,17 @@ def test_weights_copy_reads_back_through_load_asset(tmp_path):
 # ----------------------------------------------------------------- the prepared frame container
 
 
-def test_unit_normals_match_linalg_norm_bit_for_bit():
+@pytest.fixture(params=["numba", "numpy"])
+def kernels(request, monkeypatch):
+    """The writers' numba passes (dwskin.gltf._kernels) and the numpy reference, each checked."""
+    if request.param == "numpy":
+        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    else:
+        monkeypatch.delenv("DWSKIN_NO_NUMBA", raising=False)
+    return request.param
+
+
+def test_unit_normals_match_linalg_norm_bit_for_bit(kernels):
     """The fast length (x² + y²) + z² in float64 is numpy's norm, bit for bit; zero -> +Z."""
     from dwskin.gltf.write import unit_normals
 
@@ -664,7 +674,7 @@ def test_unit_normals_match_linalg_norm_bit_for_bit():
     np.testing.assert_array_equal(got[::97], np.tile([0.0, 0.0, 1.0], (len(got[::97]), 1)))
 
 
-def test_column_bounds_are_numpys_axis0_bounds_signed_zeros_included():
+def test_column_bounds_are_numpys_axis0_bounds_signed_zeros_included(kernels):
     """The per-column shortcut gives matrix.min(axis=0) / max(axis=0) exactly, also where a
     bound is a zero whose sign depends on the order of the reduction."""
     from dwskin.gltf.write import column_bounds
@@ -695,7 +705,7 @@ def reference_exact_delta(target, base):
     return delta
 
 
-def test_exact_delta_keeps_its_bytes_and_lands_on_the_target():
+def test_exact_delta_keeps_its_bytes_and_lands_on_the_target(kernels):
     from dwskin.gltf.write import exact_delta
 
     rng = np.random.default_rng(5)
@@ -706,6 +716,20 @@ def test_exact_delta_keeps_its_bytes_and_lands_on_the_target():
     assert d.tobytes() == reference_exact_delta(target, base).tobytes()
     # the sum a viewer computes lands on the target wherever float32 allows (almost everywhere)
     assert np.mean((base + d) == target) > 0.99
+
+
+def test_exact_delta_keeps_its_bytes_at_the_edges_of_float32(kernels):
+    """Subnormals, signed zeros, far-apart exponents and steps through zero: the bytes of the
+    reference, whichever path runs."""
+    from dwskin.gltf.write import exact_delta
+
+    rng = np.random.default_rng(7)
+    tiny = np.float32(1e-45) * rng.integers(-40, 40, size=(4000, 3)).astype(np.float32)  # subnormals
+    scale = np.float32(10.0) ** rng.integers(-38, 38, size=(4000, 1)).astype(np.float32)
+    wide = (rng.normal(size=(4000, 3)) * scale).astype(np.float32)
+    for base, target in ((tiny, tiny[::-1].copy()), (wide, wide[::-1].copy()), (wide, tiny), (-tiny, tiny),
+                         (np.zeros((5, 3), np.float32), -np.zeros((5, 3), np.float32))):
+        assert exact_delta(target, base).tobytes() == reference_exact_delta(target, base).tobytes()
 
 
 def test_frame_writer_reused_writes_what_a_fresh_write_writes(tmp_path):

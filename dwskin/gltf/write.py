@@ -25,13 +25,20 @@ import numpy as np
 
 from dwskin import __version__
 from dwskin.asset import Asset, SkinnedPrimitive
-from dwskin.atomic import atomic_file, check_output, cleanup_on_failure
+from dwskin.atomic import atomic_file, check_output, cleanup_on_failure, start_writeback
 from dwskin.errors import OutputError
 from dwskin.gltf.accessors import ELEMENT_ARRAY_BUFFER, BinChunk
 from dwskin.gltf.container import image_bytes, image_mime, used_document, write_container
 from dwskin.gltf.read import loaded_reader
+from dwskin.kernel_switch import kernel_module
 
 GENERATOR = f"dwskin {__version__}"
+
+
+def _kernels():
+    """:mod:`dwskin.gltf._kernels` (one pass per frame, the same bytes as the numpy here),
+    imported when one first runs; None when numba is off or missing."""
+    return kernel_module("dwskin.gltf._kernels")
 
 #: vertex attributes a frame mesh borrows from its input unchanged: they do not move with
 #: skinning (TANGENT does, so it is dropped; viewers derive tangents when a normal map needs them)
@@ -190,6 +197,9 @@ def unit_normals(normals: np.ndarray) -> np.ndarray:
     The length is ``sqrt((x² + y²) + z²)`` in float64, the sum in that order: bit for bit what
     ``np.linalg.norm(axis=1)`` gives, at a third of its cost (no generic reduction over 3).
     """
+    fast = _kernels()
+    if fast is not None and isinstance(normals, np.ndarray) and normals.dtype == np.float32 and normals.ndim == 2:
+        return fast.unit_normals(np.ascontiguousarray(normals))
     n64 = np.asarray(normals, dtype=np.float64)
     sq = n64 * n64
     length = np.sqrt((sq[:, 0] + sq[:, 1]) + sq[:, 2])[:, None]
@@ -210,11 +220,18 @@ def column_bounds(matrix: np.ndarray) -> tuple[list[float], list[float]]:
     column holds zeros of both signs, the original reduction decides, so the written bytes
     never depend on this shortcut.
     """
-    columns = np.ascontiguousarray(matrix.T)
-    low, high = columns.min(axis=1), columns.max(axis=1)
+    fast = _kernels()
+    if fast is not None and matrix.dtype == np.float32 and matrix.shape[1:] == (3,) and len(matrix):
+        low, high = fast.bounds3(np.ascontiguousarray(matrix))
+        column = lambda c: matrix[:, c]  # noqa: E731 - read only where a bound is zero
+    else:
+        columns = np.ascontiguousarray(matrix.T)
+        low, high = columns.min(axis=1), columns.max(axis=1)
+        column = columns.__getitem__
     for bound in (low, high):
         for c in np.flatnonzero(bound == 0):
-            signs = np.signbit(columns[c][columns[c] == 0])
+            values = column(c)
+            signs = np.signbit(values[values == 0])
             if signs.all() == signs.any():
                 bound[c] = -0.0 if signs[0] else 0.0
             else:
@@ -419,6 +436,11 @@ class FrameWriter:
                 self._bin[normal_rows] = memoryview(np.ascontiguousarray(n, dtype="<f4")).cast("B")
         with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
             write_container(out, self._doc, self._length, self._bin)
+            if not sync:
+                # on its way to disk while the next frame is made: the caller's one sync of
+                # the folder (a bake's) then waits for the last frames only
+                out.flush()
+                start_writeback(out.fileno(), 0, 0)
         return Path(path)
 
 
@@ -434,6 +456,11 @@ def exact_delta(target: np.ndarray, base: np.ndarray) -> np.ndarray:
     """
     target = np.asarray(target, dtype=np.float32)
     base = np.asarray(base, dtype=np.float32)
+    fast = _kernels()
+    if fast is not None and target.shape == base.shape:
+        # the same steps entry by entry, in one pass (numpy's below take ~10 over the misses)
+        flat = fast.exact_delta(np.ascontiguousarray(target).reshape(-1), np.ascontiguousarray(base).reshape(-1))
+        return flat.reshape(target.shape)
     delta = np.subtract(target, base, dtype=np.float64).astype(np.float32)
     # why: a float32 sum misses iff it differs from the target, so the misses are found in
     # float32 over every entry, and the float64 work (the error, the nudge, the second
