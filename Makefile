@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	@# dwskin's bytecode now: an editable install writes none, and where PYTHONDONTWRITEBYTECODE is
+	@# set every command would compile the package from source (~0.3 s); stale files are ignored
+	$(PY) -m compileall -q dwskin
 	@# numba compiles dwskin's kernels into its cache now, not silently on the first command
 	$(PY) -m dwskin.kernel_switch --warm samples/arm.glb
 	touch $(STAMP)

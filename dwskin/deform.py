@@ -201,7 +201,7 @@ def skin_lbs(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, position
              normals_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """``lbs``: linear blend skinning with the asset's weights (glTF 2.0 §3.7.3)."""
     positions, normals, (ja, wa), _ = _lbs_inputs(pr, positions, normals, rotation=False)
-    return _pair(skinning.lbs(positions, ja, wa, mats, **_into(normals, out, normals_out)))
+    return _pair(skinning.lbs(positions, ja, wa, mats, **_into(normals, out, normals_out), checked_for=pr.n_joints))
 
 
 def skin_dw(rig: Rig, pr, motion: Motion, mats: np.ndarray, fr: slice, positions: np.ndarray,
@@ -260,13 +260,15 @@ def _blend_sets(pr, share: np.ndarray, mats: np.ndarray, positions: np.ndarray, 
     positions, normals, (ja, wa), (jb, wb) = _lbs_inputs(pr, positions, normals, rotation=True)
     group, sets = pr.region_sets
     return _pair(skinning.lbs_blend(positions, ja, wa, jb, wb, group, set_factors(sets, share), mats,
-                                    **_into(normals, out, normals_out)))
+                                    **_into(normals, out, normals_out), checked_for=pr.n_joints))
 
 
 def _lbs_inputs(pr, positions: np.ndarray, normals: np.ndarray | None, rotation: bool):
     """(positions, normals, (joints, weights), (rotation joints, weights) or None) as the LBS
     kernels take them: with numba, the forms of the rest mesh and weight sets the primitive made
-    once (converting them is a pass over the mesh per chunk otherwise); morphed rest shapes as given."""
+    once (converting them is a pass over the mesh per chunk otherwise; they were checked for
+    ``pr.n_joints`` joints then, which the callers pass on as ``checked_for``); morphed rest
+    shapes as given."""
     prim = pr.prim
     if not skinning.numba_enabled():
         return positions, normals, (prim.joints, prim.weights), (pr.rot_joints, pr.rot_weights) if rotation else None

@@ -16,17 +16,23 @@ where it is also the product's path:
   every test of ``tests/test_metrics.py`` is run with as well (its ``kernels`` fixture);
 * weld: ``dwskin._weld_kernels.grid_labels`` (hash tables and union-find) beside
   ``dwskin.weld._grid_labels`` (sorts and connected components), which ``tests/test_curvature.py``
-  checks it against merge for merge, and which welds the meshes whose cells do not fit the
-  kernel's 21-bit keys;
+  checks it against merge for merge, and which welds the meshes below
+  ``weld.KERNEL_WELD_VERTICES`` (a command that runs no other kernel, ``inspect``, then never
+  starts numba) and those whose cells do not fit the kernel's 21-bit keys;
 * loading: ``dwskin.gltf.read``'s fused check and normalisation of large meshes' influences
   (``dwskin._kernels.checked_influences``) beside the numpy checks, which read the small meshes
   and word every error (a large mesh with a bad weight goes on to them for the message);
-  ``tests/test_gltf_read.py`` checks that both give the same arrays.
+  ``tests/test_gltf_read.py`` checks that both give the same arrays. The rig's kernel forms
+  likewise (``skinning.kernel_influences``: numpy below ``skinning.KERNEL_CHECK_VERTICES``).
+
+Every module imports its kernels through :func:`kernel_module`, when one is about to run.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -34,6 +40,24 @@ from contextlib import contextmanager
 def kernels_allowed() -> bool:
     """False when the environment sets ``DWSKIN_NO_NUMBA`` to 1, true or yes."""
     return os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in ("1", "true", "yes")
+
+
+def kernel_module(name: str):
+    """The numba kernel module ``name`` (``"dwskin._kernels"``), imported now; None when
+    ``DWSKIN_NO_NUMBA`` is set or numba is missing.
+
+    Modules ask for their kernels here, where one is about to run, not at their own import:
+    numba's import (~0.3 s) and its first kernel call in a process (~0.6 s, its typing tables)
+    are most of a small command's time, and a command that runs no kernel pays neither.
+    """
+    if not kernels_allowed():
+        return None
+    try:
+        # not sys.modules directly: import_module waits while another thread (the bake's
+        # writer) is still executing the module, where sys.modules holds it half made
+        return importlib.import_module(name)
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        return None
 
 
 @contextmanager
@@ -86,8 +110,6 @@ def _on_compile() -> None:
     if _shown or os.environ.get(_QUIET_VAR):
         return
     _shown = True
-    import sys
-
     print(compile_notice(), file=sys.stderr, flush=True)
 
 

@@ -41,9 +41,11 @@ class PrimitiveRig:
     kernel_influences, kernel_rot_influences : (n, k4) int32, (n, k4) float32
                                       the rest positions, normals and both weight sets as the
                                       skinning kernels take them (:func:`dwskin.skinning.kernel_points`,
-                                      :func:`dwskin.skinning.kernel_influences`): converted once
-                                      per rig, not once per chunk; the same tuple twice when the
-                                      rotation weights are the original ones
+                                      :func:`dwskin.skinning.kernel_influences`): converted and
+                                      checked for ``n_joints`` joints once per rig, not once per
+                                      chunk (the skinning calls say so: ``checked_for=n_joints``);
+                                      the same tuple twice when the rotation weights are the
+                                      original ones
     weld_inverse : (n,) int64, welded_faces : (m, 3) int64   the loader's weld (``prim``'s)
     """
 

@@ -23,28 +23,30 @@ skin a chunk of frames at a time: pass the chunk's ``joint_mats[s]`` (and ``fact
 
 from __future__ import annotations
 
-import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from dwskin import transforms as tf
 from dwskin.errors import InputError, OutputError
-from dwskin.kernel_switch import kernels_allowed
-
-try:  # the fast path is optional: numpy computes the same numbers
-    from dwskin import _kernels
-except ImportError:  # pragma: no cover - numba is a declared dependency
-    _kernels = None
+from dwskin.kernel_switch import kernel_module
 
 #: Largest |S − I| (entries) for which a joint counts as rigid and DQS skips phase 1.
 RIGID_TOLERANCE = 1e-6
 #: Default budget of ``frame_chunks``: bytes of float32 output per chunk.
 CHUNK_BYTES = 256 * 1024 * 1024
+#: vertices from which :func:`kernel_influences` converts and checks in one numba pass; below,
+#: numpy's passes cost less than numba's start-up in a command that may run no kernel (``weights``)
+KERNEL_CHECK_VERTICES = 20_000
+
+def _kernels():
+    """:mod:`dwskin._kernels`, imported when a kernel first runs; None when numba is off or missing."""
+    return kernel_module("dwskin._kernels")
+
 
 def numba_enabled() -> bool:
     """True when the numba kernels are used: numba imports and ``DWSKIN_NO_NUMBA`` is not set to 1."""
-    return _kernels is not None and kernels_allowed()
+    return _kernels() is not None
 
 
 def frame_chunks(n_frames: int, n_vertices: int, max_bytes: int = CHUNK_BYTES) -> list[slice]:
@@ -81,37 +83,28 @@ def _all_finite(a: np.ndarray) -> bool:
 def kernel_influences(joints, weights, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     """(n, k) joints and weights as the kernels take them: (n, k padded to 4s) int32 / float32.
 
-    Checked as every skinning function checks them. Given back to those functions, they are
-    neither copied nor checked again: a caller that skins one mesh chunk after chunk converts
-    and checks its influences once. Treat them as read-only.
+    Checked as every skinning function checks them, for ``n_joints`` joints. A caller that skins
+    one mesh chunk after chunk converts and checks its influences once, here, and passes them
+    back with ``checked_for=n_joints`` (the rig does: :class:`dwskin.rig.PrimitiveRig`); they are
+    then neither copied nor checked again. Treat them as read-only.
     """
     j = np.asarray(joints)
     w = np.asarray(weights)
-    j32, w32 = _influences32(j, w, j.shape[0] if j.ndim == 2 else -1, n_joints)
+    n = j.shape[0] if j.ndim == 2 else -1
+    if n < KERNEL_CHECK_VERTICES:  # numpy's conversion: the same arrays, and no numba start-up in a rig build
+        j32, w32 = _pad4(*_as_influences(j, w, n, n_joints))
+    else:
+        j32, w32 = _influences32(j, w, n, n_joints)
     if j32 is j or w32 is w:
-        j32, w32 = j32.copy(), w32.copy()  # the caller's arrays: ours to remember only as copies
-    _remember_checked(j32, w32, n_joints)
+        j32, w32 = j32.copy(), w32.copy()  # the caller's arrays could change after the check: copies
+    # not flagged read-only: numba types a read-only array apart and would compile every kernel again
     return j32, w32
 
 
-#: id(joints) -> (weakref to joints, weakref to weights, n_joints): the pairs kernel_influences
-#: made and checked. A chunked bake hands them to the kernels once per chunk; the check is a
-#: pass over all influences, so it is done once per primitive, not once per chunk.
-_CHECKED: dict[int, tuple] = {}
-
-
-def _remember_checked(j32: np.ndarray, w32: np.ndarray, n_joints: int) -> None:
-    """Record a checked (joints, weights) pair; the entry goes when the joints array does."""
-    key = id(j32)
-    _CHECKED[key] = (weakref.ref(j32, lambda _ref, key=key: _CHECKED.pop(key, None)), weakref.ref(w32),
-                     int(n_joints))
-
-
-def _known_checked(j: np.ndarray, w: np.ndarray, n_joints: int) -> bool:
-    """True when (j, w) are a pair kernel_influences made for n_joints joints (arrays nothing else
-    holds writable unless its caller wrote into them, which the kernels' forms are not for)."""
-    entry = _CHECKED.get(id(j))
-    return entry is not None and entry[0]() is j and entry[1]() is w and entry[2] == n_joints
+def _kernel_form(j: np.ndarray, w: np.ndarray) -> bool:
+    """(j, w) are laid out as the kernels read them: C-contiguous int32 / float32 with k a multiple of 4."""
+    return (j.dtype == np.int32 and w.dtype == np.float32 and j.shape == w.shape and j.shape[1] % 4 == 0
+            and j.shape[1] > 0 and j.flags.c_contiguous and w.flags.c_contiguous)
 
 
 def kernel_points(points) -> np.ndarray:
@@ -119,25 +112,26 @@ def kernel_points(points) -> np.ndarray:
     return _f32(points)
 
 
-def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints") -> tuple[np.ndarray, np.ndarray]:
+def _influences32(joints, weights, n: int, n_joints: int, name: str = "joints",
+                  checked_for: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``_pad4(*_as_influences(...))`` for the kernels, in one pass: int32 / float32 (n, k padded to 4s).
 
     The common case (integer joints, finite weights, out-of-range joints only with weight 0)
     is converted by ``_kernels.prepare_influences``; influences already in that form
-    are only checked, and those :func:`kernel_influences` made not even that; anything else goes through
+    are only checked, and not even that when the caller says :func:`kernel_influences` checked
+    them for these joints (``checked_for == n_joints``); anything else goes through
     ``_as_influences`` for its checks and messages.
     """
     j = np.asarray(joints)
     w = np.asarray(weights)
-    if (j.ndim != 2 or j.shape[0] != n or w.shape != j.shape or not np.issubdtype(j.dtype, np.integer)
-            or w.dtype.kind != "f"):
+    kernels = _kernels()
+    if (kernels is None or j.ndim != 2 or j.shape[0] != n or w.shape != j.shape
+            or not np.issubdtype(j.dtype, np.integer) or w.dtype.kind != "f"):
         return _pad4(*_as_influences(joints, weights, n, n_joints, name))
-    if (j.dtype == np.int32 and w.dtype == np.float32 and j.shape[1] % 4 == 0 and j.shape[1]
-            and j.flags.c_contiguous and w.flags.c_contiguous
-            and (_known_checked(j, w, n_joints) or _kernels.influences_status(j, w, n_joints) == 0)):
+    if _kernel_form(j, w) and (checked_for == n_joints or kernels.influences_status(j, w, n_joints) == 0):
         return j, w
     kp = max(4, -(-j.shape[1] // 4) * 4)
-    j32, w32, status = _kernels.prepare_influences(j, w, n_joints, kp)
+    j32, w32, status = kernels.prepare_influences(j, w, n_joints, kp)
     if status:
         return _pad4(*_as_influences(joints, weights, n, n_joints, name))
     return j32, w32
@@ -153,9 +147,9 @@ def _as_influences(joints, weights, n: int, n_joints: int, name: str = "joints")
         raise InputError(f"skinning: weights for {name} must have shape {joints.shape}, got {weights.shape}")
     if joints.size and not np.issubdtype(joints.dtype, np.integer):
         raise InputError(f"skinning: {name} must be integer joint indices, got {joints.dtype}")
-    if (joints.dtype == np.int64 and numba_enabled() and joints.flags.c_contiguous and weights.flags.c_contiguous
-            and _kernels.influences_status(joints, weights, n_joints) == 0):
-        return joints, weights  # a loader's influences: one pass of checks, no copies
+    if (joints.dtype == np.int64 and n >= KERNEL_CHECK_VERTICES and numba_enabled() and joints.flags.c_contiguous
+            and weights.flags.c_contiguous and _kernels().influences_status(joints, weights, n_joints) == 0):
+        return joints, weights  # a large loader's influences: one pass of checks, no copies
     if not np.all(np.isfinite(weights)):
         raise InputError(f"skinning: weights for {name} hold NaN or infinite values")
     joints = joints.astype(np.int64)
@@ -353,7 +347,7 @@ def _pad4(joints: np.ndarray, *weights: np.ndarray):
 
 def _mats12(mats: np.ndarray) -> np.ndarray:
     f, j = mats.shape[:2]
-    return _kernels.arrange_frames(mats[:, :, :3, :].reshape(f, j, 12))
+    return _kernels().arrange_frames(mats[:, :, :3, :].reshape(f, j, 12))
 
 
 def _f32(a) -> np.ndarray:
@@ -366,7 +360,7 @@ _POOL: ThreadPoolExecutor | None = None
 def _pool() -> ThreadPoolExecutor:
     global _POOL
     if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=_kernels.default_threads(), thread_name_prefix="dwskin-skin")
+        _POOL = ThreadPoolExecutor(max_workers=_kernels().default_threads(), thread_name_prefix="dwskin-skin")
     return _POOL
 
 
@@ -380,8 +374,8 @@ def _run(kernel, pos, nrm, out, nout, *args, tile: int | None = None):
     no = None if nout is None else (nout if nout.flags.c_contiguous else np.empty(nout.shape, np.float32))
     call = (_f32(pos), _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)) + args + (
         o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
-    ntiles = -(-pos.shape[0] // (tile or _kernels.TILE))
-    nthreads = min(_kernels.default_threads(), ntiles)
+    ntiles = -(-pos.shape[0] // (tile or _kernels().TILE))
+    nthreads = min(_kernels().default_threads(), ntiles)
     if nthreads <= 1:
         results = [kernel(0, ntiles, *call)]
     else:
@@ -396,16 +390,19 @@ def _run(kernel, pos, nrm, out, nout, *args, tile: int | None = None):
 
 
 def _checked(positions, joints, weights, joint_mats, normals, out, normals_out, mats_name: str = "joint_mats",
-             padded: bool = False):
+             padded: bool = False, checked_for: int | None = None):
     """The inputs every kernel takes, checked, and its outputs allocated (or checked when given).
 
-    padded: influences as the kernels take them (``_influences32``), else int64 / float64 (n, k).
+    padded: influences as the kernels take them (``_influences32``, ``checked_for`` as there),
+    else int64 / float64 (n, k).
     """
     pos = _as_points(positions, "positions")
     n = pos.shape[0]
     mats = _as_mats(joint_mats, mats_name)
-    influences = _influences32 if padded else _as_influences
-    jnt, w = influences(joints, weights, n, mats.shape[1])
+    if padded:
+        jnt, w = _influences32(joints, weights, n, mats.shape[1], checked_for=checked_for)
+    else:
+        jnt, w = _as_influences(joints, weights, n, mats.shape[1])
     nrm = None if normals is None else _as_points(normals, "normals", n)
     shape = (mats.shape[0], n, 3)
     out = _output(out, shape, "out")
@@ -433,7 +430,8 @@ def _finish(out, nout):
 # public kernels
 
 
-def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):
+def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None, *,
+        checked_for: int | None = None):
     """Linear blend skinning, glTF 2.0 §3.7.3: ``v' = Σ_i w_i J_i v``.
 
     Parameters
@@ -445,6 +443,9 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     normals : (n, 3) float or None  skinned with the inverse transpose of the blended 3×3
                                     ``Σ_i w_i A_i`` and renormalized
     out, normals_out : (f, n, 3) float32 or None   preallocated results (a memmap works)
+    checked_for : int or None       joints and weights are :func:`kernel_influences`' for this
+                                    many joints: when ``joint_mats`` has as many, they are not
+                                    checked again (the pass over them is once per rig, not per chunk)
 
     Returns
     -------
@@ -452,7 +453,7 @@ def lbs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     """
     fast = numba_enabled()
     pos, jnt, w, mats, nrm, out, nout = _checked(positions, joints, weights, joint_mats, normals, out,
-                                                 normals_out, padded=fast)
+                                                 normals_out, padded=fast, checked_for=checked_for)
     n, shape = pos.shape[0], out.shape
     if shape[0] == 0 or n == 0:
         return _finish(out, nout)
@@ -470,33 +471,38 @@ def lbs_float64(positions, joints, weights, joint_mats, normals=None):
     """
     pos, jnt, w, mats, nrm, _, _ = _checked(positions, joints, weights, joint_mats, normals, None, None)
     if numba_enabled():
-        p, n = _kernels.lbs_frames_f64(np.ascontiguousarray(pos, dtype=np.float64),
-                                       np.zeros((1, 3)) if nrm is None else np.ascontiguousarray(nrm, dtype=np.float64),
-                                       np.ascontiguousarray(jnt, dtype=np.int64), np.ascontiguousarray(w, dtype=np.float64),
-                                       np.ascontiguousarray(mats[:, :, :3, :], dtype=np.float64), nrm is not None)
+        p, n = _kernels().lbs_frames_f64(np.ascontiguousarray(pos, dtype=np.float64),
+                                         np.zeros((1, 3)) if nrm is None else np.ascontiguousarray(nrm, dtype=np.float64),
+                                         np.ascontiguousarray(jnt, dtype=np.int64), np.ascontiguousarray(w, dtype=np.float64),
+                                         np.ascontiguousarray(mats[:, :, :3, :], dtype=np.float64), nrm is not None)
     else:
         p, n = _lbs_numpy(pos, nrm, jnt, w, mats)
     return p if nrm is None else (p, n)
 
 
-def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats):
+def _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats, checked_for: int | None = None):
     """Checked positions and matrices and both weight sets, as the kernels take them when numba runs.
 
     With numba each set is padded to its groups of four on its own (set A's columns sit exactly
     as in ``lbs``, which keeps s = 0 bit for bit equal to it); else int64 / float64 (n, k).
+    ``checked_for`` as in :func:`lbs`, for both sets.
     """
     pos = _as_points(positions, "positions")
     n = pos.shape[0]
     mats = _as_mats(joint_mats, "joint_mats")
     fast = numba_enabled()
-    influences = _influences32 if fast else _as_influences
-    ja, wa = influences(joints_a, weights_a, n, mats.shape[1], "joints_a")
-    jb, wb = influences(joints_b, weights_b, n, mats.shape[1], "joints_b")
+    nj = mats.shape[1]
+    if fast:
+        ja, wa = _influences32(joints_a, weights_a, n, nj, "joints_a", checked_for)
+        jb, wb = _influences32(joints_b, weights_b, n, nj, "joints_b", checked_for)
+    else:
+        ja, wa = _as_influences(joints_a, weights_a, n, nj, "joints_a")
+        jb, wb = _as_influences(joints_b, weights_b, n, nj, "joints_b")
     return pos, mats, fast, ja, wa, jb, wb
 
 
 def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factors, joint_mats,
-              normals=None, out=None, normals_out=None):
+              normals=None, out=None, normals_out=None, *, checked_for: int | None = None):
     """LBS with two weight sets mixed by one factor per frame and group of vertices: ``dw`` and ``dw-blend``.
 
     At frame f vertex v is skinned with the weights ``(1 − s)·A + s·B``, ``s = factors[f, group[v]]``
@@ -523,13 +529,14 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
                                                        kernel reads it group by group: a float32
                                                        Fortran-ordered array is not copied)
     joint_mats : (f, J, 4, 4) float
-    normals, out, normals_out : as ``lbs``
+    normals, out, normals_out, checked_for : as ``lbs`` (``checked_for`` for both sets)
 
     Returns
     -------
     (f, n, 3) float32 positions, or (positions, normals).
     """
-    pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats)
+    pos, mats, fast, ja, wa, jb, wb = _two_sets(positions, joints_a, weights_a, joints_b, weights_b, joint_mats,
+                                                checked_for)
     n, f = pos.shape[0], mats.shape[0]
     group = np.asarray(group)
     factors = np.asarray(factors)
@@ -553,8 +560,8 @@ def lbs_blend(positions, joints_a, weights_a, joints_b, weights_b, group, factor
     if _switches(factors):
         _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, factors == 1, mats)
     elif fast:
-        _run(_kernels.lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
-             np.ascontiguousarray(group, dtype=np.int32), _mats12(mats), f, nrm is not None)
+        _run(_kernels().lbs_blend, pos, nrm, out, nout, ja, wa, jb, wb, _f32(factors.T).reshape(-1),
+               np.ascontiguousarray(group, dtype=np.int32), _mats12(mats), f, nrm is not None)
     else:
         ju, wua, wub = union_influences(ja, wa, jb, wb)
         padded = np.concatenate([np.zeros((f, 1)), factors], axis=1).astype(np.float32)
@@ -610,8 +617,8 @@ def _lbs_switched(pos, nrm, out, nout, fast, ja, wa, jb, wb, group, on_b, mats) 
 def _lbs_kernel(pos, nrm, out, nout, j4, w4, mats) -> None:
     """The lbs kernel on prepared (padded) influences, into ``out`` / ``nout``."""
     f, n = mats.shape[0], pos.shape[0]
-    _run(_kernels.lbs, pos, nrm, out, nout, j4, w4, _mats12(mats), np.zeros((n, 0), np.float32),
-         _kernels.arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
+    _run(_kernels().lbs, pos, nrm, out, nout, j4, w4, _mats12(mats), np.zeros((n, 0), np.float32),
+           _kernels().arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
 
 
 def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):
@@ -644,10 +651,10 @@ def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
         f, nj = dq.shape[:2]
-        dqb = _kernels.arrange_frames(dq)
-        scb = _kernels.arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, _kernels.FB), np.float32)
-        _run(_kernels.dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
-             with_scale, nrm is not None, tile=_kernels.TILE_DQS)
+        dqb = _kernels().arrange_frames(dq)
+        scb = _kernels().arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, _kernels().FB), np.float32)
+        _run(_kernels().dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
+               with_scale, nrm is not None, tile=_kernels().TILE_DQS)
         return _finish(out, nout)
     return _numpy_frames(out, nout, n, shape[0],
                          lambda s: _dqs_numpy(pos, nrm, jnt, w, ref, dq[s], scale[s], with_scale))
@@ -704,8 +711,8 @@ def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axi
         return _finish(out, nout)
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
-        twist = _kernels.arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
-        _run(_kernels.lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f, nrm is not None)
+        twist = _kernels().arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
+        _run(_kernels().lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f, nrm is not None)
         return _finish(out, nout)
 
     def twisted(s):

@@ -11,19 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .kernel_switch import kernels_allowed
-
-try:
-    from . import _weld_kernels
-except ImportError:  # numba missing: the numpy path below
-    _weld_kernels = None
-
-
-def _fast() -> bool:
-    return _weld_kernels is not None and kernels_allowed()
+from .kernel_switch import kernel_module
 
 #: default weld tolerance, as a fraction of the bounding-box diagonal
 WELD_TOLERANCE = 1e-6
+#: vertices from which the numba kernel welds: below, the numpy path (the same labels) costs
+#: less than numba's start-up in a process that runs no other kernel (~0.9 s)
+KERNEL_WELD_VERTICES = 50_000
 
 # Side of the coarse screening cells, in tolerances. A point alone in its coarse cell and at
 # least one tolerance away from the cell's faces has no partner and skips the fine pass.
@@ -84,8 +78,8 @@ def weld_vertices(vertices, tolerance=None):
     else:
         # cell coordinates fit 21 bits per axis unless the tolerance is tiny for the extent
         packed = bool(np.all(extent / tol < 2.0**_BITS))
-        labels = (_weld_kernels.grid_labels(v - lo, tol) if packed and _fast() else
-                  _grid_labels(v - lo, tol, packed))
+        kernels = kernel_module("dwskin._weld_kernels") if packed and n >= KERNEL_WELD_VERTICES else None
+        labels = kernels.grid_labels(v - lo, tol) if kernels is not None else _grid_labels(v - lo, tol, packed)
     return _first_occurrence(v, labels)
 
 
@@ -193,18 +187,39 @@ def _grid_labels(p, tol, packed):
     k = len(sub)
     h = 2.0 * tol
     shifts = tol * np.array(list(np.ndindex(2, 2, 2)), dtype=np.float64)
-    links = [_first_of_cell(np.floor((sub + s) / h).astype(np.int64), packed) for s in shifts]
-    rows = np.tile(np.arange(k), len(links))
-    from scipy.sparse import coo_matrix  # here: scipy's import is a tenth of a bake's start-up
-    from scipy.sparse.csgraph import connected_components
-
-    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, np.concatenate(links))),
-                       shape=(k, k))
-    comp = connected_components(graph, directed=False)[1]
-    # todo is ascending, so a component's first member is its smallest original index
-    _, first = np.unique(comp, return_index=True)
-    labels[todo] = todo[first][comp]
+    links = np.concatenate([_first_of_cell(np.floor((sub + s) / h).astype(np.int64), packed) for s in shifts])
+    # todo is ascending, so a component's smallest member is its smallest original index
+    labels[todo] = todo[component_minima(np.tile(np.arange(k), len(shifts)), links, k)]
     return labels
+
+
+def component_minima(a, b, n: int) -> np.ndarray:
+    """(n,) int64: for each node of the undirected graph on ``n`` nodes with edges ``a[e] – b[e]``
+    ((e,) int), the smallest node of its connected component.
+
+    Min-label hooking with pointer jumping (Shiloach–Vishkin): each label is a node of the same
+    component no larger than the node; every round hooks the label of each edge's larger end
+    onto the smaller label, then jumps every label to its label's label until none moves. A
+    round at least halves most chains, so the rounds are few (two or three for seams) and each
+    is vectorised; scipy's ``connected_components`` would cost its import (~0.15 s) in a
+    command that needs nothing else of scipy.sparse.
+    """
+    a = np.asarray(a, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    label = np.arange(n, dtype=np.int64)
+    while True:
+        la, lb = label[a], label[b]
+        moved = la != lb
+        if not moved.any():
+            return label
+        la, lb = la[moved], lb[moved]
+        low = np.minimum(la, lb)
+        np.minimum.at(label, np.maximum(la, lb), low)
+        while True:  # pointer jumping: every node straight to its root
+            jumped = label[label]
+            if np.array_equal(jumped, label):
+                break
+            label = jumped
 
 
 def _first_occurrence(v, labels):

@@ -6,17 +6,22 @@ DWSKIN_NO_NUMBA environment variable); test_paths_agree compares them directly.
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
 from dwskin import skinning as sk
 from dwskin.errors import InputError, OutputError
 
+#: numba is a declared dependency; without it only the numpy path is tested
+HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+
 
 @pytest.fixture(params=["numba", "numpy"])
 def backend(request, monkeypatch):
     if request.param == "numba":
-        if sk._kernels is None:
+        if not HAVE_NUMBA:
             pytest.skip("numba is not installed")
         monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
     else:
@@ -419,7 +424,7 @@ def test_union_influences():
 # --- both paths, outputs, errors ----------------------------------------------------------
 
 def test_paths_agree(monkeypatch):
-    if sk._kernels is None:
+    if not HAVE_NUMBA:
         pytest.skip("numba is not installed")
     rng = np.random.default_rng(9)
     n, nj, f = 700, 12, 133  # several tiles and frame blocks, ragged ends
@@ -542,7 +547,7 @@ def test_kernel_influences_are_checked_once_and_skin_as_the_originals(monkeypatc
     # what a chunked caller converts once (kernel_influences, kernel_points) skins bit for bit as
     # the file's int64 / float64 arrays; given back, the arrays are used as they are, still
     # checked (the kernels' forms are for the numba path only)
-    if sk._kernels is None:
+    if not HAVE_NUMBA:
         pytest.skip("numba is not installed")
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
     rng = np.random.default_rng(21)
@@ -601,10 +606,12 @@ def test_a_chunk_shorter_than_a_frame_block_gives_the_same_bits_as_the_whole():
     # a large mesh's chunk holds fewer frames than a kernel block (FB): the kernels then compute
     # only its lanes (rounded up to 32), and each frame's result is the same bits as when it is
     # skinned in a full block, for every kernel, positions and normals
-    if sk._kernels is None:
+    if not HAVE_NUMBA:
         pytest.skip("numba is not installed")
+    from dwskin import _kernels
+
     rng = np.random.default_rng(33)
-    n, nj, f = 600, 6, sk._kernels.FB + 9
+    n, nj, f = 600, 6, _kernels.FB + 9
     pos = rng.normal(size=(n, 3))
     nrm = rng.normal(size=(n, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -625,33 +632,64 @@ def test_a_chunk_shorter_than_a_frame_block_gives_the_same_bits_as_the_whole():
                 *sk.dw_twist(pos, jnt, w, mats[s], tau, origin[s], axis[s], theta[s], normals=nrm)]
 
     whole = every_kernel(slice(None))
-    for s in (slice(0, 1), slice(3, 8), slice(10, 31), slice(5, 38), slice(sk._kernels.FB, f), slice(60, f)):
+    for s in (slice(0, 1), slice(3, 8), slice(10, 31), slice(5, 38), slice(_kernels.FB, f), slice(60, f)):
         for part, full in zip(every_kernel(s), whole):
             np.testing.assert_array_equal(part.view(np.uint32), full[s].view(np.uint32))
 
 
-def test_influences_kernel_influences_made_are_not_checked_again(monkeypatch):
-    # a chunked bake passes the same converted influences once per chunk: the pass over them
-    # is made once, when kernel_influences converts them; any other array is still checked
-    if sk._kernels is None:
+def test_influences_the_rig_checked_are_not_checked_again(monkeypatch):
+    # a chunked bake passes the same converted influences once per chunk: the pass over them is
+    # made once, when kernel_influences converts them, and the caller says so (checked_for, the
+    # rig's joint count); nothing is remembered between calls, so any other call still checks
+    if not HAVE_NUMBA:
         pytest.skip("numba is not installed")
+    from dwskin import _kernels
+
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
     rng = np.random.default_rng(34)
     n, nj = 300, 4
     jnt, w = random_skin(rng, n, nj)
     j32, w32 = sk.kernel_influences(jnt, w, nj)
-    mine, theirs = sk.kernel_influences(j32, w32, nj)  # already in the kernels' form: copied, then known
+    mine, theirs = sk.kernel_influences(j32, w32, nj)  # already in the kernels' form: copied
     assert mine is not j32 and np.array_equal(mine, j32) and np.array_equal(theirs, w32)
     calls = []
-    real = sk._kernels.influences_status
-    monkeypatch.setattr(sk._kernels, "influences_status", lambda *a: calls.append(1) or real(*a))
+    real = _kernels.influences_status
+    monkeypatch.setattr(_kernels, "influences_status", lambda *a: calls.append(1) or real(*a))
     pos, mats = rng.normal(size=(n, 3)), random_rigid(rng, 3, nj)
     for _ in range(3):
-        again = sk._influences32(j32, w32, n, nj)
+        again = sk._influences32(j32, w32, n, nj, checked_for=nj)
         assert again[0] is j32 and again[1] is w32
     assert calls == []
-    sk._influences32(j32, w32.copy(), n, nj)  # not the pair it made: checked
-    assert calls == [1]
+    again = sk._influences32(j32, w32, n, nj)  # the same pair, not said to be checked: checked
+    assert calls == [1] and again[0] is j32 and again[1] is w32
     with pytest.raises(InputError, match="uses joint"):
-        sk._influences32(j32, w32, n, nj - 1)  # made for more joints than these mats have
-    np.testing.assert_array_equal(sk.lbs(pos, j32, w32, mats), sk.lbs(pos, jnt, w, mats))
+        sk._influences32(j32, w32, n, nj - 1, checked_for=nj)  # checked for more joints than these mats have
+    bad = j32.copy()
+    bad[7, 0] = nj  # not in range: caught unless the caller vouches for it
+    with pytest.raises(InputError, match="uses joint"):
+        sk.lbs(pos, bad, w32, mats)
+    np.testing.assert_array_equal(sk.lbs(pos, j32, w32, mats, checked_for=nj), sk.lbs(pos, jnt, w, mats))
+    wb = w[:, [1, 0, 2, 3]]
+    jb32, wb32 = sk.kernel_influences(jnt, wb, nj)
+    group, factors = np.arange(n) % 2 - 1, rng.random((3, 1))
+    calls.clear()
+    np.testing.assert_array_equal(sk.lbs_blend(pos, j32, w32, jb32, wb32, group, factors, mats, checked_for=nj),
+                                  sk.lbs_blend(pos, jnt, w, jnt, wb, group, factors, mats))
+    assert calls == []  # only the int64 originals' conversion ran a pass (prepare_influences, not this one)
+
+
+def test_kernel_influences_without_numba_are_the_same_arrays(monkeypatch):
+    # the rig makes its kernel forms whether or not numba runs: numpy's conversion gives the same
+    if not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(35)
+    n, nj = 500, 6
+    jnt, w = random_skin(rng, n, nj, k=5)
+    jnt[::9, 4], w[::9, 4] = 77, 0.0  # unweighted, past the skin
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
+    fast = sk.kernel_influences(jnt, w, nj)
+    monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
+    plain = sk.kernel_influences(jnt, w, nj)
+    for a, b in zip(fast, plain):
+        assert a.dtype == b.dtype and a.shape == b.shape == (n, 8)
+        np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))

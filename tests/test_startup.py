@@ -50,11 +50,30 @@ def test_help_imports_no_stage():
     assert _loaded_after(code) == []
 
 
-def test_bake_stage_imports_no_sparse_or_renderer():
-    """A bake needs numba and (through it) scipy's top, not scipy.sparse, trimesh or OpenImageIO."""
-    loaded = _loaded_after("import dwskin.bake")
-    assert "scipy.sparse" not in loaded
-    assert not {"trimesh", "OpenImageIO", "moderngl"} & set(loaded)
+def test_stages_import_no_numba_until_a_kernel_runs():
+    """Importing a stage loads none of numba, scipy, pygltflib, trimesh or the renderers: each module asks
+    for its kernels (``kernel_switch.kernel_module``) where one is about to run."""
+    assert _loaded_after("import dwskin.bake, dwskin.compare, dwskin.annotate, dwskin.describe, dwskin.rig, "
+                         "dwskin.deform, dwskin.skinning, dwskin.metrics, dwskin.weld, dwskin.gltf") == []
+
+
+def _cli_loads(args: list[str]) -> list[str]:
+    code = ("from dwskin.cli.main import main\n"
+            f"try:\n    main({args!r})\nexcept SystemExit as e:\n    assert not e.code, e.code")
+    return _loaded_after(code)
+
+
+def test_small_commands_that_run_no_kernel_start_no_numba(tmp_path):
+    """inspect and weights --no-tune of the arm sample (4k vertices): the loader's weld and the
+    rig's influence forms are numpy's below their thresholds (the same arrays), so numba's
+    start-up (~0.9 s) is not paid; a bake runs kernels and loads it."""
+    arm = str(ROOT / "samples" / "arm.glb")
+    assert "numba" not in _cli_loads(["inspect", arm])
+    weights = _cli_loads(["weights", arm, "--no-tune", "-o", str(tmp_path / "w.glb"), "--quiet"])
+    assert "numba" not in weights and "scipy.sparse" in weights  # the rotation weights' smoothing
+    bake = _cli_loads(["bake", arm, "--clip", "twist180", "--fps", "1", "--duration", "1", "--outputs", "positions",
+                       "-o", str(tmp_path / "b.bake"), "--quiet"])
+    assert "numba" in bake and "scipy.sparse" not in bake
 
 
 def test_kernel_switch_imports_no_numba():

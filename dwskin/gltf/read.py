@@ -32,7 +32,7 @@ from dwskin.external import printable
 from dwskin.gltf.accessors import AccessorReader
 from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
 from dwskin.gltf.extensions import check_required_extensions
-from dwskin.kernel_switch import kernels_allowed
+from dwskin.kernel_switch import kernel_module
 from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
 from dwskin.transforms import decompose_matrix, quat_normalize, trs_to_matrix
@@ -669,7 +669,7 @@ def _influences(reader: AccessorReader, attrs: dict, joints_key: str, weights_ke
         s += 1
     joints = np.concatenate(joint_sets, axis=1) if len(joint_sets) > 1 else joint_sets[0]
     weights = np.concatenate(weight_sets, axis=1) if len(weight_sets) > 1 else weight_sets[0]
-    kernels = _fused_kernels() if n >= FUSED_CHECK_VERTICES else None
+    kernels = kernel_module("dwskin._kernels") if n >= FUSED_CHECK_VERTICES else None
     if kernels is not None:
         # one pass over the influences; only bad ones go on to the numpy checks below, for the message
         fast_j, fast_w, status = kernels.checked_influences(np.ascontiguousarray(joints),
@@ -704,15 +704,6 @@ def _influences(reader: AccessorReader, attrs: dict, joints_key: str, weights_ke
     return joints, weights / total[:, None]
 
 
-def _fused_kernels():
-    """dwskin._kernels, or None when numba is missing or ``DWSKIN_NO_NUMBA=1``."""
-    if not kernels_allowed():
-        return None
-    try:
-        from dwskin import _kernels
-    except ImportError:  # pragma: no cover - numba is a declared dependency
-        return None
-    return _kernels
 
 
 def _indices(reader: AccessorReader, index: Any, n: int, what: str) -> np.ndarray | None:

@@ -10,19 +10,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dwskin.kernel_switch import kernels_allowed
+from dwskin.kernel_switch import kernel_module
 
-try:  # fused kernels; the numpy below computes the same numbers
-    import numba
 
-    from dwskin.metrics import _kernels
-except ImportError:  # pragma: no cover - numba is a declared dependency
-    _kernels = None
+def _kernels():
+    """:mod:`dwskin.metrics._kernels` (fused kernels; the numpy below computes the same numbers),
+    imported when one first runs; None when numba is off or missing."""
+    return kernel_module("dwskin.metrics._kernels")
 
 
 def _fast() -> bool:
     """The numba kernels run unless ``DWSKIN_NO_NUMBA=1`` (the same switch as the skinning kernels)."""
-    return _kernels is not None and kernels_allowed()
+    return _kernels() is not None
 
 #: number of slabs the limb polyline is cut into for the collapse ratio
 COLLAPSE_SLABS = 64
@@ -106,7 +105,7 @@ def limb_slabs(rest: np.ndarray, chain: np.ndarray, mask: np.ndarray,
     # so rounding in the rest positions (float32 files) cannot move it from one bone to the other
     tie = SEGMENT_TIE * (l0 + l1)
     if _fast():
-        seg, u, radius = _kernels.limb_coordinates(rest, idx, p, c, cc, tie)
+        seg, u, radius = _kernels().limb_coordinates(rest, idx, p, c, cc, tie)
     else:
         x = rest[idx]
         d0 = (c - p) / max(l0, 1e-30)
@@ -166,9 +165,9 @@ def collapse_ratio(frames: np.ndarray, chain_frames: np.ndarray, limb: LimbSlabs
         order = slice(None) if np.all(key[1:] >= key[:-1]) else np.argsort(key, kind="stable")
         key, vertices = key[order], limb.vertices[order]
         start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-        sums = _kernels.slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), vertices,
-                                                np.r_[start, len(key)], key[start] % n_slabs, key[start] // n_slabs,
-                                                np.ascontiguousarray(chain_frames), n_slabs)
+        sums = _kernels().slab_radius_sums(np.ascontiguousarray(frames, dtype=np.float32), vertices,
+                                                  np.r_[start, len(key)], key[start] % n_slabs, key[start] // n_slabs,
+                                                  np.ascontiguousarray(chain_frames), n_slabs)
     else:
         x = np.asarray(frames, dtype=np.float64)[:, limb.vertices]
         r0 = point_line_distance(x, chain_frames[:, 0], chain_frames[:, 1])
@@ -202,8 +201,8 @@ def enclosed_volume_frames(frames: np.ndarray, faces: np.ndarray, vertex_of: np.
     if vertex_of is not None:
         faces = np.asarray(vertex_of)[faces]
     if _fast():
-        return _kernels.enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
-                                                      np.ascontiguousarray(faces, dtype=np.int32))
+        return _kernels().enclosed_volume_frames(np.ascontiguousarray(frames, dtype=np.float32),
+                                                        np.ascontiguousarray(faces, dtype=np.int32))
     return enclosed_volume(np.asarray(frames, dtype=np.float64), faces)
 
 
@@ -260,11 +259,13 @@ def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarr
     n_joints = int(joints.max(initial=0)) + 1
     if n_joints > LBS_FORM_MAX_JOINTS:
         return None
-    index, count = _kernels.lbs_triple_index(joints, weights, faces, n_joints)
+    index, count = _kernels().lbs_triple_index(joints, weights, faces, n_joints)
     if count * LBS_FORM_FACES_PER_TRIPLE > len(faces):
         return None
-    tensors = _kernels.lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
-                                                weights, faces, index, n_joints, count, numba.get_num_threads())
+    import numba  # loaded with the kernels above: the threads the tensors are summed on
+
+    tensors = _kernels().lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
+                                                  weights, faces, index, n_joints, count, numba.get_num_threads())
     keys = np.flatnonzero(index >= 0)
     keys = keys[np.argsort(index[keys])]  # in the order the tensors were numbered
     triples = np.stack([keys // (n_joints * n_joints), keys // n_joints % n_joints, keys % n_joints], 1)
@@ -274,7 +275,7 @@ def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarr
 def lbs_volume(form: LbsVolume, joint_mats: np.ndarray) -> np.ndarray:
     """(f,) ``Σ a · (b × c)`` of the form's faces for joint matrices (f, J, 4, 4) (six times the volume)."""
     m = np.ascontiguousarray(np.asarray(joint_mats, dtype=np.float64)[:, :, :3, :])
-    return _kernels.lbs_cubic_volume(form.tensors, form.triples, m)
+    return _kernels().lbs_cubic_volume(form.tensors, form.triples, m)
 
 
 def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -> RigidSplit:
@@ -290,7 +291,7 @@ def rigid_faces(rest: np.ndarray, faces: np.ndarray, single_joint: np.ndarray) -
     single_joint = np.asarray(single_joint, dtype=np.int64)
     if _fast() and len(faces):
         n_joints = int(single_joint.max(initial=-1)) + 1
-        constant, normal, count, rigid = _kernels.rigid_face_sums(rest, faces, single_joint, n_joints)
+        constant, normal, count, rigid = _kernels().rigid_face_sums(rest, faces, single_joint, n_joints)
         groups = np.flatnonzero(count)
         return RigidSplit(groups.astype(np.int64), constant[groups], normal[groups].reshape(-1, 3),
                           np.ascontiguousarray(faces[~rigid], dtype=np.int32))
@@ -374,8 +375,8 @@ def frame_steps(frames: np.ndarray, previous: np.ndarray | None = None) -> np.nd
         previous = np.asarray(frames[0], dtype=np.float64)
     if _fast():
         frames = np.ascontiguousarray(frames, dtype=np.float32)
-        return _kernels.largest_steps_of(frames, np.ascontiguousarray(previous, dtype=np.float32),
-                                                np.arange(frames.shape[1]))
+        return _kernels().largest_steps_of(frames, np.ascontiguousarray(previous, dtype=np.float32),
+                                                  np.arange(frames.shape[1]))
     seq = np.concatenate([np.asarray(previous, dtype=np.float64)[None], np.asarray(frames, dtype=np.float64)])
     return np.linalg.norm(np.diff(seq, axis=0), axis=-1).max(axis=-1)
 
@@ -426,11 +427,11 @@ def split_steps(split: RigidPoints, frames: np.ndarray, previous: np.ndarray | N
         previous = frames[0]
     f = len(frames)
     if _fast():
-        rigid = (_kernels.rigid_steps(split.points[0], split.points[1], split.points[2], split.start,
-                                             split.joints, np.ascontiguousarray(delta, dtype=np.float32))
+        rigid = (_kernels().rigid_steps(split.points[0], split.points[1], split.points[2], split.start,
+                                               split.joints, np.ascontiguousarray(delta, dtype=np.float32))
                  if len(split.joints) else np.zeros(f))
-        rest = (_kernels.largest_steps_of(np.ascontiguousarray(frames, dtype=np.float32),
-                                                 np.ascontiguousarray(previous, dtype=np.float32), split.others)
+        rest = (_kernels().largest_steps_of(np.ascontiguousarray(frames, dtype=np.float32),
+                                                   np.ascontiguousarray(previous, dtype=np.float32), split.others)
                 if len(split.others) else np.zeros(f))
         return np.maximum(rigid, rest)
     out = np.zeros(f)
@@ -466,7 +467,7 @@ def largest_differences(a: np.ndarray, b: np.ndarray, frames: np.ndarray, vertic
     if not len(frames) or not len(vertices):
         return np.zeros(len(frames))
     if _fast():
-        return _kernels.largest_differences(np.ascontiguousarray(a, dtype=np.float32),
-                                                   np.ascontiguousarray(b, dtype=np.float32), frames, vertices)
+        return _kernels().largest_differences(np.ascontiguousarray(a, dtype=np.float32),
+                                                     np.ascontiguousarray(b, dtype=np.float32), frames, vertices)
     d = np.asarray(a)[frames][:, vertices].astype(np.float64) - np.asarray(b)[frames][:, vertices]
     return np.linalg.norm(d, axis=-1).max(axis=1)
