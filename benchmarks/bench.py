@@ -27,7 +27,10 @@ mean the same on a laptop and on a loaded 2-core CI box:
   of the same array, and one doing ``numpy.save`` + ``fsync`` (targets ≤ 1.5 for lbs, dw,
   dw-blend, ≤ 2 for dw-twist, dqs); 1M × 241's time per vertex-frame against 100k × 241's,
   both past the fixed cost (≤ 1.3); ``--jobs 2`` over 20 small tubes against ``--jobs 1``
-  (speed-up ≥ 1.6).
+  (speed-up ≥ 1.6);
+* ``bake --outputs positions`` of a 28k-vertex character's 241-frame animation against three.js
+  computing the same positions in Node (:mod:`benchmarks.threejs`), both whole processes
+  (target ≤ 1), with the largest difference of the two results.
 
 Run ``python -m benchmarks [--quick] [--out bench-out/bench.json] [--repeats N]``. It prints
 the machine (CPU, cores, RAM, load, python / numpy / numba) and a table
@@ -54,6 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.skinning import alternating_medians
+from benchmarks.threejs import bench_threejs
 from samples.make_samples import arm_radius, capped_tube, smoothstep
 
 #: problem sizes of the full run and of ``--quick``
@@ -65,7 +69,8 @@ SIZES = {
                  render_triangles=50_000, render_size=512, render_repeats=15,
                  tune_n=30_000, tune_repeats=3,
                  proc_fixed_n=10_000, proc_n=100_000, proc_frames=241, proc_large_n=1_000_000,
-                 proc_batch_n=2_000, proc_batch_assets=20, proc_batch_frames=31, proc_repeats=3),
+                 proc_batch_n=2_000, proc_batch_assets=20, proc_batch_frames=31, proc_repeats=3,
+                 threejs_n=28_000, threejs_frames=241, threejs_repeats=3),
     "quick": dict(skin_n=2_000, skin_frames=24, skin_k=4, skin_repeats=2,
                   bake_n=2_000, bake_frames=24, bake_repeats=2,
                   curv_faces=20_000, curv_repeats=2,
@@ -73,7 +78,8 @@ SIZES = {
                   render_triangles=2_000, render_size=64, render_repeats=2,
                   tune_n=2_000, tune_repeats=1,
                   proc_fixed_n=1_000, proc_n=2_000, proc_frames=13, proc_large_n=8_000,
-                  proc_batch_n=500, proc_batch_assets=3, proc_batch_frames=3, proc_repeats=1),
+                  proc_batch_n=500, proc_batch_assets=3, proc_batch_frames=3, proc_repeats=1,
+                  threejs_n=2_000, threejs_frames=13, threejs_repeats=1),
 }
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
@@ -87,6 +93,8 @@ TARGETS = {
     # numpy.save process, per vertex-frame at 1M against 100k, --jobs 2's speed-up
     "proc_fixed": ("max", 2.0), "proc_lbs": ("max", 1.5), "proc_dw": ("max", 1.5), "proc_dw-blend": ("max", 1.5),
     "proc_dw-twist": ("max", 2.0), "proc_dqs": ("max", 2.0), "proc_large": ("max", 1.3), "proc_jobs": ("min", 1.6),
+    # the same LBS positions of an animated character: dwskin's process against three.js's in Node
+    "proc_threejs": ("max", 1.0),
 }
 #: which SPEC methods each kernel serves
 KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
@@ -665,6 +673,12 @@ def table_rows(results: dict) -> list[dict]:
                          f"budget {tune['budget_s']:g} s; --no-tune {_ms(tune['untuned_s'])}", tune["ratio"]))
     if results.get("process"):
         rows += process_rows(results["process"])
+    three = results.get("threejs")
+    if three:
+        rows.append(_row(f"process: bake lbs positions of a {round(three['vertices'] / 1000)}k v character x "
+                         f"{three['frames']} f (anim:0) / three.js getVertexPosition in Node "
+                         f"(max |diff| {three['max_difference']:.1e} of the bbox)", "proc_threejs",
+                         _ms(three["dwskin"]), f"three.js {_ms(three['threejs'])}", three["ratio"]))
     return rows
 
 
@@ -698,7 +712,7 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune", "process")
+SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune", "process", "threejs")
 
 
 def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats: int | None = None,
@@ -732,6 +746,7 @@ def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats
             "process": lambda: bench_process(size["proc_fixed_n"], size["proc_n"], size["proc_frames"],
                                              size["proc_large_n"], size["proc_batch_n"], size["proc_batch_assets"],
                                              size["proc_batch_frames"], size["proc_repeats"], tmp),
+            "threejs": lambda: bench_threejs(size["threejs_n"], size["threejs_frames"], size["threejs_repeats"], tmp),
         }
         for name in sections:
             t0 = time.perf_counter()

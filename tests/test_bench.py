@@ -54,8 +54,8 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     rows = report["rows"]
     # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
     # weights with tuning; whole processes: the fixed cost, five methods against a save and a
-    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1
-    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1
+    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1; dwskin against three.js
+    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1 + 1
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")
@@ -71,6 +71,9 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     for med in proc["methods"].values():  # ratio = the bake's seconds / the floor process's
         assert med["ratio"] == med["bake"] / med["save"] and med["durable_ratio"] == med["bake"] / med["durable"]
     assert proc["batch"]["ratio"] == proc["batch"]["jobs1"] / proc["batch"]["jobs2"]
+    three = report["results"]["threejs"]  # both processes computed the animated character's LBS
+    assert three["frames"] == report["sizes"]["threejs_frames"] and three["ratio"] == three["dwskin"] / three["threejs"]
+    assert three["max_difference"] < 1e-5, three
     tune = report["results"]["tune"]
     assert tune["vertices"] >= report["sizes"]["tune_n"] * 0.9 and len(tune["twist_joints"]) == 4
     for case in report["results"]["memory"]["cases"].values():
@@ -101,3 +104,34 @@ def test_skinning_bench_reports_every_kernel():
                                "dw_twist"}
     for name, ratio in r["ratio"].items():  # ratio = copy_s / kernel_s, as documented
         assert ratio == r["seconds"]["copy"] / r["seconds"][name] > 0
+
+
+def test_the_animated_character_is_valid_gltf_and_twists_its_forearms(tmp_path):
+    # the three.js row's asset: a valid file whose animation 0 turns each twist joint about its
+    # bone, 45° per key (read back with pygltflib, the quaternions checked against the formula)
+    import pygltflib
+
+    from benchmarks.threejs import animated_character_glb
+    from tests.validator import assert_valid
+
+    path = animated_character_glb(tmp_path / "char.glb", 3000)
+    assert_valid(path)
+    gltf = pygltflib.GLTF2.load_binary(str(path))
+    blob = gltf.binary_blob()
+
+    def floats(index, width):
+        acc = gltf.accessors[index]
+        view = gltf.bufferViews[acc.bufferView]
+        return np.frombuffer(blob, "<f4", acc.count * width, view.byteOffset + (acc.byteOffset or 0)).reshape(-1, width)
+
+    (anim,) = gltf.animations
+    assert sorted(gltf.nodes[c.target.node].name for c in anim.channels) == ["LeftForeArm", "LeftLeg", "RightForeArm",
+                                                                             "RightLeg"]
+    for channel in anim.channels:
+        sampler = anim.samplers[channel.sampler]
+        times, quats = floats(sampler.input, 1)[:, 0], floats(sampler.output, 4)
+        np.testing.assert_allclose(times, [0, 0.5, 1.0, 1.5, 2.0])
+        axis = np.asarray(gltf.nodes[gltf.nodes[channel.target.node].children[0]].translation)
+        axis = axis / np.linalg.norm(axis)
+        half = np.radians([0, 45, 90, 135, 180]) / 2
+        np.testing.assert_allclose(quats, np.c_[np.sin(half)[:, None] * axis, np.cos(half)], atol=1e-7)
