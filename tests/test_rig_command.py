@@ -298,3 +298,12 @@ def test_a_batch_rigs_each_input(tmp_path):
     assert summary["ok"] == 2 and summary["failed"] == 1
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["arm.rig.glb", "leg.rig.glb"]
     assert_valid(tmp_path / "out" / "leg.rig.glb")
+
+
+def test_json_has_the_documented_form(rigged_arm, tmp_path):
+    from tests.test_cli import assert_shape, documented_examples
+
+    examples = documented_examples()
+    _, report = rigged_arm
+    assert_shape(report, examples["rig"])
+    assert_shape(json.loads(run(["inspect", rigged_arm[0], "--json"]).stdout), examples["inspect"])
