@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -135,3 +136,17 @@ def test_the_animated_character_is_valid_gltf_and_twists_its_forearms(tmp_path):
         axis = axis / np.linalg.norm(axis)
         half = np.radians([0, 45, 90, 135, 180]) / 2
         np.testing.assert_allclose(quats, np.c_[np.sin(half)[:, None] * axis, np.cos(half)], atol=1e-7)
+
+
+def test_stage_times_add_up_to_the_process_and_see_the_loader(tmp_path):
+    # benchmarks.stages: a fresh inspect of the arm: the main thread's stages (exclusive times,
+    # "interpreter start" and the rest included) sum to the process's wall time, the loader is
+    # one of them, and no numba start-up appears (a small inspect runs no kernel)
+    from benchmarks.stages import measure, table
+
+    arm = str(Path(__file__).resolve().parents[1] / "samples" / "arm.glb")
+    result = measure(["inspect", arm], repeats=1)
+    assert math.isclose(sum(result["main"].values()), result["wall"], rel_tol=1e-9)
+    assert result["main"]["load (read, weld)"] > 0 and "numba start-up (import, cache loads)" not in result["main"]
+    assert all(s >= 0 for s in result["main"].values())
+    assert "| load (read, weld) |" in table(result, min_share=0.0)
