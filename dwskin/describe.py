@@ -37,13 +37,15 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
               "duration": a.end - a.start, "channels": len(a.channels),
               "interpolation": sorted({c.interpolation for c in a.channels}),
               "paths": sorted({c.path for c in a.channels})} for a in asset.animations]
+    helpers = helper_entries(asset)
     return {
         "file": asset.path, "sha256": asset.sha256, "nodes": len(asset.nodes), "skins": skins,
-        "joint_tree": _tree(asset, joints, twist, helper_entries(asset)), "primitives": prims, "animations": anims,
+        "joint_tree": _tree(asset, joints, twist, helpers), "primitives": prims, "animations": anims,
         "unskinned_meshes": unskinned_meshes(asset, joints),
         "twist_joints": [tj.to_json() for tj in twist.values()],
         "skipped_twist_joints": skipped,
-        "twist_helpers": helper_entries(asset),
+        # only a rigged file has the key: every other file's summary is as it was
+        **({"twist_helpers": helpers} if helpers else {}),
     }
 
 

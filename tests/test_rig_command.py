@@ -181,7 +181,7 @@ def test_inspect_lists_the_helpers(rigged_arm):
     assert [(h["name"], h["side"], h["fraction"]) for h in info["twist_helpers"]][:2] == [
         ("ForeArm_twist1_parent", "parent", 0.25), ("ForeArm_twist1", "twist", 0.25)]
     assert [t["name"] for t in info["twist_joints"]] == ["ForeArm"]
-    assert json.loads(run(["inspect", ARM, "--json"]).stdout)["twist_helpers"] == []
+    assert "twist_helpers" not in json.loads(run(["inspect", ARM, "--json"]).stdout)
 
 
 @pytest.mark.parametrize("kind", ["mixamo-cm", "vrm-a-pose", "robot-two-skins", "eight-influences"])

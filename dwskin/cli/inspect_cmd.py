@@ -35,7 +35,7 @@ def inspect_command(input, joints, as_json, quiet):
            f"{len(info['primitives'])} skinned primitive(s), "
            + (f"{len(info['unskinned_meshes'])} unskinned mesh(es), " if info["unskinned_meshes"] else "")
            + f"{len(info['animations'])} animation(s)"]
-    out.append("joints (* = twist joint" + (", + = twist helper joint" if info["twist_helpers"] else "") + "):")
+    out.append("joints (* = twist joint" + (", + = twist helper joint" if info.get("twist_helpers") else "") + "):")
     out += ["  " + line for line in tree_lines(info["joint_tree"])]
     for skip in info["skipped_twist_joints"]:
         out.append(f"  {skip['name']} [{skip['joint']}]: {skip['reason']}")
