@@ -275,10 +275,13 @@ def transfer_weights(joints: np.ndarray, weights: np.ndarray, tau: np.ndarray, m
     ``(1 − α)`` to ``P_a`` (``P_0 = p``) and ``α`` to ``P_{a+1}`` (all to ``P_N`` when a = N);
     ``w_c`` goes ``(1 − α)`` to ``C_a`` and ``α`` to ``C_{a+1}`` (``C_{N+1} = c``; all to ``C_1``
     when a = 0). Other joints keep their weights. Equal joints are merged; when more than ``k``
-    remain the ``k`` largest are kept and renormalised.
+    remain (a vertex that blends p, c and two other joints, with k = 4), the vertex takes the
+    nearest fraction instead, ``m = round(s)``: ``w_p`` all on ``P_m``, ``w_c`` all on ``C_m``
+    (``P_{N+1}`` → ``P_N``, ``C_0`` → ``C_1``), each in its own slot. No weight is dropped, so
+    bends stay exact (keeping the k largest would drop up to 0.05 on CesiumMan and move its bend
+    by 0.4% of the diagonal); τ is then rounded to a step of 1/(N+1).
 
-    Returns joints (n, k) int64, weights (n, k) float64 and
-    ``{"moved": int, "trimmed": int, "largest_dropped": float}``.
+    Returns joints (n, k) int64, weights (n, k) float64 and ``{"moved": int, "nearest": int}``.
     """
     joints = np.asarray(joints, dtype=np.int64)
     weights = np.asarray(weights, dtype=np.float64)
@@ -291,7 +294,7 @@ def transfer_weights(joints: np.ndarray, weights: np.ndarray, tau: np.ndarray, m
     out_j[:, :keep], out_w[:, :keep] = joints[:, :keep], weights[:, :keep]
     if k0 > k:  # why: only when the caller asks for fewer columns than the input has
         raise ValueError(f"k = {k} is less than the input's {k0} influences")
-    stats = {"moved": int(rows.size), "trimmed": 0, "largest_dropped": 0.0}
+    stats = {"moved": int(rows.size), "nearest": 0}
     if rows.size == 0:
         return out_j, out_w, stats
     j, w = joints[rows], weights[rows]
@@ -321,16 +324,28 @@ def transfer_weights(joints: np.ndarray, weights: np.ndarray, tau: np.ndarray, m
         hit = earlier.any(axis=1) & (new_w[:, col] > 0)
         new_w[hit, target[hit]] += new_w[hit, col]
         new_w[hit, col] = 0.0
+    if new_w.shape[1] < k:  # why: room for every entry (k above the input's count + 4)
+        pad = k - new_w.shape[1]
+        new_w, new_j = np.pad(new_w, ((0, 0), (0, pad))), np.pad(new_j, ((0, 0), (0, pad)))
     # largest k, in descending weight
     top = np.argsort(-new_w, axis=1, kind="stable")
     merged = np.take_along_axis(new_w, top, axis=1)
     first = np.take_along_axis(new_j, top, axis=1)
-    dropped = merged[:, k:]
-    if dropped.size:
-        lost = dropped.max(axis=1)
-        stats["trimmed"] = int(np.count_nonzero(lost > 0))
-        stats["largest_dropped"] = float(lost.max(initial=0.0))
     kept_w, kept_j = merged[:, :k], first[:, :k]
+    # a vertex whose bracket needs more entries than the file holds takes the nearest fraction
+    # instead: p's weight on P_m, c's on C_m (m = round(s)), in their own slots, so no weight is
+    # dropped (a dropped weight would change bends too); its two joints then twist alike
+    over = np.count_nonzero(merged[:, k:] > 0, axis=1) > 0
+    if over.any():
+        m = np.rint(s[over]).astype(np.int64)
+        nj = joints[rows[over]].copy()
+        nj = np.where(nj == ip, p_family[np.minimum(m, count)][:, None], nj)
+        nj = np.where(nj == ic, c_family[np.maximum(m, 1)][:, None], nj)
+        nw = weights[rows[over]]
+        kept_j, kept_w = kept_j.copy(), kept_w.copy()
+        kept_j[over], kept_w[over] = 0, 0.0
+        kept_j[over, :k0], kept_w[over, :k0] = nj, nw
+        stats["nearest"] = int(over.sum())
     total = kept_w.sum(axis=1, keepdims=True)
     kept_w = kept_w / np.where(total > 0, total, 1.0)
     out_j[rows] = np.where(kept_w > 0, kept_j, 0)

@@ -135,8 +135,8 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
             doc.skin_joints[skin.index] = np.asarray(added, dtype=np.int64)
             doc.skin_inverse_bind[skin.index] = np.concatenate(ibm)
 
-    entries = [{**tj.to_json(), "region_vertices": 0, "moved_vertices": 0, "trimmed_vertices": 0,
-                "largest_dropped_weight": 0.0, "helpers": [h.name for h in helpers]} for tj, helpers in per_joint]
+    entries = [{**tj.to_json(), "region_vertices": 0, "moved_vertices": 0, "nearest_vertices": 0,
+                "helpers": [h.name for h in helpers]} for tj, helpers in per_joint]
     written: dict[tuple[int, int], tuple[int, np.ndarray]] = {}
     for pr in rig.primitives:
         prim = pr.prim
@@ -156,8 +156,7 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
                                            members[tj.joint], hp, hc, k)
             entries[t]["region_vertices"] += int(pr.regions[:, t].sum())
             entries[t]["moved_vertices"] += stats["moved"]
-            entries[t]["trimmed_vertices"] += stats["trimmed"]
-            entries[t]["largest_dropped_weight"] = max(entries[t]["largest_dropped_weight"], stats["largest_dropped"])
+            entries[t]["nearest_vertices"] += stats["nearest"]
         # a vertex no weight moved from keeps the very numbers the input stores (its LBS is the
         # input's bit for bit); the reader's are divided by their sum
         kept = ~np.any(pr.regions[:, [t for t, (_, h) in enumerate(per_joint) if h[0].node in local]], axis=1)

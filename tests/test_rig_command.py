@@ -113,7 +113,7 @@ def test_weights_sum_to_one_and_only_region_vertices_move(rigged_arm):
     np.testing.assert_array_equal(stored[outside], primitive_attribute(source, original, "WEIGHTS_0")[outside])
     np.testing.assert_array_equal(prim.joints[outside], original.joints[outside])
     assert report["twist_joints"][0]["moved_vertices"] == int((~outside).sum())
-    assert report["twist_joints"][0]["trimmed_vertices"] == 0
+    assert report["twist_joints"][0]["nearest_vertices"] == 0
 
 
 @pytest.mark.parametrize("clip", ["bend45", "bend90", "bend135"])
@@ -195,7 +195,7 @@ def test_characters_as_exporters_write_them(tmp_path, kind):
     report = json.loads(result.stdout)
     assert_valid(out)
     assert sorted(t["name"] for t in report["twist_joints"]) == sorted(character.twist_joints)
-    assert all(t["trimmed_vertices"] == 0 for t in report["twist_joints"])
+    assert all(t["nearest_vertices"] == 0 for t in report["twist_joints"])
     doc = glb_json(out)
     sets = {k for p in doc["meshes"] for q in p["primitives"] for k in q["attributes"] if k.startswith("JOINTS_")}
     assert sets == ({"JOINTS_0", "JOINTS_1"} if kind == "eight-influences" else {"JOINTS_0"})
@@ -239,8 +239,11 @@ def test_cesium_man_keeps_its_own_animation_and_the_influence_limit(tmp_path):
     report = json.loads(result.stdout)
     assert report["animations"] == 1 and len(report["twist_joints"]) == 4
     # CesiumMan's region vertices blend up to four joints: some cannot hold four helper entries
-    trimmed = [t for t in report["twist_joints"] if t["trimmed_vertices"]]
-    assert trimmed and max(t["largest_dropped_weight"] for t in report["twist_joints"]) < 0.1
+    # and take the nearest fraction; none loses weight, so its bend is the input's
+    assert all(t["nearest_vertices"] > 0 for t in report["twist_joints"])
+    before = bake_lbs(CESIUM, "bend90", tmp_path / "in")
+    after = bake_lbs(out, "bend90", tmp_path / "out")
+    assert np.max(np.abs(after - before)) <= 1e-6 * np.linalg.norm(np.ptp(before[0], axis=0))
     doc, original = glb_json(out), glb_json(CESIUM)
     assert doc["materials"] == original["materials"] and doc["textures"] == original["textures"]
     assert len(doc["animations"]) == 1

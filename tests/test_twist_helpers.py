@@ -90,7 +90,7 @@ def test_weight_transfer_by_hand(tau, expected):
     assert got.keys() == {int(k) for k in expected}
     for key, value in expected.items():
         assert got[int(key)] == pytest.approx(value)
-    assert stats == {"moved": 1, "trimmed": 0, "largest_dropped": 0.0}
+    assert stats == {"moved": 1, "nearest": 0}
 
 
 def test_other_joints_keep_their_weights_and_unmoved_vertices_are_untouched():
@@ -103,16 +103,21 @@ def test_other_joints_keep_their_weights_and_unmoved_vertices_are_untouched():
     np.testing.assert_array_equal(w[1, :4], weights[1])
 
 
-def test_too_many_influences_keep_the_largest_renormalised():
-    # p, c and a third joint: four helpers plus the third is five entries for k = 4
-    joints = np.array([[P, C, 9, 0]])
-    weights = np.array([[0.45, 0.45, 0.1, 0.0]])
+def test_a_vertex_without_room_takes_the_nearest_fraction():
+    # p, c and two other joints fill k = 4: the bracket's four helpers cannot fit
+    joints = np.array([[P, C, 9, 10]])
+    weights = np.array([[0.4, 0.4, 0.1, 0.1]])
     j, w, stats = transfer_weights(joints, weights, np.array([0.6]), np.array([True]), P, C, HP, HC, 4)
-    assert stats["trimmed"] == 1
-    # the five: 0.27, 0.18, 0.27, 0.18, 0.1 → the 0.1 goes
-    assert stats["largest_dropped"] == pytest.approx(0.1)
-    assert 9 not in j[0][w[0] > 0]
-    assert w[0].sum() == pytest.approx(1.0)
+    assert stats["nearest"] == 1
+    # s = 2.4 rounds to 2: p's weight on P_2, c's on C_2, the others untouched, nothing dropped
+    assert dict(zip(j[0].tolist(), w[0].tolist())) == pytest.approx({int(HP[1]): 0.4, int(HC[1]): 0.4, 9: 0.1, 10: 0.1})
+    # at the ends: s = 0.4 → P_0 = p and C_1; s = 3.8 → P_3 and C_4 = c
+    j, w, _ = transfer_weights(joints, weights, np.array([0.1]), np.array([True]), P, C, HP, HC, 4)
+    assert dict(zip(j[0].tolist(), w[0].tolist()))[P] == pytest.approx(0.4)
+    assert dict(zip(j[0].tolist(), w[0].tolist()))[int(HC[0])] == pytest.approx(0.4)
+    j, w, _ = transfer_weights(joints, weights, np.array([0.95]), np.array([True]), P, C, HP, HC, 4)
+    assert dict(zip(j[0].tolist(), w[0].tolist()))[int(HP[2])] == pytest.approx(0.4)
+    assert dict(zip(j[0].tolist(), w[0].tolist()))[C] == pytest.approx(0.4)
 
 
 def test_every_pair_a_vertex_blends_differs_by_at_most_one_step():

@@ -25,9 +25,9 @@ def text_report(result: dict) -> str:
     for tj in result["twist_joints"]:
         lines.append(f"  twist joint {tj['name']} [{tj['joint']}] ({tj['reason']}): {tj['moved_vertices']} "
                      f"region vertices moved onto {len(tj['helpers'])} helpers")
-        if tj["trimmed_vertices"]:
-            lines.append(f"    {tj['trimmed_vertices']} vertices had more influences than the file holds: the "
-                         f"smallest dropped (largest {tj['largest_dropped_weight']:.3f}), the rest renormalised")
+        if tj["nearest_vertices"]:
+            lines.append(f"    {tj['nearest_vertices']} of them on the nearest twist fraction (their bracket needs "
+                         "more influences than the file holds)")
     clips = ", ".join(c["name"] for c in result["clips"])
     lines.append(f"  helper channels added to {result['animations']} animation(s)" +
                  (f"; clips added: {clips}" if clips else ""))
