@@ -284,3 +284,21 @@ def test_twist_bones_must_be_a_small_whole_number(value):
     with pytest.raises(OptionError):
         check_twist_bones(value)
     assert check_twist_bones(3) == 3
+
+
+def test_cubic_spline_keys_become_linear_keys_within_the_tolerance():
+    """A CUBICSPLINE twist (zero tangents: an ease in and out between 0° and 170°) is not linear
+    in time: the helper's LINEAR keys are refined until slerp between them is within the
+    tolerance of the exact twist, evaluated here by the glTF Hermite formula (Appendix C)."""
+    q0, q1 = _axis_angle([1, 0, 0], 0.0), _axis_angle([1, 0, 0], np.radians(170))
+    zero = np.zeros(4)
+    values = np.stack([np.stack([zero, q0, zero]), np.stack([zero, q1, zero])])  # (k, 3, 4)
+    channel = Channel(1, "rotation", "CUBICSPLINE", np.array([0.0, 1.0]), values)
+    t, theta, interp = helper_key_times(channel, np.array([0, 0, 0, 1.0]), np.array([1.0, 0, 0]))
+    assert interp == "LINEAR" and len(t) > 2
+    for u in np.linspace(0, 1, 2001):
+        h = (2 * u**3 - 3 * u**2 + 1) * q0 + (-2 * u**3 + 3 * u**2) * q1
+        h = h / np.linalg.norm(h)
+        exact = 2 * np.arctan2(h[0], h[3])
+        played = np.interp(u, t, theta)  # slerp about one axis: the angle is linear between keys
+        assert abs(np.degrees(played - exact)) <= KEY_TOLERANCE_DEG
