@@ -86,6 +86,9 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
         "twist_joints": entries,
         "parameters": rig.params.to_json(),
     }
+    carried = asset.extras.get("dwskin") if isinstance(asset.extras, dict) else None
+    if isinstance(carried, dict) and "rig" in carried:  # a rigged file: its helpers stay recorded
+        extras["rig"] = carried["rig"]
     if tuning is not None:
         extras["tuning"] = {k: v for k, v in tuning.items() if k != "joints"}
     write_weights_copy(asset, output_path, attributes, extras, force=force, protect=protect)

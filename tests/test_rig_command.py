@@ -310,3 +310,24 @@ def test_json_has_the_documented_form(rigged_arm, tmp_path):
     _, report = rigged_arm
     assert_shape(report, examples["rig"])
     assert_shape(json.loads(run(["inspect", rigged_arm[0], "--json"]).stdout), examples["inspect"])
+
+
+def test_weights_and_rig_compose(rigged_arm, tmp_path):
+    """rig on the output of weights takes its rotation weights (τ) and drops dwskin's attributes,
+    which index the old weights; weights on a rigged file keeps the helpers' record."""
+    weighted = tmp_path / "arm.dw.glb"
+    assert run(["weights", ARM, "-o", weighted, "--no-tune", "--quiet"]).exit_code == 0
+    out = tmp_path / "arm.dw.rig.glb"
+    result = run(["rig", weighted, "-o", out, "--json"])
+    assert result.exit_code == 0, result.output
+    assert_valid(out)
+    attrs = glb_json(out)["meshes"][0]["primitives"][0]["attributes"]
+    assert not {"_JOINTS_TWIST_0", "_WEIGHTS_TWIST_0", "_CURVATURE"} & set(attrs)
+    again = tmp_path / "arm.rig.dw.glb"
+    assert run(["weights", rigged_arm[0], "-o", again, "--no-tune", "--quiet"]).exit_code == 0
+    info = json.loads(run(["inspect", again, "--json"]).stdout)
+    assert len(info["twist_helpers"]) == 6 and [t["name"] for t in info["twist_joints"]] == ["ForeArm"]
+    baked = bake_lbs(again, "twist180", tmp_path / "b")
+    rest = baked[0]
+    ring = np.flatnonzero(np.abs(rest[:, 0] - 1.0) < 1e-6)
+    assert np.min(np.hypot(baked[-1, ring, 1], baked[-1, ring, 2]) / np.hypot(rest[ring, 1], rest[ring, 2])) > 0.92
