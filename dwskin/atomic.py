@@ -420,6 +420,39 @@ def remove_path(path) -> None:
         pass
 
 
+#: threads unlinking the files of a replaced output: ext4 frees a large file's blocks in the
+#: unlink itself (with ``discard``, its extents too), and unlinks of different files overlap
+#: (a 1.9 GB bake: 0.7 s on one thread, 0.4 s on four)
+REMOVE_THREADS = 4
+
+
+def remove_tree(folder) -> None:
+    """Delete the folder tree ``folder`` (never following a link), its files unlinked on
+    :data:`REMOVE_THREADS` threads; no error when it is already gone.
+
+    What is left once the files are unlinked (the folders, and anything that appeared
+    meanwhile) goes through :func:`remove_path`.
+    """
+    files = []
+    for root, dirs, names in os.walk(folder):  # why: os.walk does not descend into links
+        files.extend(os.path.join(root, n) for n in names)
+        files.extend(os.path.join(root, d) for d in dirs if os.path.islink(os.path.join(root, d)))
+
+    def unlink(path):
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+
+    if len(files) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=REMOVE_THREADS, thread_name_prefix="dwskin-remove") as pool:
+            for _ in pool.map(unlink, files):
+                pass
+    remove_path(folder)
+
+
 def sync_folder(folder: Path) -> None:
     """fsync ``folder`` itself, so a rename in it is on disk."""
     fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
@@ -701,7 +734,7 @@ def atomic_directory(path, force: bool = False, protect: Iterable = (), kind: st
                 os.rename(old, target)
                 raise
             scratch.tmp = None
-            remove_path(old)
+            remove_tree(old)
         else:
             os.rename(tmp, target)
             scratch.tmp = None

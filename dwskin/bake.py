@@ -20,7 +20,7 @@ from dwskin.atomic import atomic_directory, check_output, protected_files, start
 from dwskin.deform import skin_chunk
 from dwskin.estimate import check_bake
 from dwskin.gltf import BakedGlbWriter, frame_source, load_asset
-from dwskin.gltf.write import FrameWriter, external_images, unit_normals
+from dwskin.gltf.write import FrameWriter, external_images, require_finite, unit_normals
 from dwskin.jsonio import readable_json
 from dwskin.kernel_switch import one_kernel_thread
 from dwskin.manifest import manifest_of
@@ -255,15 +255,20 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
                 positions.write(everything)
-            for k in range(fc):
-                pk = [p[k] for p, _ in chunk]
-                # normalized once for the frame and baked.glb
-                nk = [None if n is None else unit_normals(n[k]) for _, n in chunk]
-                if frames_out is not None:
-                    frames_out.submit(frame_writer.write, folder / "frames" / f"frame_{start + k:04d}.glb", pk, nk,
-                                      sync=False, unit=True)
-                if baked_out is not None:
-                    baked_out.submit(baked.add_frame, pk, nk if normals_for_baked else None, unit=True)
+            if frames_out is not None or baked_out is not None:
+                # seen finite once here, not by each writer frame by frame
+                for i, (p, n) in enumerate(chunk):
+                    require_finite(p, "positions", i)
+                    if n is not None:
+                        require_finite(n, "normals", i)
+            # normalized once for the frames and baked.glb, the whole chunk in one pass
+            units = [None if n is None else unit_normals(n.reshape(-1, 3)).reshape(n.shape) for _, n in chunk]
+            # one call per chunk and writer: a thread handing the GIL back and forth per frame
+            # waits for it each time
+            if frames_out is not None:
+                frames_out.submit(_write_frames, frame_writer, folder / "frames", start, chunk, units)
+            if baked_out is not None:
+                baked_out.submit(_add_baked, baked, chunk, units if normals_for_baked else None)
             # measured while the chunk is written
             metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             counter["done"] += fc
@@ -288,6 +293,20 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
         if positions is not None:
             positions.close()
     return metrics.result()
+
+
+def _write_frames(writer: FrameWriter, folder: Path, start: int, chunk: list, units: list) -> None:
+    """The chunk's frames as ``folder/frame_NNNN.glb`` from ``start``; ``units`` its unit normals."""
+    for k in range(len(chunk[0][0])):
+        writer.write_new(folder / f"frame_{start + k:04d}.glb", [p[k] for p, _ in chunk],
+                         [None if n is None else n[k] for n in units], unit=True, checked=True)
+
+
+def _add_baked(baked: BakedGlbWriter, chunk: list, units: list | None) -> None:
+    """The chunk's frames as baked.glb's next morph targets (``units``: unit normals, or None)."""
+    for k in range(len(chunk[0][0])):
+        baked.add_frame([p[k] for p, _ in chunk], None if units is None else [None if n is None else n[k] for n in units],
+                        unit=True, checked=True)
 
 
 class InOrder:

@@ -157,11 +157,19 @@ def _as_source(materials_source) -> FrameSource | None:
     return frame_source(materials_source)
 
 
-def _per_primitive(primitives, arrays, name: str, optional: bool = False) -> list:
+def require_finite(values: np.ndarray, name: str, primitive: int) -> None:
+    """OutputError unless every entry of ``values`` (one primitive's rows, any shape) is finite."""
+    if not np.isfinite(values).all():
+        raise OutputError(f"{name} of primitive {primitive} hold NaN or infinity",
+                          hint="the skinning produced invalid values")
+
+
+def _per_primitive(primitives, arrays, name: str, optional: bool = False, checked: bool = False) -> list:
     """Split ``arrays`` into one float32 (n_i, 3) array (or None) per primitive.
 
     ``arrays`` is a sequence with one entry per primitive, or one (V, 3) array of all
-    primitives' rows concatenated in order (a positions.npy frame).
+    primitives' rows concatenated in order (a positions.npy frame). ``checked``: the caller
+    has seen them finite (`require_finite`, a bake once per chunk), so they are not read again.
     """
     counts = [p.vertex_count for p in primitives]
     if arrays is None:
@@ -184,9 +192,8 @@ def _per_primitive(primitives, arrays, name: str, optional: bool = False) -> lis
         a = np.asarray(a)
         if a.shape != (n, 3):
             raise ValueError(f"{name}[{i}]: shape {a.shape}, expected ({n}, 3)")
-        if not np.isfinite(a).all():
-            raise OutputError(f"{name} of primitive {i} hold NaN or infinity",
-                              hint="the skinning produced invalid values")
+        if not checked:
+            require_finite(a, name, i)
         out.append(a.astype(np.float32, copy=False))  # why: a kernel's float32 rows are written as they are
     return out
 
@@ -422,8 +429,29 @@ class FrameWriter:
         """Write one frame (arguments as for `write_frame_glb`); ``unit``: the normals are
         `unit_normals` already (a bake normalizes them once for the frame and baked.glb)."""
         check_output(path, force, protect, kind="glb")  # before any work
-        positions = _per_primitive(self.primitives, positions, "positions")
-        normals = _per_primitive(self.primitives, normals, "normals", optional=True)
+        self._fill(positions, normals, unit, checked=False)
+        with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
+            write_container(out, self._doc, self._length, memoryview(self._bin))  # why: sliced without a copy
+        return Path(path)
+
+    def write_new(self, path, positions, normals=None, *, unit: bool = False, checked: bool = False) -> Path:
+        """Write one frame as a new file of a private folder: a bake's temporary folder
+        (`dwskin.atomic.atomic_directory`: made exclusively, synced and renamed into place
+        whole), so the file needs no temporary of its own. Created exclusively; its writeback
+        is started, so the folder's one sync waits for the last frames only. ``unit`` as for
+        `write`; ``checked``: the rows were seen finite (`require_finite`)."""
+        self._fill(positions, normals, unit, checked)
+        with cleanup_on_failure(path, lambda: Path(path).unlink(missing_ok=True)):
+            with open(path, "xb") as out:
+                write_container(out, self._doc, self._length, memoryview(self._bin))
+                out.flush()
+                start_writeback(out.fileno(), 0, 0)
+        return Path(path)
+
+    def _fill(self, positions, normals, unit: bool, checked: bool) -> None:
+        """Put one frame's rows and POSITION bounds into the prepared container."""
+        positions = _per_primitive(self.primitives, positions, "positions", checked=checked)
+        normals = _per_primitive(self.primitives, normals, "normals", optional=True, checked=checked)
         for i, ((position, (rows, normal_rows)), p, n) in enumerate(zip(self._slots, positions, normals)):
             self._bin[rows] = memoryview(np.ascontiguousarray(p, dtype="<f4")).cast("B")
             if len(p):
@@ -434,14 +462,6 @@ class FrameWriter:
             if normal_rows is not None:
                 n = n if unit else unit_normals(n)
                 self._bin[normal_rows] = memoryview(np.ascontiguousarray(n, dtype="<f4")).cast("B")
-        with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
-            write_container(out, self._doc, self._length, self._bin)
-            if not sync:
-                # on its way to disk while the next frame is made: the caller's one sync of
-                # the folder (a bake's) then waits for the last frames only
-                out.flush()
-                start_writeback(out.fileno(), 0, 0)
-        return Path(path)
 
 
 # --------------------------------------------------------------------------- baked morph file
@@ -477,6 +497,24 @@ def exact_delta(target: np.ndarray, base: np.ndarray) -> np.ndarray:
         flat_delta[where] = np.where(better, step, d)
         where = where[(b + flat_delta[where]) != flat_target[where]]
     return delta
+
+
+class _WritebackAsWritten:
+    """A binary file whose writes are sent to disk every ``step`` bytes as they are written
+    (:func:`dwskin.atomic.start_writeback`): baked.glb is copied into place at the end of a
+    bake, and the bake's one sync then waits for its last part only."""
+
+    def __init__(self, out, step: int = 32 << 20):
+        self.out, self.step, self.unsent = out, step, 0
+
+    def write(self, data) -> int:
+        n = self.out.write(data)
+        self.unsent += len(data)
+        if self.unsent >= self.step:
+            self.out.flush()
+            start_writeback(self.out.fileno(), 0, 0)
+            self.unsent = 0
+        return n
 
 
 class BakedGlbWriter:
@@ -566,20 +604,21 @@ class BakedGlbWriter:
         else:
             self.abort()
 
-    def add_frame(self, positions, normals=None, unit: bool = False) -> None:
+    def add_frame(self, positions, normals=None, unit: bool = False, checked: bool = False) -> None:
         """Append frame ``frames_added``: morph target = these minus the rest arrays.
 
         positions : (V, 3) float or sequence of (n_i, 3) float, world space, metres
         normals : like positions, or None; required where ``rest_normals`` was given
         unit : the normals are `unit_normals` already (normalized once for frames and baked.glb)
+        checked : the arrays were seen finite (`require_finite`, a bake once per chunk)
         """
         if self._closed:
             raise ValueError("add_frame after close")
         if self.frames_added >= self.frame_count:
             raise ValueError(f"more than frame_count={self.frame_count} frames")
         with cleanup_on_failure(self.path, self.abort):
-            positions = _per_primitive(self.primitives, positions, "positions")
-            normals = _per_primitive(self.primitives, normals, "normals", optional=True)
+            positions = _per_primitive(self.primitives, positions, "positions", checked=checked)
+            normals = _per_primitive(self.primitives, normals, "normals", optional=True, checked=checked)
             for i, (rest, rest_n) in enumerate(zip(self._rest, self._rest_normals)):
                 delta = exact_delta(positions[i], rest)
                 target = {"POSITION": self._chunk.accessor(delta)}
@@ -642,8 +681,8 @@ class BakedGlbWriter:
             self._bin.seek(0)
             force, protect, sync = self._output
             with atomic_file(self.path, force=force, protect=protect, kind="glb", sync=sync) as out:
-                write_container(out, _finish(self._doc, self._chunk), self._chunk.length,
-                                self._bin)
+                write_container(out if sync else _WritebackAsWritten(out), _finish(self._doc, self._chunk),
+                                self._chunk.length, self._bin)
             self._bin.close()
         self._closed = True
         return self.path
