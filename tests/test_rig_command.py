@@ -331,3 +331,26 @@ def test_weights_and_rig_compose(rigged_arm, tmp_path):
     rest = baked[0]
     ring = np.flatnonzero(np.abs(rest[:, 0] - 1.0) < 1e-6)
     assert np.min(np.hypot(baked[-1, ring, 1], baked[-1, ring, 2]) / np.hypot(rest[ring, 1], rest[ring, 2])) > 0.92
+
+
+def test_a_json_clip_is_added_with_step_keys_kept(tmp_path):
+    clip = tmp_path / "turns.json"
+    clip.write_text(json.dumps({"interpolation": "STEP", "joints": {"ForeArm": [
+        {"time": 0.0, "euler": [0, 0, 0]}, {"time": 1.0, "euler": [90, 0, 0]}, {"time": 2.0, "euler": [180, 0, 0]}]}}))
+    out = tmp_path / "arm.rig.glb"
+    result = run(["rig", ARM, "-o", out, "--clip", clip, "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["clips"] == [{"name": "turns", "channels": 7}]
+    assert_valid(out)
+    doc = glb_json(out)
+    added = doc["animations"][1]
+    assert added["name"] == "turns"
+    assert {s["interpolation"] for s in added["samplers"]} == {"STEP"}
+    assert {doc["accessors"][s["input"]]["count"] for s in added["samplers"]} == {3}
+    # the file's animation and the clip file played on the rigged file (helpers by the record) agree
+    written = bake_lbs(out, "anim:1", tmp_path / "w")
+    played = bake_lbs(out, str(clip), tmp_path / "p")
+    assert np.max(np.abs(written - played)) < 1e-5
+    rest = written[0]
+    ring = np.flatnonzero(np.abs(rest[:, 0] - 1.0) < 1e-6)
+    assert np.min(np.hypot(written[-1, ring, 1], written[-1, ring, 2]) / np.hypot(rest[ring, 1], rest[ring, 2])) > 0.92
