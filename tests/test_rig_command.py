@@ -354,3 +354,38 @@ def test_a_json_clip_is_added_with_step_keys_kept(tmp_path):
     rest = written[0]
     ring = np.flatnonzero(np.abs(rest[:, 0] - 1.0) < 1e-6)
     assert np.min(np.hypot(written[-1, ring, 1], written[-1, ring, 2]) / np.hypot(rest[ring, 1], rest[ring, 2])) > 0.92
+
+
+def _with_inverse_bind(source: Path, out: Path, joint: int, matrix: np.ndarray) -> Path:
+    """``source`` (a GLB) with skin 0's inverse bind matrix of ``joint`` replaced in place."""
+    data = bytearray(Path(source).read_bytes())
+    size = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + size])
+    bin_start = 20 + size + 8
+    acc = doc["accessors"][doc["skins"][0]["inverseBindMatrices"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    at = bin_start + view.get("byteOffset", 0) + acc.get("byteOffset", 0) + 64 * joint
+    data[at:at + 64] = np.asarray(matrix, dtype="<f4").T.tobytes()  # column-major
+    out.write_bytes(bytes(data))
+    return out
+
+
+def test_a_bind_pose_with_non_uniform_scale_hangs_the_parent_side_on_an_anchor(tmp_path):
+    """ForeArm bound with a scale (1, 1.5, 1): c's bind-local matrix is no uniform TRS, so the
+    parent-side helpers hang on an anchor node holding it; bends stay the input's LBS."""
+    bind = np.diag([1.0, 1.5, 1.0, 1.0])
+    bind[0, 3] = 1.0
+    source = _with_inverse_bind(ARM, tmp_path / "scaled.glb", 1, np.linalg.inv(bind))
+    out = tmp_path / "scaled.rig.glb"
+    result = run(["rig", source, "-o", out, "--clip", "bend90", "--clip", "twist90"])
+    assert result.exit_code == 0, result.output
+    assert_valid(out)
+    doc = glb_json(out)
+    anchors = [n for n in doc["nodes"] if n.get("name", "").endswith("_twist_anchor")]
+    assert len(anchors) == 1 and "matrix" in anchors[0]
+    np.testing.assert_allclose(np.asarray(anchors[0]["matrix"]).reshape(4, 4).T, bind, atol=1e-6)
+    assert len(doc["nodes"]) == 4 + 1 + 6
+    for clip in ("bend45", "bend90"):
+        before = bake_lbs(source, clip, tmp_path / "in")
+        after = bake_lbs(out, clip, tmp_path / "out")
+        assert np.max(np.abs(after - before)) <= 1e-5 * np.linalg.norm(np.ptp(before[0], axis=0))

@@ -263,3 +263,18 @@ def test_cesium_man_elbows_are_at_least_as_good_as_dw_twist(tmp_path):
     baked_walk = bake(rigged, "anim:0", "lbs", tmp_path / "walk")
     n = min(len(baked_walk), len(walk))
     assert np.max(np.linalg.norm(baked_walk[:n] - walk[:n], axis=-1)) <= 1e-4 * diagonal
+
+
+def test_an_anchored_rig_plays_alike_in_threejs_and_dwskin(tmp_path):
+    """The parent-side helpers under an anchor node with ``matrix`` (a bind pose with a
+    non-uniform scale, tests/test_rig_command.py): three.js and dwskin's lbs bake agree."""
+    from tests.test_rig_command import _with_inverse_bind
+
+    bind = np.diag([1.0, 1.5, 1.0, 1.0])
+    bind[0, 3] = 1.0
+    source = _with_inverse_bind(ARM, tmp_path / "scaled.glb", 1, np.linalg.inv(bind))
+    rigged = rig(source, tmp_path / "scaled.rig.glb", "twist90")
+    index = animation_index(rigged, "twist90")
+    played = threejs_positions(rigged, index, times_of(2.0))
+    baked = bake(rigged, f"anim:{index}", "lbs", tmp_path / "b")
+    assert np.max(np.linalg.norm(baked - played, axis=-1)) <= 1e-4 * bbox_diagonal(played[0])
