@@ -102,8 +102,10 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
 
     doc = RiggedDocument()
     next_node = len(asset.nodes)
-    per_joint = []  # (tj, helpers, skin-independent)
-    reach = [float(info.get("parameters", {}).get("reach", rig.params.reach)) for info in rig.info]
+    per_joint = []  # (tj, its helpers)
+    # where the helpers sit along the axis (looks only): each joint's own reach where it has one
+    own = {info["joint"]: info.get("parameters", {}).get("reach") for info in rig.info}
+    reach = [float(own.get(tj.joint) or rig.params.reach) for tj in rig.twist_joints]
     for t, tj in enumerate(rig.twist_joints):
         _, ibm_c, bind_local = _bind_local(asset, tj)
         helpers, anchor = plan_helpers(tj.joint, tj.name, tj.axis_local, bind_local, count,
