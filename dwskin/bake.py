@@ -31,6 +31,10 @@ from dwskin.params import BAKE_METHODS, CLIP_DEFAULTS, DEFAULT_FPS, OUTPUTS, par
 from dwskin.plan import Plan, chunk_frames, plan_clip
 from dwskin.weights import WeightParams
 
+#: vertex-frames from which a bake writes its frame files and baked.glb on threads of their own
+WRITER_THREADS_FROM = 1 << 20
+
+
 def default_outdir(input_path: str | Path) -> Path:
     """``INPUT-stem.bake`` in the current folder (the input's folder may be read-only)."""
     return Path.cwd() / f"{Path(input_path).stem}.bake"
@@ -234,8 +238,11 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
     # the frames' container laid out once: each frame only puts its rows and bounds into it
     frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers.normals],
                                 frame_images) if "frames" in outputs else None)
-    writers = [InOrder("dwskin-frames") if frame_writer is not None else None,
-               InOrder("dwskin-baked") if baked is not None else None]
+    # a small bake writes inline: its writers' threads cost more than they overlap (20 bakes
+    # of 2k vertices x 31 frames: 10% slower with them)
+    threaded = asset.vertex_count * f >= WRITER_THREADS_FROM
+    writers = [InOrder("dwskin-frames", threaded) if frame_writer is not None else None,
+               InOrder("dwskin-baked", threaded) if baked is not None else None]
     frames_out, baked_out = writers
     bend_fidelity = METHODS[method].bend_fidelity
     try:
@@ -318,11 +325,14 @@ class InOrder:
     calls not yet started and waits for the running one.
     """
 
-    def __init__(self, name: str):
-        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+    def __init__(self, name: str, threaded: bool = True):
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name) if threaded else None
         self._pending: list[Future] = []
 
     def submit(self, fn, *args, **kwargs) -> None:
+        if self._thread is None:  # in the caller's thread, now
+            fn(*args, **kwargs)
+            return
         self._pending.append(self._thread.submit(fn, *args, **kwargs))
 
     def wait(self) -> None:
@@ -339,7 +349,8 @@ class InOrder:
         for future in self._pending:
             future.cancel()
         self._pending = []
-        self._thread.shutdown(wait=True, cancel_futures=True)
+        if self._thread is not None:
+            self._thread.shutdown(wait=True, cancel_futures=True)
 
 
 def concatenated(chunk: list, out: np.ndarray | None = None) -> np.ndarray:

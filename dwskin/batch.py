@@ -322,7 +322,10 @@ def _worker_main(conn, threads: int) -> None:
         try:
             message = conn.recv()
         except (EOFError, OSError):
-            return
+            # end of input: every outcome has been sent; end without the interpreter's teardown
+            # (unloading numba's kernels and LLVM took 0.3–0.6 s of a batch's wall time,
+            # which the parent waits for)
+            _exit_now(0)
         task, item = message
         try:
             stop.raising = True
@@ -336,17 +339,22 @@ def _worker_main(conn, threads: int) -> None:
             _send(conn, ("interrupted", None))
             # the task has removed its temporaries; end now, without the interpreter's
             # teardown, which can crash while a helper thread of the stopped work still runs
-            for stream in (sys.stdout, sys.stderr):
-                try:
-                    stream.flush()
-                except (AttributeError, OSError, ValueError):
-                    pass
-            os._exit(0)
+            _exit_now(0)
         except BaseException as exc:  # noqa: BLE001 - SystemExit from a task: its input's failure
             stop.raising = False
             outcome = _lost(item, exc)
         if not _send(conn, ("done", outcome)):
             return
+
+
+def _exit_now(code: int) -> None:
+    """End this worker process now: standard streams flushed, no interpreter teardown."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 class _Worker:

@@ -362,3 +362,58 @@ def test_dw_volume_from_a_cubic_form_per_weight_set_pattern_equals_the_direct_su
     faces = volume.volume_faces[0]
     direct = enclosed_volume_frames(frames, faces) / enclosed_volume_frames(plan.rest[0][None], faces)[0]
     np.testing.assert_allclose(volume.volume, direct, rtol=1e-5)
+
+
+def _tree_bytes(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_writer_threads_write_what_the_inline_writers_write(tmp_path, monkeypatch):
+    """A large bake writes its frames and baked.glb on threads of their own, in chunks read
+    from buffers the next chunk fills again; a small one inline. Forced both ways on the
+    same bake (chunks of 4 frames, so the threads outlive several refills), every file is
+    byte for byte the same."""
+    import dwskin.bake as bake_module
+    import dwskin.plan as plan_module
+
+    monkeypatch.setattr(plan_module, "CHUNK_FRAMES", 4)
+    monkeypatch.setattr(bake_module, "WRITER_THREADS_FROM", 1 << 62)
+    inline = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "inline")
+    monkeypatch.setattr(bake_module, "WRITER_THREADS_FROM", 0)
+    threaded = bake(ARM, "bend90-twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / "threaded")
+    assert inline["clip"]["frames"] > 8
+    a, b = _tree_bytes(tmp_path / "inline"), _tree_bytes(tmp_path / "threaded")
+    assert len([name for name in a if name.endswith(".glb")]) == 2 * (inline["clip"]["frames"] + 1)
+    manifest = a.pop("manifest.json"), b.pop("manifest.json")  # names its own output folder
+    assert a == b
+    assert json.loads(manifest[0])["metrics"] == json.loads(manifest[1])["metrics"]
+
+
+@pytest.mark.parametrize("writer", ["write_new", "add_frame"])
+def test_an_error_on_a_writer_thread_fails_the_bake_and_leaves_the_old_output(tmp_path, monkeypatch, writer):
+    """A frame file or a morph target that fails on its writer thread fails the bake with that
+    error, on the main thread; nothing of the new bake is left and the old output stays."""
+    import dwskin.bake as bake_module
+    import dwskin.plan as plan_module
+    from dwskin.gltf.write import BakedGlbWriter, FrameWriter
+
+    out = tmp_path / "arm.bake"
+    bake(ARM, "twist180", ["lbs"], fps=5, outdir=out)
+    before = _tree_bytes(out)
+    monkeypatch.setattr(plan_module, "CHUNK_FRAMES", 3)
+    monkeypatch.setattr(bake_module, "WRITER_THREADS_FROM", 0)
+    owner = FrameWriter if writer == "write_new" else BakedGlbWriter
+    original = getattr(owner, writer)
+    calls = []
+
+    def failing(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            raise OutputError("disk on fire")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(owner, writer, failing)
+    with pytest.raises(OutputError, match="disk on fire"):
+        bake(ARM, "twist180", ["lbs"], fps=7, outdir=out, force=True)
+    assert _tree_bytes(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.bake"]  # no temporary left
