@@ -16,14 +16,15 @@ where it is also the product's path:
   every test of ``tests/test_metrics.py`` is run with as well (its ``kernels`` fixture);
 * weld: ``dwskin._weld_kernels.grid_labels`` (hash tables and union-find) beside
   ``dwskin.weld._grid_labels`` (sorts and connected components), which ``tests/test_curvature.py``
-  checks it against merge for merge, and which welds the meshes below
-  ``weld.KERNEL_WELD_VERTICES`` (a command that runs no other kernel, ``inspect``, then never
-  starts numba) and those whose cells do not fit the kernel's 21-bit keys;
+  checks it against merge for merge, and which welds the meshes below :data:`KERNEL_VERTICES`
+  (a command that runs no other kernel, ``inspect``, then never starts numba) and those whose
+  cells do not fit the kernel's 21-bit keys;
 * loading: ``dwskin.gltf.read``'s fused check and normalisation of large meshes' influences
   (``dwskin._kernels.checked_influences``) beside the numpy checks, which read the small meshes
   and word every error (a large mesh with a bad weight goes on to them for the message);
   ``tests/test_gltf_read.py`` checks that both give the same arrays. The rig's kernel forms
-  likewise (``skinning.kernel_influences``: numpy below ``skinning.KERNEL_CHECK_VERTICES``).
+  likewise (``skinning.kernel_influences``, ``tests/test_skinning.py``). Both below
+  :data:`KERNEL_VERTICES` in numpy.
 
 Every module imports its kernels through :func:`kernel_module`, when one is about to run.
 """
@@ -35,6 +36,13 @@ import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+
+#: vertices from which the loader's and the rig's one-pass kernels (the weld, the influence checks
+#: and conversions) run: below, their numpy twins give the same arrays in a few milliseconds
+#: (50k: weld 33 ms against 7, influences 2 ms against 1), less than numba's start-up (~0.9 s) in
+#: a command that runs no other kernel (inspect, weights --no-tune)
+KERNEL_VERTICES = 50_000
 
 
 def kernels_allowed() -> bool:

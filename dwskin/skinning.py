@@ -29,15 +29,16 @@ import numpy as np
 
 from dwskin import transforms as tf
 from dwskin.errors import InputError, OutputError
-from dwskin.kernel_switch import kernel_module
+from dwskin.kernel_switch import KERNEL_VERTICES, kernel_module
 
 #: Largest |S − I| (entries) for which a joint counts as rigid and DQS skips phase 1.
 RIGID_TOLERANCE = 1e-6
 #: Default budget of ``frame_chunks``: bytes of float32 output per chunk.
 CHUNK_BYTES = 256 * 1024 * 1024
 #: vertices from which :func:`kernel_influences` converts and checks in one numba pass; below,
-#: numpy's passes cost less than numba's start-up in a command that may run no kernel (``weights``)
-KERNEL_CHECK_VERTICES = 20_000
+#: numpy's passes (the same arrays) cost less than numba's start-up in a command that may run no
+#: kernel (``weights --no-tune``)
+KERNEL_CHECK_VERTICES = KERNEL_VERTICES
 
 def _kernels():
     """:mod:`dwskin._kernels`, imported when a kernel first runs; None when numba is off or missing."""

@@ -11,13 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .kernel_switch import kernel_module
+from .kernel_switch import KERNEL_VERTICES, kernel_module
 
 #: default weld tolerance, as a fraction of the bounding-box diagonal
 WELD_TOLERANCE = 1e-6
-#: vertices from which the numba kernel welds: below, the numpy path (the same labels) costs
-#: less than numba's start-up in a process that runs no other kernel (~0.9 s)
-KERNEL_WELD_VERTICES = 50_000
+#: vertices from which the numba kernel welds (below, the numpy path: the same labels)
+KERNEL_WELD_VERTICES = KERNEL_VERTICES
 
 # Side of the coarse screening cells, in tolerances. A point alone in its coarse cell and at
 # least one tolerance away from the cell's faces has no partner and skips the fine pass.

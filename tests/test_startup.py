@@ -76,6 +76,17 @@ def test_small_commands_that_run_no_kernel_start_no_numba(tmp_path):
     assert "numba" in bake and "scipy.sparse" not in bake
 
 
+def test_inspect_below_the_kernel_size_starts_no_numba(tmp_path):
+    """A mesh just under kernel_switch.KERNEL_VERTICES (the loader's weld and influence checks
+    in numpy) inspects without numba; one at it loads numba for them."""
+    from benchmarks.bench import tube_glb
+
+    below = tube_glb(tmp_path / "below.glb", kernel_switch.KERNEL_VERTICES - 200)
+    above = tube_glb(tmp_path / "above.glb", kernel_switch.KERNEL_VERTICES + 200)
+    assert "numba" not in _cli_loads(["inspect", str(below)])
+    assert "numba" in _cli_loads(["inspect", str(above)])
+
+
 def test_kernel_switch_imports_no_numba():
     assert _loaded_after("import dwskin.kernel_switch") == []
 

@@ -32,14 +32,14 @@ from dwskin.external import printable
 from dwskin.gltf.accessors import AccessorReader
 from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
 from dwskin.gltf.extensions import check_required_extensions
-from dwskin.kernel_switch import kernel_module
+from dwskin.kernel_switch import KERNEL_VERTICES, kernel_module
 from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
 from dwskin.transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
-#: vertices from which the influences are checked by one numba pass (numba's import costs more
-#: than the numpy checks of a small mesh); numpy does the same checks and words the errors
-FUSED_CHECK_VERTICES = 20_000
+#: vertices from which the influences are checked by one numba pass (numba's start-up costs more
+#: than the numpy checks of a smaller mesh); numpy does the same checks and words the errors
+FUSED_CHECK_VERTICES = KERNEL_VERTICES
 
 #: primitive modes that make triangles
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
