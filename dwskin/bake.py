@@ -33,6 +33,8 @@ from dwskin.weights import WeightParams
 
 #: vertex-frames from which a bake writes its frame files and baked.glb on threads of their own
 WRITER_THREADS_FROM = 1 << 20
+#: frames handed to the writers at a time
+WRITE_PART = 16
 
 
 def default_outdir(input_path: str | Path) -> Path:
@@ -262,20 +264,22 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
                 positions.write(everything)
-            if frames_out is not None or baked_out is not None:
-                # seen finite once here, not by each writer frame by frame
-                for i, (p, n) in enumerate(chunk):
+            # handed to the writers in parts, so they start on the first while the rest is
+            # checked and normalized; one call per part and writer, not per frame (a thread
+            # handing the GIL back and forth per frame waits for it each time)
+            for first in range(0, fc, WRITE_PART) if frames_out is not None or baked_out is not None else ():
+                rows = slice(first, min(first + WRITE_PART, fc))
+                part = [(p[rows], None if n is None else n[rows]) for p, n in chunk]
+                # seen finite once here, not by each writer; normalized once for both
+                for i, (p, n) in enumerate(part):
                     require_finite(p, "positions", i)
                     if n is not None:
                         require_finite(n, "normals", i)
-            # normalized once for the frames and baked.glb, the whole chunk in one pass
-            units = [None if n is None else unit_normals(n.reshape(-1, 3)).reshape(n.shape) for _, n in chunk]
-            # one call per chunk and writer: a thread handing the GIL back and forth per frame
-            # waits for it each time
-            if frames_out is not None:
-                frames_out.submit(_write_frames, frame_writer, folder / "frames", start, chunk, units)
-            if baked_out is not None:
-                baked_out.submit(_add_baked, baked, chunk, units if normals_for_baked else None)
+                units = [None if n is None else unit_normals(n.reshape(-1, 3)).reshape(n.shape) for _, n in part]
+                if frames_out is not None:
+                    frames_out.submit(_write_frames, frame_writer, folder / "frames", start + first, part, units)
+                if baked_out is not None:
+                    baked_out.submit(_add_baked, baked, part, units if normals_for_baked else None)
             # measured while the chunk is written
             metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             counter["done"] += fc

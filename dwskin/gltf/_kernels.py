@@ -31,8 +31,7 @@ def exact_delta(target, base):  # pragma: no cover - compiled
         t, b = target[i], base[i]
         out[i] = np.float32(np.float64(t) - np.float64(b))
         for _ in range(2):
-            d = out[i]
-            s = b + d  # float32 + float32: the sum a viewer computes
+            s = b + out[i]  # float32 + float32: the sum a viewer computes
             if s == t:
                 break
             t64 = np.float64(t)
