@@ -168,3 +168,30 @@ def test_warm_usage_without_flag():
     out = subprocess.run([sys.executable, "-m", "dwskin.kernel_switch"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and "--warm" in out.stdout
+
+
+def test_the_command_ends_without_teardown_but_runs_exit_handlers(tmp_path):
+    """``python -m dwskin`` ends by os._exit once the command has (the interpreter's teardown
+    with numba loaded is 0.2-0.35 s): the exit status, the flushed output and the exit handlers
+    (here one a sitecustomize registers) are what a normal exit gives; a module's finalizer at
+    teardown is what is skipped."""
+    site = tmp_path / "site"
+    site.mkdir()
+    marker = tmp_path / "atexit-ran"
+    (site / "sitecustomize.py").write_text(
+        "import atexit, pathlib\n"
+        f"atexit.register(pathlib.Path({str(marker)!r}).write_text, 'yes')\n")
+    env = {**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{ROOT}"}
+    arm = str(ROOT / "samples" / "arm.glb")
+    ok = subprocess.run([sys.executable, "-m", "dwskin", "inspect", arm, "--json"], env=env, capture_output=True,
+                        text=True, timeout=120)
+    assert ok.returncode == 0 and json.loads(ok.stdout)["nodes"] == 4  # the whole JSON, flushed
+    assert marker.read_text() == "yes"
+    marker.unlink()
+    bad = subprocess.run([sys.executable, "-m", "dwskin", "bake", arm, "--clip", "nope", "-o", str(tmp_path / "b")],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and bad.stderr.startswith("dwskin: error: unknown clip 'nope'")
+    assert marker.read_text() == "yes"
+    usage = subprocess.run([sys.executable, "-m", "dwskin", "bake", "--fps", "-1", arm], env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert usage.returncode == 2

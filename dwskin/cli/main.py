@@ -188,12 +188,31 @@ def _handle_signals() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """The ``dwskin`` entry point."""
+    """The ``dwskin`` entry point.
+
+    The command's process ends as soon as the command has: streams flushed and exit handlers
+    run, without the interpreter's teardown, which takes 0.2–0.35 s once numba's LLVM is loaded
+    (a sixth of a small bake). A program that calls ``main`` keeps its interpreter.
+    """
     try:
-        cli.main(args=argv, prog_name="dwskin")
-    except Terminated as exc:  # after the command, in click's last steps (it turns Ctrl-C there into "Aborted!")
-        click.echo(f"dwskin: terminated ({exc.name}); no partial output was left", err=True)
-        sys.exit(exc.exit_status)
+        try:
+            cli.main(args=argv, prog_name="dwskin")
+        except Terminated as exc:  # after the command, in click's last steps (it turns Ctrl-C there into "Aborted!")
+            click.echo(f"dwskin: terminated ({exc.name}); no partial output was left", err=True)
+            sys.exit(exc.exit_status)
+    except SystemExit as exc:
+        if not _COMMAND:
+            raise
+        code = exc.code
+        if code is not None and not isinstance(code, int):
+            click.echo(str(code), err=True)
+            code = 1
+        import atexit
+
+        from dwskin.batch import _exit_now
+
+        atexit._run_exitfuncs()  # multiprocessing's and tempfile's clean-ups, as a normal exit runs them
+        _exit_now(code or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
