@@ -84,10 +84,8 @@ def bake(input_path: str | Path, clip: str, methods: list[str] | str = BAKE_METH
                      for m in methods if not METHODS[m].uses_rotation_weights}
             plan = plan_clip(asset, clip, fps, joints, params, duration, keys, rotation=need_lbs)
             with_normals, _ = _normals_wanted(plan, outputs)
-            # two sets: a chunk is skinned into one while the chunk before is written and
-            # measured from the other
-            buffers = tuple(ChunkBuffers.allocated(asset, len(plan.times), with_normals,
-                                                   any(METHODS[m].bend_fidelity for m in methods)) for _ in range(2))
+            buffers = ChunkBuffers.allocated(asset, len(plan.times), with_normals,
+                                             any(METHODS[m].bend_fidelity for m in methods))
             metrics = {m: prepare.submit(_one_kernel_thread, _metrics_for, plan, m, early.get(m)) for m in methods}
             return _bake_planned(plan, input_path, clip, methods, fps, outdir, outputs, duration, keys, force,
                                  progress, buffers, metrics)
@@ -108,7 +106,7 @@ def _metrics_for(plan: Plan, method: str, measures: Future | None) -> MetricsAcc
 
 def _bake_planned(plan: Plan, input_path: Path, clip: str, methods: list[str], fps: float, outdir: Path,
                   outputs: list[str], duration: float, keys: int, force: bool, progress,
-                  buffers: tuple[ChunkBuffers, ChunkBuffers], metrics: dict[str, Future]) -> dict:
+                  buffers: ChunkBuffers, metrics: dict[str, Future]) -> dict:
     """:func:`bake` once the clip is planned, into ``buffers``; ``metrics`` gives each method's
     :class:`MetricsAccumulator`."""
     asset = plan.asset
@@ -214,15 +212,14 @@ def _normals_wanted(plan: Plan, outputs: list[str]) -> tuple[bool, bool]:
 
 
 def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], source, counter: dict, progress,
-                 buffers: tuple[ChunkBuffers, ChunkBuffers], metrics: Future) -> MetricsAccumulator:
+                 buffers: ChunkBuffers, metrics: Future) -> MetricsAccumulator:
     """Skin every frame with ``method`` in chunks; stream them to ``folder``; return the metrics.
 
-    Chunk ``c`` is skinned into ``buffers[c % 2]``; ``metrics`` gives the method's empty
+    Every chunk is skinned into ``buffers``; ``metrics`` gives the method's empty
     :class:`MetricsAccumulator` (made on a helper thread while the first chunk is skinned).
-    A large bake writes the frame files and baked.glb's morph targets, and measures, on a
-    thread each (:class:`InOrder`; positions.npy has its own): they read the chunk from its
-    set while the next chunk is skinned into the other, which waits only for what read that
-    set (the chunk two before).
+    The frame files and baked.glb's morph targets are written on a thread each
+    (:class:`InOrder`) while the main thread skins and measures: both read the chunk's
+    buffers, so each chunk waits for them before it is skinned into the buffers again.
     """
     asset = plan.asset
     f = len(plan.times)
@@ -241,35 +238,32 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                             sync=False)
              if "baked" in outputs else None)
     # the frames' container laid out once: each frame only puts its rows and bounds into it
-    frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers[0].normals],
+    frame_writer = (FrameWriter(asset.primitives, [with_normals and n is not None for n in buffers.normals],
                                 frame_images) if "frames" in outputs else None)
-    # a small bake writes and measures inline: its threads cost more than they overlap (20
-    # bakes of 2k vertices x 31 frames: 10% slower with them)
+    # a small bake writes inline: its writers' threads cost more than they overlap (20 bakes
+    # of 2k vertices x 31 frames: 10% slower with them)
     threaded = asset.vertex_count * f >= WRITER_THREADS_FROM
-    frames_out = InOrder("dwskin-frames", threaded) if frame_writer is not None else None
-    baked_out = InOrder("dwskin-baked", threaded) if baked is not None else None
-    measure = InOrder("dwskin-metrics", threaded)
-    queues = [q for q in (frames_out, baked_out, measure) if q is not None]
-    # per chunk still being read, each queue's mark after its calls
-    reading: list[list[int]] = []
+    writers = [InOrder("dwskin-frames", threaded) if frame_writer is not None else None,
+               InOrder("dwskin-baked", threaded) if baked is not None else None]
+    frames_out, baked_out = writers
     bend_fidelity = METHODS[method].bend_fidelity
     try:
-        for c, frames in enumerate(chunk_frames(f, asset.vertex_count)):
+        for frames in chunk_frames(f, asset.vertex_count):
             start, fc = frames.start, frames.stop - frames.start
-            buf = buffers[c % 2]
-            if len(reading) == 2:  # what read this set (the chunk two before) is done
-                for queue, mark in zip(queues, reading.pop(0)):
-                    queue.wait(mark)
             into = [(p[:fc], None if (n is None or not with_normals) else n[:fc])
-                    for p, n in zip(buf.positions, buf.normals)]
+                    for p, n in zip(buffers.positions, buffers.normals)]
+            # the writes that read these buffers are done
+            for writer in [positions, *writers]:
+                if writer is not None:
+                    writer.wait()
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             # bend fidelity compares with lbs in the frames classified as bends, only there
             bends = plan.motion.classes[frames] == "bend"
             lbs_chunk = (skin_chunk(plan.rig, plan.pose, plan.motion, "lbs", frames, with_normals=False,
-                                    out=[(p[:fc], None) for p in buf.lbs]) if bend_fidelity and bends.any() else None)
-            everything = concatenated(chunk, None if buf.joined is None else buf.joined[:fc])
+                                    out=[(p[:fc], None) for p in buffers.lbs]) if bend_fidelity and bends.any() else None)
+            everything = concatenated(chunk, None if buffers.joined is None else buffers.joined[:fc])
             if positions is not None:
-                positions.write(everything)  # after the chunk before's write (it reads the other set)
+                positions.write(everything)
             # handed to the writers in parts, so they start on the first while the rest is
             # checked and normalized; one call per part and writer, not per frame (a thread
             # handing the GIL back and forth per frame waits for it each time)
@@ -286,27 +280,27 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                     frames_out.submit(_write_frames, frame_writer, folder / "frames", start + first, part, units)
                 if baked_out is not None:
                     baked_out.submit(_add_baked, baked, part, units if normals_for_baked else None)
-            # measured in order, while the next chunk is skinned (on one kernel thread: it
-            # shares the cores with the skinning)
-            measure.submit(_one_kernel_thread, metrics.result().add, frames, everything,
-                           None if lbs_chunk is None else concatenated(lbs_chunk))
-            reading.append([queue.mark() for queue in queues])
+            # measured while the chunk is written
+            metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
             counter["done"] += fc
             if progress is not None:
                 progress(counter["done"], counter["total"])
-        for queue in queues:
-            queue.wait()
+        for writer in writers:
+            if writer is not None:
+                writer.wait()
         if baked is not None:
             baked.close()
     except BaseException:
-        for queue in queues:
-            queue.stop()  # nothing is written into the folder once it is being removed
+        for writer in writers:
+            if writer is not None:
+                writer.stop()  # nothing is written into the folder once it is being removed
         if baked is not None:
             baked.abort()
         raise
     finally:
-        for queue in queues:
-            queue.stop()
+        for writer in writers:
+            if writer is not None:
+                writer.stop()
         if positions is not None:
             positions.close()
     return metrics.result()
@@ -327,39 +321,31 @@ def _add_baked(baked: BakedGlbWriter, chunk: list, units: list | None) -> None:
 
 
 class InOrder:
-    """Calls run one after another, in the order given, on a thread of their own (or inline,
-    in the caller's thread, when not ``threaded``).
+    """Calls run one after another, in the order given, on a thread of their own.
 
-    For a bake's file writers and metrics: what they do (copies into the page cache, numba
-    passes) releases the GIL, so they run beside the main thread's skinning. :meth:`mark`
-    numbers the calls given so far; :meth:`wait` blocks until those before a mark (all, by
-    default) have returned, raising the first error; :meth:`stop` drops the calls not yet
-    started and waits for the running one.
+    For a bake's file writers: what they do (copies into the page cache, numba passes) releases
+    the GIL, so they run beside the main thread's skinning. :meth:`wait` blocks until every
+    call given so far has returned (the first error is raised there); :meth:`stop` drops the
+    calls not yet started and waits for the running one.
     """
 
     def __init__(self, name: str, threaded: bool = True):
         self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name) if threaded else None
         self._pending: list[Future] = []
-        self._given = 0  # calls given so far; the first of _pending is call _given - len(_pending)
 
     def submit(self, fn, *args, **kwargs) -> None:
-        self._given += 1
         if self._thread is None:  # in the caller's thread, now
             fn(*args, **kwargs)
             return
         self._pending.append(self._thread.submit(fn, *args, **kwargs))
 
-    def mark(self) -> int:
-        return self._given
-
-    def wait(self, mark: int | None = None) -> None:
-        count = len(self._pending) if mark is None else max(0, mark - (self._given - len(self._pending)))
-        done, self._pending = self._pending[:count], self._pending[count:]
+    def wait(self) -> None:
+        pending, self._pending = self._pending, []
         try:
-            for future in done:
+            for future in pending:
                 future.result()
         except BaseException:
-            for future in done + self._pending:
+            for future in pending:
                 future.cancel()
             raise
 
