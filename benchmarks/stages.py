@@ -8,8 +8,9 @@ Timing is exclusive and per thread: a stage's seconds are the wall time its func
 the main thread minus the stages they called (numba's start-up inside the loader's first
 kernel counts as numba's, not the loader's). What the helper threads do (the bake's writers,
 the metrics' preparation) overlaps the main thread; it is listed apart, under "on threads",
-and not in the shares. "interpreter start" is the process's wall time before this harness's
-first line ran (the parent's clock against the child's); "CLI, imports, rest" is the main
+and not in the shares. "interpreter start and exit" is the process's wall time outside the
+span this harness measures (the parent's clock against the child's: spawn, interpreter start,
+and the exit, made as the command makes it: no teardown); "CLI, imports, rest" is the main
 thread's time in none of the stages (click, the commands' own imports, numpy's first uses).
 """
 
@@ -50,6 +51,7 @@ STAGES = (
     ("render", ("dwskin.render:render",)),
     ("sheet (compose, write)", ("dwskin.sheet:compose_sheet", "dwskin.sheet:write_image")),
     ("bake folder (manifest, sync, rename)", ("dwskin.bake:_bake_planned",)),
+    ("bake loop (waits for the metrics' set-up on a helper thread)", ("dwskin.bake:_bake_method",)),
 )
 _state = threading.local()
 _totals: dict[tuple[str, bool], float] = defaultdict(float)
@@ -136,7 +138,14 @@ def _child(argv: list[str]) -> None:
     main_thread = {stage: s for (stage, on_main), s in _totals.items() if on_main}
     threads = {stage: s for (stage, on_main), s in _totals.items() if not on_main}
     main_thread["CLI, imports, rest"] = total - sum(main_thread.values())
-    print(json.dumps({"code": code, "total": total, "main": main_thread, "threads": threads}))
+    print(json.dumps({"code": code, "total": total, "main": main_thread, "threads": threads}), flush=True)
+    # end as the dwskin command does (dwskin.cli.main.main): no interpreter teardown
+    import atexit
+
+    from dwskin.batch import _exit_now
+
+    atexit._run_exitfuncs()
+    _exit_now(0)
 
 
 def measure(argv: list[str], repeats: int = 3, cwd: str | Path | None = None) -> dict:
@@ -153,7 +162,7 @@ def measure(argv: list[str], repeats: int = 3, cwd: str | Path | None = None) ->
         if run["code"]:
             raise RuntimeError(f"dwskin {' '.join(argv[:2])} exited {run['code']}: {proc.stderr.strip()[-500:]}")
         run["wall"] = wall
-        run["main"]["interpreter start"] = wall - run["total"]
+        run["main"]["interpreter start and exit"] = wall - run["total"]
         runs.append(run)
 
     # the run of median wall time, whole: its stages add up to its wall time (medians per stage would not)

@@ -140,7 +140,7 @@ def test_the_animated_character_is_valid_gltf_and_twists_its_forearms(tmp_path):
 
 def test_stage_times_add_up_to_the_process_and_see_the_loader(tmp_path):
     # benchmarks.stages: a fresh inspect of the arm: the main thread's stages (exclusive times,
-    # "interpreter start" and the rest included) sum to the process's wall time, the loader is
+    # "interpreter start and exit" and the rest included) sum to the process's wall time, the loader is
     # one of them, and no numba start-up appears (a small inspect runs no kernel)
     from benchmarks.stages import measure, table
 
