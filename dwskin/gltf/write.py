@@ -429,9 +429,9 @@ class FrameWriter:
         """Write one frame (arguments as for `write_frame_glb`); ``unit``: the normals are
         `unit_normals` already (a bake normalizes them once for the frame and baked.glb)."""
         check_output(path, force, protect, kind="glb")  # before any work
-        self._fill(positions, normals, unit, checked=False)
+        rows = self._fill(positions, normals, unit, checked=False)
         with atomic_file(path, force=force, protect=protect, kind="glb", sync=sync) as out:
-            write_container(out, self._doc, self._length, memoryview(self._bin))  # why: sliced without a copy
+            write_container(out, self._doc, self._length, _Spliced(self._bin, rows))
         return Path(path)
 
     def write_new(self, path, positions, normals=None, *, unit: bool = False, checked: bool = False) -> Path:
@@ -440,20 +440,22 @@ class FrameWriter:
         whole), so the file needs no temporary of its own. Created exclusively; its writeback
         is started, so the folder's one sync waits for the last frames only. ``unit`` as for
         `write`; ``checked``: the rows were seen finite (`require_finite`)."""
-        self._fill(positions, normals, unit, checked)
+        rows = self._fill(positions, normals, unit, checked)
         with cleanup_on_failure(path, lambda: Path(path).unlink(missing_ok=True)):
             with open(path, "xb") as out:
-                write_container(out, self._doc, self._length, memoryview(self._bin))
+                write_container(out, self._doc, self._length, _Spliced(self._bin, rows))
                 out.flush()
                 start_writeback(out.fileno(), 0, 0)
         return Path(path)
 
-    def _fill(self, positions, normals, unit: bool, checked: bool) -> None:
-        """Put one frame's rows and POSITION bounds into the prepared container."""
+    def _fill(self, positions, normals, unit: bool, checked: bool) -> list[tuple[slice, memoryview]]:
+        """Put one frame's POSITION bounds into the prepared document; return its rows as
+        (byte range in the BIN chunk, bytes) for `_Spliced`."""
         positions = _per_primitive(self.primitives, positions, "positions", checked=checked)
         normals = _per_primitive(self.primitives, normals, "normals", optional=True, checked=checked)
+        out = []
         for i, ((position, (rows, normal_rows)), p, n) in enumerate(zip(self._slots, positions, normals)):
-            self._bin[rows] = memoryview(np.ascontiguousarray(p, dtype="<f4")).cast("B")
+            out.append((rows, memoryview(np.ascontiguousarray(p, dtype="<f4")).cast("B")))
             if len(p):
                 position["min"], position["max"] = column_bounds(p)
             if (normal_rows is None) != (n is None):
@@ -461,7 +463,34 @@ class FrameWriter:
                                  "(this writer was made with_normals=" f"{self.with_normals[i]})")
             if normal_rows is not None:
                 n = n if unit else unit_normals(n)
-                self._bin[normal_rows] = memoryview(np.ascontiguousarray(n, dtype="<f4")).cast("B")
+                out.append((normal_rows, memoryview(np.ascontiguousarray(n, dtype="<f4")).cast("B")))
+        return out
+
+
+class _Spliced:
+    """A BIN chunk as `write_container` reads a file: the prepared bytes, with each of a
+    frame's (range, bytes) read in place of that range; the rows are written from the
+    caller's arrays, never copied into the prepared bytes first."""
+
+    def __init__(self, prepared: bytearray, rows: list[tuple[slice, memoryview]]):
+        whole, at, self._parts = memoryview(prepared), 0, []
+        for span, data in sorted(rows, key=lambda r: r[0].start):
+            self._parts += [whole[at:span.start], data]
+            at = span.stop
+        self._parts.append(whole[at:])
+        self._parts.reverse()  # popped from the end
+
+    def read(self, size: int = -1) -> memoryview | bytes:
+        """The next bytes, at most ``size`` (all of the next part when negative); b"" at the end."""
+        while self._parts and not len(self._parts[-1]):
+            self._parts.pop()
+        if not self._parts:
+            return b""
+        part = self._parts.pop()
+        if 0 <= size < len(part):
+            self._parts.append(part[size:])
+            part = part[:size]
+        return part
 
 
 # --------------------------------------------------------------------------- baked morph file
