@@ -156,9 +156,14 @@ def warm(sample: str | os.PathLike) -> None:
 
     import numpy as np
 
-    from dwskin import _kernels, _weld_kernels  # noqa: F401 - the notice listens from here on
+    from dwskin import _kernels, _weld_kernels, skinning, weld  # noqa: F401 - the notice listens from here on
     from dwskin.cli.main import main as cli
+    from dwskin.gltf import read
 
+    # the sample is below KERNEL_VERTICES: it is run as a large mesh is, so the weld's and the
+    # influence checks' kernels compile too (with the argument types the product gives them)
+    sizes = (weld.KERNEL_WELD_VERTICES, read.FUSED_CHECK_VERTICES, skinning.KERNEL_CHECK_VERTICES)
+    weld.KERNEL_WELD_VERTICES = read.FUSED_CHECK_VERTICES = skinning.KERNEL_CHECK_VERTICES = 0
     with tempfile.TemporaryDirectory() as tmp:
         weighted = str(Path(tmp) / "w.glb")
         for args in (["weights", str(sample), "-o", weighted, "--quiet"],
@@ -171,6 +176,7 @@ def warm(sample: str | os.PathLike) -> None:
             except SystemExit as exc:  # click ends every command this way
                 if exc.code:
                     raise
+    weld.KERNEL_WELD_VERTICES, read.FUSED_CHECK_VERTICES, skinning.KERNEL_CHECK_VERTICES = sizes
     # the large-mesh check of gltf.read (the sample is below its size): numba compiles one
     # overload per joint type and per read-only (a view of the buffer) or writable joints
     weights = np.full((4, 4), 0.25)
