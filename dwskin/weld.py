@@ -197,11 +197,12 @@ def component_minima(a, b, n: int) -> np.ndarray:
     ((e,) int), the smallest node of its connected component.
 
     Min-label hooking with pointer jumping (Shiloach–Vishkin): each label is a node of the same
-    component no larger than the node; every round hooks the label of each edge's larger end
-    onto the smaller label, then jumps every label to its label's label until none moves. A
-    round at least halves most chains, so the rounds are few (two or three for seams) and each
-    is vectorised; scipy's ``connected_components`` would cost its import (~0.15 s) in a
-    command that needs nothing else of scipy.sparse.
+    component no larger than the node, and a root is a node labelled itself; every round hooks,
+    for each edge whose ends' roots differ, the larger root onto the smaller, then jumps every
+    label to its label's label until none moves. Each round is a few vectorised passes, and a
+    weld's components (seam copies, short chains) take one or two; scipy's
+    ``connected_components`` would cost its import (~0.15 s) in a command that needs nothing
+    else of scipy.sparse.
     """
     a = np.asarray(a, dtype=np.int64)
     b = np.asarray(b, dtype=np.int64)
