@@ -430,26 +430,34 @@ def remove_tree(folder) -> None:
     """Delete the folder tree ``folder`` (never following a link), its files unlinked on
     :data:`REMOVE_THREADS` threads; no error when it is already gone.
 
-    What is left once the files are unlinked (the folders, and anything that appeared
-    meanwhile) goes through :func:`remove_path`.
+    Walked as :func:`shutil.rmtree` walks, by folder descriptors (``os.fwalk``), so a folder
+    swapped for a link meanwhile is never followed; what is left once the files are gone
+    (the folders, anything that appeared meanwhile) goes through :func:`remove_path`.
     """
-    files = []
-    for root, dirs, names in os.walk(folder):  # why: os.walk does not descend into links
-        files.extend(os.path.join(root, n) for n in names)
-        files.extend(os.path.join(root, d) for d in dirs if os.path.islink(os.path.join(root, d)))
+    from concurrent.futures import ThreadPoolExecutor
 
-    def unlink(path):
+    def unlink(fd: int, name: str) -> None:
         try:
-            os.unlink(path)
+            os.unlink(name, dir_fd=fd)
         except FileNotFoundError:
             pass
 
-    if len(files) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
+    held: list[int] = []
+    try:
         with ThreadPoolExecutor(max_workers=REMOVE_THREADS, thread_name_prefix="dwskin-remove") as pool:
-            for _ in pool.map(unlink, files):
-                pass
+            jobs = []
+            for _, dirs, files, fd in os.fwalk(folder, follow_symlinks=False):
+                fd = os.dup(fd)  # why: fwalk closes its own once it moves on; the unlinks still need it
+                held.append(fd)
+                links = [d for d in dirs if stat.S_ISLNK(os.stat(d, dir_fd=fd, follow_symlinks=False).st_mode)]
+                jobs += [pool.submit(unlink, fd, name) for name in files + links]
+            for job in jobs:
+                job.result()
+    except FileNotFoundError:
+        pass
+    finally:
+        for fd in held:
+            os.close(fd)
     remove_path(folder)
 
 

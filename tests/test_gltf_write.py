@@ -592,6 +592,31 @@ def test_atomic_directory_replaces_only_a_complete_folder(tmp_path):
 # ----------------------------------------------------------------- the validator itself
 
 
+def test_remove_tree_removes_every_file_and_follows_no_link(tmp_path):
+    """A replaced bake is unlinked on several threads, by folder descriptors: every file and
+    folder goes, a link (to a folder or a file outside) is removed itself, never what it
+    names; removing what is gone already is no error."""
+    from dwskin.atomic import remove_tree
+
+    outside = tmp_path / "outside"
+    (outside / "sub").mkdir(parents=True)
+    (outside / "keep.txt").write_text("keep")
+    (outside / "sub" / "keep.bin").write_bytes(b"k")
+    tree = tmp_path / "old.bake"
+    for method in ("lbs", "dw"):
+        (tree / method / "frames" / "textures").mkdir(parents=True)
+        for k in range(30):
+            (tree / method / "frames" / f"frame_{k:04d}.glb").write_bytes(bytes(100))
+        (tree / method / "frames" / "textures" / "image0.png").write_bytes(b"png")
+        (tree / method / "positions.npy").write_bytes(b"npy")
+    (tree / "lbs" / "to_folder").symlink_to(outside)
+    (tree / "dw" / "to_file").symlink_to(outside / "keep.txt")
+    remove_tree(tree)
+    assert not tree.exists()
+    assert (outside / "keep.txt").read_text() == "keep" and (outside / "sub" / "keep.bin").exists()
+    remove_tree(tree)
+
+
 def test_validator_reports_what_pygltflib_gets_wrong(tmp_path):
     """An accessor without a bufferView but with byteOffset (pygltflib 1.16.5's habit) is an
     error the wrapper must surface, so a passing assert_valid means something."""
