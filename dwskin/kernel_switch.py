@@ -34,6 +34,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -55,17 +56,52 @@ def kernel_module(name: str):
     ``DWSKIN_NO_NUMBA`` is set or numba is missing.
 
     Modules ask for their kernels here, where one is about to run, not at their own import:
-    numba's import (~0.3 s) and its first kernel call in a process (~0.6 s, its typing tables)
-    are most of a small command's time, and a command that runs no kernel pays neither.
+    numba's import (~0.3 s) and its first kernel call in a process (~0.5 s, its typing tables;
+    ~0.27 s more without :func:`_import_arraymath`) are most of a small command's time, and a
+    command that runs no kernel pays neither.
     """
     if not kernels_allowed():
         return None
     try:
+        if "numba.np.arraymath" not in sys.modules:
+            _import_arraymath()
         # not sys.modules directly: import_module waits while another thread (the bake's
         # writer) is still executing the module, where sys.modules holds it half made
         return importlib.import_module(name)
     except ImportError:  # pragma: no cover - numba is a declared dependency
         return None
+
+
+class _Unimportable:
+    """A ``sys.meta_path`` finder under which ``name`` cannot be imported, in the thread that made it."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.thread = threading.get_ident()
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == self.name and threading.get_ident() == self.thread:
+            raise ModuleNotFoundError(f"{fullname} is not imported here", name=fullname)
+        return None
+
+
+def _import_arraymath() -> None:
+    """Import numba's numpy support (``numba.np.arraymath``, which numba's first kernel call
+    loads) with ``scipy.linalg`` unimportable from this thread.
+
+    Why: arraymath asks at its import whether BLAS is there by importing ``scipy.linalg``
+    (~0.27 s of numba's ~0.8 s start-up), and the answer only decides how ``np.correlate`` and
+    ``np.convolve`` compile; no dwskin kernel calls them (``tests/test_startup.py`` reads the
+    kernels' sources), and the BLAS functions (``np.dot``, ``np.linalg``) check for scipy again
+    when they compile. The cached machine code numba loads is the same; scipy.linalg stays
+    importable by anything that needs it afterwards.
+    """
+    hidden = _Unimportable("scipy.linalg")
+    sys.meta_path.insert(0, hidden)
+    try:
+        importlib.import_module("numba.np.arraymath")
+    finally:
+        sys.meta_path.remove(hidden)
 
 
 @contextmanager

@@ -73,7 +73,30 @@ def test_small_commands_that_run_no_kernel_start_no_numba(tmp_path):
     assert "numba" not in weights and "scipy.sparse" in weights  # the rotation weights' smoothing
     bake = _cli_loads(["bake", arm, "--clip", "twist180", "--fps", "1", "--duration", "1", "--outputs", "positions",
                        "-o", str(tmp_path / "b.bake"), "--quiet"])
-    assert "numba" in bake and "scipy.sparse" not in bake
+    # numba's BLAS check (an import of scipy.linalg) is skipped: kernel_switch._import_arraymath
+    assert "numba" in bake and "scipy.sparse" not in bake and "scipy.linalg" not in sys_modules_after_bake(tmp_path)
+
+
+def sys_modules_after_bake(tmp_path) -> list[str]:
+    """Which of numba, scipy.linalg and scipy.sparse a fresh process holds after a small bake."""
+    code = ("import sys\nfrom dwskin.cli.main import main\n"
+            f"try:\n    main(['bake', {str(ROOT / 'samples' / 'arm.glb')!r}, '--clip', 'twist180', '--fps', '1', "
+            f"'--duration', '1', '-o', {str(tmp_path / 'l.bake')!r}, '--quiet'])\n"
+            "except SystemExit as e:\n    assert not e.code\n"
+            "import json; print(json.dumps([m for m in ('numba', 'scipy.linalg', 'scipy.sparse') if m in sys.modules]))")
+    out = _run(code)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_no_kernel_calls_what_numba_s_blas_check_decides():
+    """numba's arraymath is imported without scipy.linalg, so it believes there is no BLAS; that
+    decides only how np.correlate and np.convolve compile. No kernel may call them."""
+    import re
+
+    for path in (ROOT / "dwskin").rglob("_*kernels.py"):
+        source = path.read_text()
+        assert not re.search(r"\b(np|numpy)\.(correlate|convolve)\b", source), path
 
 
 def test_inspect_below_the_kernel_size_starts_no_numba(tmp_path):
