@@ -92,8 +92,9 @@ def test_ctrl_c_during_compare_start_up_always_ends_cleanly(tmp_path):
     """SIGINT at ten moments of start-up from dwskin's first statement on (click, numba,
     OpenImageIO, the GL context, the first cells): each run exits 130 with the one line; none
     prints a traceback, crashes, or leaves a file."""
+    # a sheet large enough to be drawing still at the last moment (start-up takes ~1 s now)
     args = ["compare", str(ARM), "--clip", "twist180", "--methods", "lbs,dw,dw-blend,dw-twist,dqs",
-            "--size", "1024", "-o", "sheet.png"]
+            "--size", "2048", "-o", "sheet.png"]
     outcomes = []
     for delay in (0.0, 0.1, 0.25, 0.4, 0.6, 0.85, 1.1, 1.4, 1.8, 2.3):
         folder = tmp_path / f"at-{delay}"

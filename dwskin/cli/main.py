@@ -203,6 +203,8 @@ def main(argv: list[str] | None = None) -> None:
     except SystemExit as exc:
         if not _COMMAND:
             raise
+        for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(number, signal.SIG_IGN)  # the command is over: its outputs are in place
         code = exc.code
         if code is not None and not isinstance(code, int):
             click.echo(str(code), err=True)
