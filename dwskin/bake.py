@@ -247,6 +247,14 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                InOrder("dwskin-baked", threaded) if baked is not None else None]
     frames_out, baked_out = writers
     bend_fidelity = METHODS[method].bend_fidelity
+    unreported = 0  # frames skinned and measured whose writes were not yet waited for
+
+    def written(frames: int) -> None:
+        # the bar counts frames on their way to disk, not skinned ahead of the writers
+        counter["done"] += frames
+        if progress is not None and frames:
+            progress(counter["done"], counter["total"])
+
     try:
         for frames in chunk_frames(f, asset.vertex_count):
             start, fc = frames.start, frames.stop - frames.start
@@ -256,6 +264,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
             for writer in [positions, *writers]:
                 if writer is not None:
                     writer.wait()
+            written(unreported)
             chunk = skin_chunk(plan.rig, plan.pose, plan.motion, method, frames, with_normals=with_normals, out=into)
             # bend fidelity compares with lbs in the frames classified as bends, only there
             bends = plan.motion.classes[frames] == "bend"
@@ -282,12 +291,11 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
                     baked_out.submit(_add_baked, baked, part, units if normals_for_baked else None)
             # measured while the chunk is written
             metrics.result().add(frames, everything, None if lbs_chunk is None else concatenated(lbs_chunk))
-            counter["done"] += fc
-            if progress is not None:
-                progress(counter["done"], counter["total"])
+            unreported = fc
         for writer in writers:
             if writer is not None:
                 writer.wait()
+        written(unreported)
         if baked is not None:
             baked.close()
     except BaseException:

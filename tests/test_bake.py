@@ -417,3 +417,23 @@ def test_an_error_on_a_writer_thread_fails_the_bake_and_leaves_the_old_output(tm
         bake(ARM, "twist180", ["lbs"], fps=7, outdir=out, force=True)
     assert _tree_bytes(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.bake"]  # no temporary left
+
+
+def test_progress_counts_every_frame_of_every_method_once_in_order(tmp_path, monkeypatch):
+    """progress(done, total) rises chunk by chunk (frames written, not only skinned) to the
+    frames of all methods, whichever way the writers run."""
+    import dwskin.bake as bake_module
+    import dwskin.plan as plan_module
+
+    monkeypatch.setattr(plan_module, "CHUNK_FRAMES", 4)
+    for threads_from in (0, 1 << 62):
+        monkeypatch.setattr(bake_module, "WRITER_THREADS_FROM", threads_from)
+        calls = []
+        m = bake(ARM, "twist180", ["lbs", "dw"], fps=10, outdir=tmp_path / f"p{threads_from}",
+                 progress=lambda done, total: calls.append((done, total)))
+        f = m["clip"]["frames"]
+        assert calls[-1] == (2 * f, 2 * f)
+        assert all(total == 2 * f for _, total in calls)
+        done = [d for d, _ in calls]
+        assert done == sorted(done) and len(set(done)) == len(done)
+        assert len(calls) == 2 * -(-f // 4)  # one call per chunk and method
