@@ -217,7 +217,7 @@ def _bake_method(plan: Plan, method: str, folder: Path, outputs: list[str], sour
 
     Every chunk is skinned into ``buffers``; ``metrics`` gives the method's empty
     :class:`MetricsAccumulator` (made on a helper thread while the first chunk is skinned).
-    The frame files and baked.glb's morph targets are written on a thread each
+    A large bake writes the frame files and baked.glb's morph targets on a thread each
     (:class:`InOrder`) while the main thread skins and measures: both read the chunk's
     buffers, so each chunk waits for them before it is skinned into the buffers again.
     """
@@ -329,7 +329,8 @@ def _add_baked(baked: BakedGlbWriter, chunk: list, units: list | None) -> None:
 
 
 class InOrder:
-    """Calls run one after another, in the order given, on a thread of their own.
+    """Calls run one after another, in the order given, on a thread of their own (or at once,
+    in the caller's thread, when not ``threaded``).
 
     For a bake's file writers: what they do (copies into the page cache, numba passes) releases
     the GIL, so they run beside the main thread's skinning. :meth:`wait` blocks until every
