@@ -59,8 +59,8 @@ fuzz: $(STAMP)
 samples: $(STAMP)
 	$(PY) samples/make_samples.py
 
-## bench: speed and memory, as ratios measured side by side in one run
-bench: $(STAMP)
+## bench: speed and memory, as ratios measured side by side in one run (three.js in Node for one row)
+bench: $(STAMP) $(NODE_STAMP)
 	$(PY) -m benchmarks
 
 ## clean: remove the venv, node_modules and generated outputs
