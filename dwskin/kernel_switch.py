@@ -96,12 +96,16 @@ def _import_arraymath() -> None:
     when they compile. The cached machine code numba loads is the same; scipy.linalg stays
     importable by anything that needs it afterwards.
     """
+    from dwskin.signals import deferred_signals
+
     hidden = _Unimportable("scipy.linalg")
-    sys.meta_path.insert(0, hidden)
-    try:
-        importlib.import_module("numba.np.arraymath")
-    finally:
-        sys.meta_path.remove(hidden)
+    # with signals held, as numba's first kernel call (which imported it before) holds them
+    with deferred_signals():
+        sys.meta_path.insert(0, hidden)
+        try:
+            importlib.import_module("numba.np.arraymath")
+        finally:
+            sys.meta_path.remove(hidden)
 
 
 @contextmanager
