@@ -70,7 +70,8 @@ SIZES = {
                  tune_n=30_000, tune_repeats=3,
                  proc_fixed_n=10_000, proc_n=100_000, proc_frames=241, proc_large_n=1_000_000,
                  proc_batch_n=2_000, proc_batch_assets=20, proc_batch_frames=31, proc_repeats=3,
-                 threejs_n=28_000, threejs_frames=241, threejs_repeats=3),
+                 threejs_n=28_000, threejs_frames=241, threejs_repeats=3,
+                 rig_n=30_000, rig_repeats=3),
     "quick": dict(skin_n=2_000, skin_frames=24, skin_k=4, skin_repeats=2,
                   bake_n=2_000, bake_frames=24, bake_repeats=2,
                   curv_faces=20_000, curv_repeats=2,
@@ -79,7 +80,8 @@ SIZES = {
                   tune_n=2_000, tune_repeats=1,
                   proc_fixed_n=1_000, proc_n=2_000, proc_frames=13, proc_large_n=8_000,
                   proc_batch_n=500, proc_batch_assets=3, proc_batch_frames=3, proc_repeats=1,
-                  threejs_n=2_000, threejs_frames=13, threejs_repeats=1),
+                  threejs_n=2_000, threejs_frames=13, threejs_repeats=1,
+                  rig_n=2_000, rig_repeats=1),
 }
 
 #: pass targets: (kind, bound); "min" means ratio ≥ bound, "max" means ratio ≤ bound (or < for memory)
@@ -95,6 +97,8 @@ TARGETS = {
     "proc_dw-twist": ("max", 2.0), "proc_dqs": ("max", 2.0), "proc_large": ("max", 1.3), "proc_jobs": ("min", 1.6),
     # the same LBS positions of an animated character: dwskin's process against three.js's in Node
     "proc_threejs": ("max", 1.0),
+    # issue 16: dwskin rig against dwskin weights on the same character, fresh processes
+    "rig": ("max", 2.0),
 }
 #: which SPEC methods each kernel serves
 KERNEL_METHODS = {"lbs": "lbs", "lbs_chosen": "dw", "lbs_region_blend": "dw-blend",
@@ -679,6 +683,10 @@ def table_rows(results: dict) -> list[dict]:
                          f"{three['frames']} f (anim:0) / three.js getVertexPosition in Node "
                          f"(max |diff| {three['max_difference']:.1e} of the bbox)", "proc_threejs",
                          _ms(three["dwskin"]), f"three.js {_ms(three['threejs'])}", three["ratio"]))
+    if results.get("rig"):
+        from benchmarks.rig import rig_rows  # benchmarks.rig imports this module
+
+        rows += rig_rows(results["rig"])
     return rows
 
 
@@ -712,7 +720,13 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
-SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune", "process", "threejs")
+SECTIONS = ("skinning", "bake", "curvature", "memory", "render", "tune", "process", "threejs", "rig")
+
+
+def _bench_rig(workdir: Path, repeats: int, n_vertices: int) -> dict:
+    from benchmarks.rig import bench_rig  # benchmarks.rig imports this module
+
+    return bench_rig(workdir, repeats, n_vertices)
 
 
 def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats: int | None = None,
@@ -747,6 +761,7 @@ def run_bench(quick: bool = False, sections: tuple[str, ...] = SECTIONS, repeats
                                              size["proc_large_n"], size["proc_batch_n"], size["proc_batch_assets"],
                                              size["proc_batch_frames"], size["proc_repeats"], tmp),
             "threejs": lambda: bench_threejs(size["threejs_n"], size["threejs_frames"], size["threejs_repeats"], tmp),
+            "rig": lambda: _bench_rig(tmp, size["rig_repeats"], size["rig_n"]),
         }
         for name in sections:
             t0 = time.perf_counter()

@@ -20,14 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.bench import _timed_process, character_glb
+from benchmarks.bench import _row, _timed_process, character_glb
 from benchmarks.skinning import alternating_medians
 
 VERTICES = 30_000
 SECONDS = 10.0
 KEY_FPS = 30
-#: rig may take at most this many times what weights takes (issue 16)
-TARGET = 2.0
 
 
 def _quat(axis, angle):
@@ -127,19 +125,11 @@ def _s(seconds: float) -> str:
 
 
 def rig_rows(result: dict) -> list[dict]:
-    """Rows in the format of :func:`benchmarks.bench._row` (measurement, value, reference, ratio,
-    target, result)."""
-    what = (f"rig, {result['vertices']:,}-vertex character, {result['twist_joints']} twist joints, "
-            f"{result['animation_s']:g} s animation (process)")
-    ratio = result["ratio"]
-    return [
-        {"measurement": what, "value": _s(result["rig_s"]), "reference": f"weights {_s(result['weights_s'])}",
-         "ratio": float(ratio), "target": f"<= {TARGET:g}",
-         "result": "PASS" if np.isfinite(ratio) and ratio <= TARGET else "FAIL"},
-        {"measurement": "rig against weights --no-tune (same run; no target)", "value": _s(result["rig_s"]),
-         "reference": f"weights --no-tune {_s(result['weights_untuned_s'])}", "ratio": float(result["ratio_untuned"]),
-         "target": "-", "result": "-"},
-    ]
+    """The row of ``make bench``'s table (:func:`benchmarks.bench._row`; target ``TARGETS["rig"]``)."""
+    what = (f"process: rig, {result['vertices']:,}-vertex character, {result['twist_joints']} twist joints, "
+            f"{result['animation_s']:g} s animation: time / weights")
+    return [_row(what, "rig", _s(result["rig_s"]),
+                 f"weights {_s(result['weights_s'])}; --no-tune {_s(result['weights_untuned_s'])}", result["ratio"])]
 
 
 def main(argv: list[str] | None = None) -> int:

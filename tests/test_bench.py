@@ -55,8 +55,9 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     rows = report["rows"]
     # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
     # weights with tuning; whole processes: the fixed cost, five methods against a save and a
-    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1; dwskin against three.js
-    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1 + 1
+    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1; dwskin against three.js;
+    # rig against weights
+    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1 + 1 + 1
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")
@@ -75,6 +76,8 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     three = report["results"]["threejs"]  # both processes computed the animated character's LBS
     assert three["frames"] == report["sizes"]["threejs_frames"] and three["ratio"] == three["dwskin"] / three["threejs"]
     assert three["max_difference"] < 1e-5, three
+    rig = report["results"]["rig"]  # the rigged character has helpers; the ratio is of the medians
+    assert rig["helper_joints"] == 2 * 3 * rig["twist_joints"] and rig["ratio"] == rig["rig_s"] / rig["weights_s"]
     tune = report["results"]["tune"]
     assert tune["vertices"] >= report["sizes"]["tune_n"] * 0.9 and len(tune["twist_joints"]) == 4
     for case in report["results"]["memory"]["cases"].values():
