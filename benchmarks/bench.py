@@ -291,6 +291,40 @@ def character_glb(path: str | Path, n_vertices: int, segments: int = 48) -> Path
                               np.concatenate(faces), ibm, nodes)
 
 
+def animate_glb(path: str | Path, name: str, times: np.ndarray, rotations: dict[int, np.ndarray]) -> Path:
+    """Rewrite the GLB at ``path`` with one animation ``name``: LINEAR rotation keys (x, y, z, w)
+    ``rotations[node]`` (len(times), 4) at ``times`` (s) for each node, one shared input accessor."""
+    import pygltflib as g
+
+    path = Path(path)
+    gltf = g.GLTF2.load_binary(str(path))
+    blob = bytearray(gltf.binary_blob())
+
+    def add(data: np.ndarray, kind: str) -> int:
+        raw = np.ascontiguousarray(data, dtype=np.float32).tobytes()
+        blob.extend(b"\0" * (-len(blob) % 4))
+        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw)))
+        blob.extend(raw)
+        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT, count=len(data), type=kind)
+        if kind == "SCALAR":  # glTF requires min / max on animation inputs
+            acc.min, acc.max = [float(np.min(data))], [float(np.max(data))]
+        gltf.accessors.append(acc)
+        return len(gltf.accessors) - 1
+
+    key_times = add(np.asarray(times), "SCALAR")
+    animation = g.Animation(name=name, samplers=[], channels=[])
+    for node, quats in rotations.items():
+        animation.samplers.append(g.AnimationSampler(input=key_times, output=add(quats, "VEC4"), interpolation="LINEAR"))
+        animation.channels.append(g.AnimationChannel(sampler=len(animation.samplers) - 1,
+                                                     target=g.AnimationChannelTarget(node=node, path="rotation")))
+    gltf.animations = [animation]
+    blob.extend(b"\0" * (-len(blob) % 4))
+    gltf.buffers[0].byteLength = len(blob)
+    gltf.set_binary_blob(bytes(blob))
+    path.write_bytes(b"".join(gltf.save_to_bytes()))
+    return path
+
+
 def fps_for(frames: int, duration: float = CLIP_DURATION) -> float:
     """fps giving exactly ``frames`` frames over ``duration`` s: ``⌊duration·fps⌋ + 1 = frames``."""
     return (frames - 1) / duration

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.bench import _row, _timed_process, character_glb
+from benchmarks.bench import _row, _timed_process, animate_glb, character_glb
 from benchmarks.skinning import alternating_medians
 
 VERTICES = 30_000
@@ -49,22 +49,8 @@ def animated_character_glb(path: Path, n_vertices: int = VERTICES, seconds: floa
 
     path = character_glb(path, n_vertices)
     gltf = g.GLTF2().load(str(path))
-    blob = bytearray(gltf.binary_blob())
     times = np.linspace(0.0, seconds, int(seconds * KEY_FPS) + 1)
-    animation = g.Animation(name="exercise", samplers=[], channels=[])
-
-    def add(data, kind):
-        raw = np.ascontiguousarray(data, dtype=np.float32).tobytes()
-        blob.extend(b"\0" * (-len(blob) % 4))
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw)))
-        blob.extend(raw)
-        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT, count=len(data), type=kind)
-        if kind == "SCALAR":
-            acc.min, acc.max = [float(data.min())], [float(data.max())]
-        gltf.accessors.append(acc)
-        return len(gltf.accessors) - 1
-
-    key_times = add(times, "SCALAR")
+    rotations = {}
     for index, node in enumerate(gltf.nodes):
         if node.mesh is not None or index == 0 or not node.children:
             continue  # the mesh node, the root and the limb ends
@@ -76,16 +62,9 @@ def animated_character_glb(path: Path, n_vertices: int = VERTICES, seconds: floa
             side = np.array([0.0, 0.0, 1.0])
         twist = "Fore" in (node.name or "") or (node.name or "").endswith("Leg") and "Up" not in node.name
         swing = _quat(side, np.radians(40.0 if twist else 30.0) * np.sin(2 * np.pi * times / 3.0 + phase))
-        q = _qmul(swing, _quat(axis, np.radians(150.0) * np.sin(2 * np.pi * times / 4.0 + phase))) if twist else swing
-        animation.samplers.append(g.AnimationSampler(input=key_times, output=add(q, "VEC4"), interpolation="LINEAR"))
-        animation.channels.append(g.AnimationChannel(sampler=len(animation.samplers) - 1,
-                                                     target=g.AnimationChannelTarget(node=index, path="rotation")))
-    gltf.animations = [animation]
-    blob.extend(b"\0" * (-len(blob) % 4))
-    gltf.buffers[0].byteLength = len(blob)
-    gltf.set_binary_blob(bytes(blob))
-    path.write_bytes(b"".join(gltf.save_to_bytes()))
-    return path
+        rotations[index] = (_qmul(swing, _quat(axis, np.radians(150.0) * np.sin(2 * np.pi * times / 4.0 + phase)))
+                            if twist else swing)
+    return animate_glb(path, "exercise", times, rotations)
 
 
 def bench_rig(workdir: Path, repeats: int = 5, n_vertices: int = VERTICES) -> dict:

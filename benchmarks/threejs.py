@@ -27,46 +27,23 @@ def animated_character_glb(path: str | Path, n_vertices: int) -> Path:
     :data:`KEY_STEP_DEG` (the shorter arc between keys is the intended one)."""
     import pygltflib as g
 
-    from benchmarks.bench import character_glb
+    from benchmarks.bench import animate_glb, character_glb
 
     path = Path(path)
     character_glb(path, n_vertices)
     gltf = g.GLTF2.load_binary(str(path))
-    blob = bytearray(gltf.binary_blob())
     keys = int(round(TWIST_DEG / KEY_STEP_DEG)) + 1
     times = np.linspace(0.0, DURATION, keys, dtype=np.float32)
     angles = np.radians(np.linspace(0.0, TWIST_DEG, keys))
-
-    def add(data: np.ndarray, kind: str, bounds: bool = False) -> int:
-        raw = np.ascontiguousarray(data, dtype=np.float32).tobytes()
-        blob.extend(b"\0" * (-len(blob) % 4))
-        gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(raw)))
-        blob.extend(raw)
-        acc = g.Accessor(bufferView=len(gltf.bufferViews) - 1, componentType=g.FLOAT, count=len(data), type=kind)
-        if bounds:  # glTF requires min / max on animation inputs
-            acc.min, acc.max = [float(data.min())], [float(data.max())]
-        gltf.accessors.append(acc)
-        return len(gltf.accessors) - 1
-
-    time_accessor = add(times, "SCALAR", bounds=True)
-    animation = g.Animation(name="twist", samplers=[], channels=[])
     names = [node.name for node in gltf.nodes]
+    rotations = {}
     for joint in ("LeftForeArm", "RightForeArm", "LeftLeg", "RightLeg"):
         node = names.index(joint)
         child = gltf.nodes[node].children[0]
         axis = np.asarray(gltf.nodes[child].translation, dtype=np.float64)
         axis /= np.linalg.norm(axis)
-        quats = np.concatenate([np.sin(angles / 2)[:, None] * axis, np.cos(angles / 2)[:, None]], axis=1)
-        animation.samplers.append(g.AnimationSampler(input=time_accessor, output=add(quats, "VEC4"),
-                                                     interpolation="LINEAR"))
-        animation.channels.append(g.AnimationChannel(sampler=len(animation.samplers) - 1,
-                                                     target=g.AnimationChannelTarget(node=node, path="rotation")))
-    gltf.animations = [animation]
-    blob.extend(b"\0" * (-len(blob) % 4))
-    gltf.buffers[0].byteLength = len(blob)
-    gltf.set_binary_blob(bytes(blob))
-    path.write_bytes(b"".join(gltf.save_to_bytes()))
-    return path
+        rotations[node] = np.concatenate([np.sin(angles / 2)[:, None] * axis, np.cos(angles / 2)[:, None]], axis=1)
+    return animate_glb(path, "twist", times, rotations)
 
 
 def _argv(asset: Path, workdir: Path, frames: int) -> tuple[list[str], list[str], Path, Path]:

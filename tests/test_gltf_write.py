@@ -673,14 +673,8 @@ def test_weights_copy_reads_back_through_load_asset(tmp_path):
 # ----------------------------------------------------------------- the prepared frame container
 
 
-@pytest.fixture(params=["numba", "numpy"])
-def kernels(request, monkeypatch):
-    """The writers' numba passes (dwskin.gltf._kernels) and the numpy reference, each checked."""
-    if request.param == "numpy":
-        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
-    else:
-        monkeypatch.delenv("DWSKIN_NO_NUMBA", raising=False)
-    return request.param
+# ``kernels`` (tests/conftest.py): the writers' numba passes (dwskin.gltf._kernels) and the numpy
+# reference, each checked
 
 
 def test_unit_normals_match_linalg_norm_bit_for_bit(kernels):

@@ -29,14 +29,8 @@ def twist_about_x(points, angles):
 CHAIN = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0]])
 
 
-@pytest.fixture(autouse=True, params=["numba", "numpy"])
-def kernels(request, monkeypatch):
-    """Every test runs with the fused numba kernels and with the numpy reference."""
-    if request.param == "numpy":
-        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
-    else:
-        monkeypatch.delenv("DWSKIN_NO_NUMBA", raising=False)
-    return request.param
+#: every test runs with the fused numba kernels and with the numpy reference (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("kernels")
 
 
 @pytest.mark.parametrize("theta_deg", [0, 60, 120, 180])

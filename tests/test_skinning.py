@@ -18,16 +18,13 @@ from dwskin.errors import InputError, OutputError
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
 
 
-@pytest.fixture(params=["numba", "numpy"])
-def backend(request, monkeypatch):
-    if request.param == "numba":
-        if not HAVE_NUMBA:
-            pytest.skip("numba is not installed")
-        monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
-    else:
-        monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
-    assert sk.numba_enabled() == (request.param == "numba")
-    return request.param
+@pytest.fixture
+def backend(kernels):
+    """``kernels`` (tests/conftest.py), with the switch checked as skinning reads it."""
+    if kernels == "numba" and not HAVE_NUMBA:
+        pytest.skip("numba is not installed")
+    assert sk.numba_enabled() == (kernels == "numba")
+    return kernels
 
 
 # --- independent helpers (hand-written here, not taken from dwskin) --------------------------
