@@ -28,6 +28,14 @@ def _stack(*decorators):
 
 input_arg = click.argument("input", type=click.Path(dir_okay=False))
 inputs_arg = click.argument("inputs", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="INPUT...")
+
+
+def glb_output_opt(suffix: str):
+    """``-o/--output`` of a command that writes one STEM``suffix`` .glb per input (weights, rig)."""
+    return click.option("-o", "--output", type=click.Path(), default=None,
+                        help=f"One input: the output .glb (default: INPUT-stem{suffix} in the current folder). "
+                             f"Several inputs: the folder that receives each STEM{suffix} (default: the current "
+                             "folder).")
 force_opt = click.option("--force", is_flag=True, help="Replace existing outputs.")
 json_opt = click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary on stdout.")
 quiet_opt = click.option("--quiet", "-q", is_flag=True, help="No progress bars and no report on stderr.")

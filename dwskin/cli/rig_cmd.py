@@ -8,7 +8,8 @@ import click
 
 from dwskin.atomic import check_stream_use
 from dwskin.cli.driver import Command, is_batch, run_inputs
-from dwskin.cli.options import Checked, inputs_arg, pipeline_opts, positive, weight_values, weights_given
+from dwskin.cli.options import (Checked, glb_output_opt, inputs_arg, pipeline_opts, positive, weight_values,
+                                weights_given)
 from dwskin.cli.tasks import rig_task
 from dwskin import params
 
@@ -39,9 +40,7 @@ COMMAND = Command("rig", rig_task, output_name, text_report)
 
 @click.command("rig")
 @inputs_arg
-@click.option("-o", "--output", type=click.Path(), default=None,
-              help="One input: the output .glb (default: INPUT-stem.rig.glb in the current folder). "
-                   "Several inputs: the folder that receives each STEM.rig.glb (default: the current folder).")
+@glb_output_opt(".rig.glb")
 @click.option("--twist-bones", type=Checked(params.check_twist_bones, "integer", click.INT),
               default=params.DEFAULT_TWIST_BONES, show_default=True,
               help="Twist fractions per twist joint: N helper joints on the parent's side and N on the twist "

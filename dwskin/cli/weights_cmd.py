@@ -8,7 +8,7 @@ import click
 
 from dwskin.atomic import check_stream_use
 from dwskin.cli.driver import Command, is_batch, run_inputs
-from dwskin.cli.options import inputs_arg, no_tune_opt, pipeline_opts, weight_values, weights_given
+from dwskin.cli.options import glb_output_opt, inputs_arg, no_tune_opt, pipeline_opts, weight_values, weights_given
 from dwskin.cli.tasks import weights_task
 
 
@@ -44,9 +44,7 @@ COMMAND = Command("weights", weights_task, output_name, text_report)
 
 @click.command("weights")
 @inputs_arg
-@click.option("-o", "--output", type=click.Path(), default=None,
-              help="One input: the output .glb (default: INPUT-stem.dw.glb in the current folder). "
-                   "Several inputs: the folder that receives each STEM.dw.glb (default: the current folder).")
+@glb_output_opt(".dw.glb")
 @pipeline_opts(recorded=False)
 @no_tune_opt
 @click.pass_context
