@@ -216,6 +216,18 @@ def test_a_folder_as_the_output_of_one_input_is_a_usage_error(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["weights", "rig"])
+@pytest.mark.parametrize("name", ["out.gltf", "OUT.GLTF"])
+def test_a_gltf_name_for_a_glb_output_is_a_usage_error(tmp_path, command, name):
+    # the bytes are GLB: a .gltf name would have every other tool parse them as JSON
+    result = run([command, ARM, "-o", tmp_path / name])
+    assert result.exit_code == 2 and ".glb" in result.stderr and len(result.stderr.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+    # any other name is the user's choice; the file holds GLB (magic "glTF", version 2)
+    assert run([command, ARM, "-o", tmp_path / "out.model", "--quiet"]).exit_code == 0
+    assert (tmp_path / "out.model").read_bytes()[:8] == b"glTF\x02\x00\x00\x00"
+
+
 # --------------------------------------------------------------------------- quiet, progress, completion
 
 

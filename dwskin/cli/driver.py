@@ -39,6 +39,9 @@ class Command:
     output_is_file: bool = True
     #: whether the task reports progress (a bar for a single input)
     progress: bool = False
+    #: whether the command writes one GLB file: ``-o NAME.gltf`` is refused, since every other
+    #: tool would read those bytes as glTF's JSON form
+    writes_glb: bool = False
 
 
 def is_batch(inputs: tuple[str, ...]) -> bool:
@@ -77,6 +80,9 @@ def _single(ctx, command: Command, input: str, output: str | None, options: dict
     if output is not None and command.output_is_file and Path(output).is_dir():
         raise click.BadParameter(f"'{output}' is a folder; with one input -o names the output file",
                                  param_hint="'-o' / '--output'")
+    if output is not None and command.writes_glb and Path(output).suffix.lower() == ".gltf":
+        raise click.BadParameter(f"'{output}': {command.name} writes binary glTF (.glb), not the JSON form "
+                                 "a .gltf name says; name the output .glb", param_hint="'-o' / '--output'")
     target = Path(output) if output is not None else Path.cwd() / command.output_name(Path(input))
     item = {**options, "input": input, "output": str(target)}
     if scheduler:

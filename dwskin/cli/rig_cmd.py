@@ -35,7 +35,7 @@ def text_report(result: dict) -> str:
     return "\n".join(lines)
 
 
-COMMAND = Command("rig", rig_task, output_name, text_report)
+COMMAND = Command("rig", rig_task, output_name, text_report, writes_glb=True)
 
 
 @click.command("rig")

@@ -39,7 +39,7 @@ def text_report(result: dict) -> str:
     return "\n".join(lines)
 
 
-COMMAND = Command("weights", weights_task, output_name, text_report)
+COMMAND = Command("weights", weights_task, output_name, text_report, writes_glb=True)
 
 
 @click.command("weights")
