@@ -249,6 +249,45 @@ def test_cesium_man_keeps_its_own_animation_and_the_influence_limit(tmp_path):
     assert len(doc["animations"]) == 1
 
 
+def edge_log_stretch(positions: np.ndarray, rest: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """(frames, e) |ln(L / L0)| of each edge: 0 where an edge keeps its rest length."""
+    length = np.linalg.norm(positions[:, edges[:, 0]] - positions[:, edges[:, 1]], axis=2)
+    rest_length = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    return np.abs(np.log(np.maximum(length, 1e-12) / rest_length))
+
+
+def test_no_seam_where_moved_vertices_meet_kept_ones(tmp_path):
+    # a seam is an edge stretched or crushed far more than its neighbours: measure the edges
+    # between a vertex rig moved and one it kept, under twist150 (the edges of the triangles)
+    from dwskin.gltf import load_asset
+
+    out = tmp_path / "cm.glb"
+    assert run(["rig", CESIUM, "-o", out, "--quiet"]).exit_code == 0
+    source, rigged = load_asset(CESIUM).primitives[0], load_asset(out).primitives[0]
+    faces = source.faces
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1),
+                      axis=0)
+    rest = source.positions.astype(np.float64)
+    edges = edges[np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1) > 1e-6]  # seam duplicates
+    moved = np.any((rigged.joints != source.joints) | (rigged.weights != source.weights), axis=1)
+    border = moved[edges[:, 0]] != moved[edges[:, 1]]
+    assert border.sum() > 50
+    result = run(["bake", CESIUM, "--clip", "twist150", "--method", "lbs,dw-twist", "--outputs", "positions",
+                  "--fps", "15", "-o", tmp_path / "in", "--quiet"])
+    assert result.exit_code == 0, result.output
+    plain = edge_log_stretch(np.load(tmp_path / "in" / "lbs" / "positions.npy"), rest, edges)
+    dw_twist = edge_log_stretch(np.load(tmp_path / "in" / "dw-twist" / "positions.npy"), rest, edges)
+    fixed = edge_log_stretch(bake_lbs(out, "twist150", tmp_path / "out"), rest, edges)
+    # at the border: no worse than the input's own lbs or dw-twist anywhere on that border
+    # (measured 0.74 against 0.81 and 1.42)
+    assert fixed[:, border].max() <= min(plain[:, border].max(), dw_twist[:, border].max())
+    # everywhere: less than the input's candy wrapper (1.62 against 2.43); the vertices that take
+    # the nearest fraction step by θ/(N+1) from their neighbours, which dw-twist does not (its
+    # worst edge is 0.67): the README's "Limits"
+    assert fixed.max() < plain.max()
+    assert np.percentile(fixed, 99) <= np.percentile(plain, 99)
+
+
 # --------------------------------------------------------------------------- bad input, outputs, batches
 
 
