@@ -18,7 +18,7 @@ import numpy as np
 
 from dwskin.params import BEND_TOLERANCE_DEG, TWIST_TOLERANCE_DEG
 from dwskin.transforms import (angle_between, decompose_matrix, quat_angle, quat_conjugate, quat_multiply,
-                               quat_normalize, quat_rotate, swing_twist)
+                               quat_normalize, quat_rotate, swing_twist, wrap_angle)
 from dwskin.twist import TwistJoint
 
 BEND, TWIST, REST = "bend", "twist", "rest"
@@ -92,10 +92,6 @@ def joint_swing_twist(local_rotations: np.ndarray, rest_rotation: np.ndarray,
     return quat_angle(swing), twist_angle
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def classify_motion(directions: np.ndarray, twist_angles: np.ndarray, rest_direction: np.ndarray | None = None,
                     bend_tol_deg: float = BEND_TOLERANCE_DEG, twist_tol_deg: float = TWIST_TOLERANCE_DEG,
                     rest_twist: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +118,7 @@ def classify_motion(directions: np.ndarray, twist_angles: np.ndarray, rest_direc
                              np.asarray(rest_direction, dtype=np.float64).reshape(1, 3), d[:-1]])
     t_prev = np.concatenate([[t[0] if rest_direction is None else rest_twist], t[:-1]])
     bend = angle_between(d, d_prev) > np.radians(bend_tol_deg)
-    twist = ~bend & (np.abs(_wrap(t - t_prev)) > np.radians(twist_tol_deg))
+    twist = ~bend & (np.abs(wrap_angle(t - t_prev)) > np.radians(twist_tol_deg))
     classes = np.where(bend, BEND, np.where(twist, TWIST, REST))
     decided = bend | twist
     # forward fill: each rest frame takes the last decided frame's choice

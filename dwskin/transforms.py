@@ -212,6 +212,11 @@ def swing_twist(q: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return swing, twist, angle
 
 
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles (radians) wrapped into [−π, π)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def quat_angle(q: np.ndarray) -> np.ndarray:
     """Rotation angle in [0, π] of unit quaternion(s) q: ``2 acos |w|``."""
     q = quat_normalize(q)

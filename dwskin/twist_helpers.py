@@ -40,8 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dwskin.asset import Animation, Channel
-from dwskin.transforms import (decompose_matrix, quat_conjugate, quat_from_axis_angle, quat_multiply, quat_normalize,
-                               quat_rotate, swing_twist, trs_to_matrix)
+from dwskin.motion import joint_swing_twist
+from dwskin.transforms import (decompose_matrix, quat_from_axis_angle, quat_multiply, quat_normalize, quat_rotate,
+                               trs_to_matrix, wrap_angle)
 
 #: the largest angle (degrees) by which glTF LINEAR slerp between a helper's written keys may
 #: differ from the exact fraction of its twist joint's twist at any time
@@ -180,15 +181,9 @@ def helper_rotations(base_rotation: np.ndarray, axis: np.ndarray, exponent: floa
 
 
 def twist_angles(rotations: np.ndarray, bind_rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """(f,) c's twist about ``axis`` from its bind rotation, radians in (−π, π]:
-    ``swing_twist(q_bind⁻¹ · q, a)``'s angle (not unwrapped)."""
-    rel = quat_multiply(quat_conjugate(quat_normalize(np.asarray(bind_rotation, dtype=np.float64)))[None],
-                        quat_normalize(np.atleast_2d(np.asarray(rotations, dtype=np.float64))))
-    return swing_twist(rel, axis)[2]
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    """(f,) c's twist about ``axis`` from its bind rotation, radians in (−π, π] (not unwrapped):
+    :func:`dwskin.motion.joint_swing_twist`'s, the bind rotation as the rest."""
+    return joint_swing_twist(np.atleast_2d(np.asarray(rotations, dtype=np.float64)), bind_rotation, axis)[1]
 
 
 def helper_key_times(channel: Channel, bind_rotation: np.ndarray, axis: np.ndarray,
@@ -219,7 +214,7 @@ def helper_key_times(channel: Channel, bind_rotation: np.ndarray, axis: np.ndarr
         t0, t1 = times[:-1], times[1:]
         probe = t0[:, None] + (t1 - t0)[:, None] * _PROBES[None]
         line = theta[:-1, None] + (theta[1:] - theta[:-1])[:, None] * _PROBES[None]
-        exact = line + _wrap(theta_at(probe.reshape(-1)).reshape(probe.shape) - line)
+        exact = line + wrap_angle(theta_at(probe.reshape(-1)).reshape(probe.shape) - line)
         bad = (np.max(np.abs(exact - line), axis=1) > tol) | (np.abs(theta[1:] - theta[:-1]) > step)
         bad &= (t1 - t0) > 1e-9
         if not bad.any():

@@ -50,7 +50,7 @@ ELEMENT_ARRAY_BUFFER = 34963
 #: numpy dtype -> glTF componentType
 DTYPE_COMPONENTS = {dt: ct for ct, dt in COMPONENT_DTYPES.items()}
 #: components per element -> accessor type of a vector or scalar a writer stores
-WIDTH_TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
+WIDTH_TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 
 
 def decode_components(raw: np.ndarray, component_type: int, normalized: bool) -> np.ndarray:
@@ -296,7 +296,9 @@ class BinChunk:
 
     def accessor(self, values: np.ndarray, target: int | None = ARRAY_BUFFER,
                  normalized: bool = False, bounds: bool = False) -> int:
-        """Append an accessor (its own bufferView) for (count,) or (count, width) ``values``.
+        """Append an accessor (its own bufferView) for (count,) or (count, width) ``values``;
+        (count, 4, 4) matrices are a MAT4 accessor of each matrix's 16 values in the order given
+        (glTF stores them column-major: pass the transposes).
 
         The dtype must be a glTF component type. Vertex attribute elements are padded to a
         multiple of 4 bytes (a byteStride) as glTF requires. ``bounds`` writes min/max, taken

@@ -83,14 +83,6 @@ def _node_json(node: RiggedNode) -> dict:
     return entry
 
 
-def _mat4_accessor(chunk: BinChunk, matrices: np.ndarray) -> int:
-    """A MAT4 float accessor of (J, 4, 4) matrices, stored column-major (glTF 2.0 §3.6.2.4)."""
-    data = np.ascontiguousarray(np.transpose(np.asarray(matrices, dtype="<f4"), (0, 2, 1))).tobytes()
-    chunk.accessors.append({"bufferView": chunk.view(data), "componentType": 5126, "count": int(len(matrices)),
-                            "type": "MAT4"})
-    return len(chunk.accessors) - 1
-
-
 def _sampler(chunk: BinChunk, channel: Channel) -> dict:
     times = np.asarray(channel.times, dtype="<f4")
     values = np.asarray(channel.values, dtype=np.float64)
@@ -120,7 +112,9 @@ def _edit(plan: RiggedDocument):
         for s, added in sorted(plan.skin_joints.items()):
             skin = doc["skins"][s]
             skin["joints"] = list(skin["joints"]) + [int(j) for j in added]
-            skin["inverseBindMatrices"] = _mat4_accessor(chunk, plan.skin_inverse_bind[s])
+            # glTF matrices are column-major (§3.6.2.4): the transposes' rows
+            skin["inverseBindMatrices"] = chunk.accessor(
+                np.transpose(np.asarray(plan.skin_inverse_bind[s], dtype="<f4"), (0, 2, 1)), target=None)
         for mesh in doc.get("meshes", []):
             for prim in mesh.get("primitives", []):
                 for name in DWSKIN_ATTRIBUTES:
