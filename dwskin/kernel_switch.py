@@ -46,6 +46,12 @@ from contextlib import contextmanager
 KERNEL_VERTICES = 50_000
 
 
+def one_pass_kernels(vertices: int) -> bool:
+    """Whether a mesh of ``vertices`` gets the loader's and the rig's one-pass kernels: from
+    :data:`KERNEL_VERTICES` on, with the kernels allowed (``--warm`` sets the size to 0)."""
+    return vertices >= KERNEL_VERTICES and kernels_allowed()
+
+
 def kernels_allowed() -> bool:
     """False when the environment sets ``DWSKIN_NO_NUMBA`` to 1, true or yes."""
     return os.environ.get("DWSKIN_NO_NUMBA", "").strip().lower() not in ("1", "true", "yes")
@@ -196,14 +202,13 @@ def warm(sample: str | os.PathLike) -> None:
 
     import numpy as np
 
-    from dwskin import _kernels, _weld_kernels, skinning, weld  # noqa: F401 - the notice listens from here on
+    from dwskin import _kernels, _weld_kernels  # noqa: F401 - the notice listens from here on
     from dwskin.cli.main import main as cli
-    from dwskin.gltf import read
 
+    global KERNEL_VERTICES
     # the sample is below KERNEL_VERTICES: it is run as a large mesh is, so the weld's and the
     # influence checks' kernels compile too (with the argument types the product gives them)
-    sizes = (weld.KERNEL_WELD_VERTICES, read.FUSED_CHECK_VERTICES, skinning.KERNEL_CHECK_VERTICES)
-    weld.KERNEL_WELD_VERTICES = read.FUSED_CHECK_VERTICES = skinning.KERNEL_CHECK_VERTICES = 0
+    size, KERNEL_VERTICES = KERNEL_VERTICES, 0
     with tempfile.TemporaryDirectory() as tmp:
         weighted = str(Path(tmp) / "w.glb")
         for args in (["weights", str(sample), "-o", weighted, "--quiet"],
@@ -216,7 +221,7 @@ def warm(sample: str | os.PathLike) -> None:
             except SystemExit as exc:  # click ends every command this way
                 if exc.code:
                     raise
-    weld.KERNEL_WELD_VERTICES, read.FUSED_CHECK_VERTICES, skinning.KERNEL_CHECK_VERTICES = sizes
+    KERNEL_VERTICES = size
     # the large-mesh check of gltf.read (the sample is below its size): numba compiles one
     # overload per joint type and per read-only (a view of the buffer) or writable joints
     weights = np.full((4, 4), 0.25)

@@ -29,16 +29,12 @@ import numpy as np
 
 from dwskin import transforms as tf
 from dwskin.errors import InputError, OutputError
-from dwskin.kernel_switch import KERNEL_VERTICES, kernel_module
+from dwskin.kernel_switch import kernel_module, one_pass_kernels
 
 #: Largest |S − I| (entries) for which a joint counts as rigid and DQS skips phase 1.
 RIGID_TOLERANCE = 1e-6
 #: Default budget of ``frame_chunks``: bytes of float32 output per chunk.
 CHUNK_BYTES = 256 * 1024 * 1024
-#: vertices from which :func:`kernel_influences` converts and checks in one numba pass; below,
-#: numpy's passes (the same arrays) cost less than numba's start-up in a command that may run no
-#: kernel (``weights --no-tune``)
-KERNEL_CHECK_VERTICES = KERNEL_VERTICES
 
 def _kernels():
     """:mod:`dwskin._kernels`, imported when a kernel first runs; None when numba is off or missing."""
@@ -92,7 +88,9 @@ def kernel_influences(joints, weights, n_joints: int) -> tuple[np.ndarray, np.nd
     j = np.asarray(joints)
     w = np.asarray(weights)
     n = j.shape[0] if j.ndim == 2 else -1
-    if n < KERNEL_CHECK_VERTICES:  # numpy's conversion: the same arrays, and no numba start-up in a rig build
+    # below kernel_switch.KERNEL_VERTICES numpy's passes (the same arrays) cost less than numba's
+    # start-up in a command that may run no kernel (weights --no-tune)
+    if not one_pass_kernels(n):
         j32, w32 = _pad4(*_as_influences(j, w, n, n_joints))
     else:
         j32, w32 = _influences32(j, w, n, n_joints)
@@ -148,7 +146,7 @@ def _as_influences(joints, weights, n: int, n_joints: int, name: str = "joints")
         raise InputError(f"skinning: weights for {name} must have shape {joints.shape}, got {weights.shape}")
     if joints.size and not np.issubdtype(joints.dtype, np.integer):
         raise InputError(f"skinning: {name} must be integer joint indices, got {joints.dtype}")
-    if (joints.dtype == np.int64 and n >= KERNEL_CHECK_VERTICES and numba_enabled() and joints.flags.c_contiguous
+    if (joints.dtype == np.int64 and one_pass_kernels(n) and numba_enabled() and joints.flags.c_contiguous
             and weights.flags.c_contiguous and _kernels().influences_status(joints, weights, n_joints) == 0):
         return joints, weights  # a large loader's influences: one pass of checks, no copies
     if not np.all(np.isfinite(weights)):

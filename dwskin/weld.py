@@ -11,12 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .kernel_switch import KERNEL_VERTICES, kernel_module
+from .kernel_switch import kernel_module, one_pass_kernels
 
 #: default weld tolerance, as a fraction of the bounding-box diagonal
 WELD_TOLERANCE = 1e-6
-#: vertices from which the numba kernel welds (below, the numpy path: the same labels)
-KERNEL_WELD_VERTICES = KERNEL_VERTICES
 
 # Side of the coarse screening cells, in tolerances. A point alone in its coarse cell and at
 # least one tolerance away from the cell's faces has no partner and skips the fine pass.
@@ -77,7 +75,8 @@ def weld_vertices(vertices, tolerance=None):
     else:
         # cell coordinates fit 21 bits per axis unless the tolerance is tiny for the extent
         packed = bool(np.all(extent / tol < 2.0**_BITS))
-        kernels = kernel_module("dwskin._weld_kernels") if packed and n >= KERNEL_WELD_VERTICES else None
+        # the numba kernel from kernel_switch.KERNEL_VERTICES on (below, the numpy path: the same labels)
+        kernels = kernel_module("dwskin._weld_kernels") if packed and one_pass_kernels(n) else None
         labels = kernels.grid_labels(v - lo, tol) if kernels is not None else _grid_labels(v - lo, tol, packed)
     return _first_occurrence(v, labels)
 

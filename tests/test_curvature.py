@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dwskin.curvature import angle_defect, corner_angles, gaussian_curvature, mixed_voronoi_area
-from dwskin import weld
+from dwskin import kernel_switch
 from dwskin.errors import InputError
 from dwskin.weld import weld_faces, weld_vertices
 
@@ -328,7 +328,7 @@ def test_weld_kernel_equals_the_numpy_weld(name, v, monkeypatch):
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
     unique_np, inverse_np = weld_vertices(v)
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "0")
-    monkeypatch.setattr(weld, "KERNEL_WELD_VERTICES", 0)  # the kernel at every size, not only large meshes
+    monkeypatch.setattr(kernel_switch, "KERNEL_VERTICES", 0)  # the kernel at every size, not only large meshes
     unique, inverse = weld_vertices(v)
     np.testing.assert_array_equal(inverse, inverse_np)
     np.testing.assert_array_equal(unique, unique_np)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dwskin import kernel_switch
 from dwskin.errors import InputError
 from dwskin.gltf.extensions import VERTEX_STORAGE_EXTENSIONS
 from dwskin.gltf import load_asset, primitive_attribute, read_accessor
@@ -703,19 +704,18 @@ def test_document_is_what_pygltflib_decodes(path):
 
 
 def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path, monkeypatch):
-    # from FUSED_CHECK_VERTICES on, one numba pass checks and normalises the influences; it must
+    # from kernel_switch.KERNEL_VERTICES on, one numba pass checks and normalises the influences; it must
     # give numpy's arrays, and a bad weight must still get numpy's worded error
     import pygltflib
 
-    from dwskin.gltf import read as gltf_read
     from benchmarks.bench import tube_glb
 
-    path = tube_glb(tmp_path / "tube.glb", 2 * gltf_read.FUSED_CHECK_VERTICES)
+    path = tube_glb(tmp_path / "tube.glb", 2 * kernel_switch.KERNEL_VERTICES)
     fused = load_asset(path).primitives[0]
     monkeypatch.setenv("DWSKIN_NO_NUMBA", "1")
     plain = load_asset(path).primitives[0]
     monkeypatch.delenv("DWSKIN_NO_NUMBA")
-    assert fused.vertex_count >= gltf_read.FUSED_CHECK_VERTICES
+    assert fused.vertex_count >= kernel_switch.KERNEL_VERTICES
     np.testing.assert_array_equal(fused.joints, plain.joints)
     np.testing.assert_array_equal(fused.weights, plain.weights)
     assert fused.joints.dtype == np.int64 and fused.weights.dtype == np.float64

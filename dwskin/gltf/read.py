@@ -32,14 +32,10 @@ from dwskin.external import printable
 from dwskin.gltf.accessors import AccessorReader
 from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
 from dwskin.gltf.extensions import check_required_extensions
-from dwskin.kernel_switch import KERNEL_VERTICES, kernel_module
+from dwskin.kernel_switch import kernel_module, one_pass_kernels
 from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
 from dwskin.transforms import decompose_matrix, quat_normalize, trs_to_matrix
-
-#: vertices from which the influences are checked by one numba pass (numba's start-up costs more
-#: than the numpy checks of a smaller mesh); numpy does the same checks and words the errors
-FUSED_CHECK_VERTICES = KERNEL_VERTICES
 
 #: primitive modes that make triangles
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
@@ -669,7 +665,9 @@ def _influences(reader: AccessorReader, attrs: dict, joints_key: str, weights_ke
         s += 1
     joints = np.concatenate(joint_sets, axis=1) if len(joint_sets) > 1 else joint_sets[0]
     weights = np.concatenate(weight_sets, axis=1) if len(weight_sets) > 1 else weight_sets[0]
-    kernels = kernel_module("dwskin._kernels") if n >= FUSED_CHECK_VERTICES else None
+    # one numba pass from KERNEL_VERTICES on (below, numba's start-up costs more than numpy's
+    # checks); numpy does the same checks and words the errors
+    kernels = kernel_module("dwskin._kernels") if one_pass_kernels(n) else None
     if kernels is not None:
         # one pass over the influences; only bad ones go on to the numpy checks below, for the message
         fast_j, fast_w, status = kernels.checked_influences(np.ascontiguousarray(joints),
