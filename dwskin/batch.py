@@ -30,7 +30,6 @@ import multiprocessing
 import os
 import re
 import signal
-import sys
 import time
 import traceback
 from collections import deque
@@ -313,7 +312,7 @@ def _worker_main(conn, threads: int) -> None:
     signal (answering ``("interrupted", None)`` if it came during a task)."""
     limit_threads(threads)
     stop = _StopSignals()
-    from dwskin.signals import hold_native_start_up
+    from dwskin.signals import exit_now, hold_native_start_up
 
     # a stop signal in the middle of numba's start-up (a kernel's compile or cache load) is
     # delivered after it, as in the CLI's own process: raised inside, it can leave a broken kernel
@@ -325,7 +324,7 @@ def _worker_main(conn, threads: int) -> None:
             # end of input: every outcome has been sent; end without the interpreter's teardown
             # (unloading numba's kernels and LLVM took 0.3–0.6 s of a batch's wall time,
             # which the parent waits for)
-            _exit_now(0)
+            exit_now(0)
         task, item = message
         try:
             stop.raising = True
@@ -339,22 +338,12 @@ def _worker_main(conn, threads: int) -> None:
             _send(conn, ("interrupted", None))
             # the task has removed its temporaries; end now, without the interpreter's
             # teardown, which can crash while a helper thread of the stopped work still runs
-            _exit_now(0)
+            exit_now(0)
         except BaseException as exc:  # noqa: BLE001 - SystemExit from a task: its input's failure
             stop.raising = False
             outcome = _lost(item, exc)
         if not _send(conn, ("done", outcome)):
             return
-
-
-def _exit_now(code: int) -> None:
-    """End this worker process now: standard streams flushed, no interpreter teardown."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (AttributeError, OSError, ValueError):
-            pass
-    os._exit(code)
 
 
 class _Worker:

@@ -300,3 +300,16 @@ def hold_native_start_up() -> None:
         sys.meta_path.insert(0, _HeldImports())
         if "numba" in sys.modules:  # imported before us: hold its kernels' start-up anyway
             _held_numba_start_up(sys.modules["numba"])
+
+
+def exit_now(code: int) -> None:
+    """End the process now with ``code``: standard streams flushed, no interpreter teardown
+    (0.2–0.35 s once numba's LLVM is loaded). The caller runs what must run first (exit handlers)."""
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    os._exit(code)

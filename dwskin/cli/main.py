@@ -6,7 +6,8 @@ import os
 import signal
 import sys
 
-from dwskin.signals import Terminated, hold_native_start_up, hold_start_up, install_handlers, release_start_up
+from dwskin.signals import (Terminated, exit_now, hold_native_start_up, hold_start_up, install_handlers,
+                            release_start_up)
 
 
 def _is_the_command() -> bool:
@@ -211,10 +212,8 @@ def main(argv: list[str] | None = None) -> None:
             code = 1
         import atexit
 
-        from dwskin.batch import _exit_now
-
         atexit._run_exitfuncs()  # multiprocessing's and tempfile's clean-ups, as a normal exit runs them
-        _exit_now(code or 0)
+        exit_now(code or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
