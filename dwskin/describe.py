@@ -7,6 +7,7 @@ import numpy as np
 from dwskin.asset import Asset
 from dwskin.curvature import gaussian_curvature
 from dwskin.twist import detect_twist_joints, skin_joint_set
+from dwskin.twist_helpers import recorded_helpers
 from dwskin.weld import weld_vertices
 
 
@@ -52,8 +53,6 @@ def describe_asset(asset: Asset, joint_names: list[str] | None = None) -> dict:
 def helper_entries(asset: Asset) -> list[dict]:
     """The twist helper joints ``dwskin rig`` recorded: node, name, its twist joint, side
     (``parent`` / ``twist``) and share of the twist (``fraction``); empty for other files."""
-    from dwskin.twist_helpers import recorded_helpers
-
     return [{"node": h.node, "name": h.name, "twist_joint": h.twist_joint,
              "twist_joint_name": asset.nodes[h.twist_joint].name if 0 <= h.twist_joint < len(asset.nodes) else None,
              "side": h.side, "fraction": h.fraction} for h in recorded_helpers(asset.extras)]

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from dwskin.params import BEND_TOLERANCE_DEG, TWIST_TOLERANCE_DEG
-from dwskin.transforms import (angle_between, decompose_matrix, quat_angle, quat_conjugate, quat_multiply,
-                               quat_normalize, quat_rotate, swing_twist, wrap_angle)
+from dwskin.transforms import (angle_between, decompose_matrix, quat_angle, quat_multiply,
+                               quat_normalize, quat_rotate, relative_rotation, swing_twist, wrap_angle)
 from dwskin.twist import TwistJoint
 
 BEND, TWIST, REST = "bend", "twist", "rest"
@@ -69,16 +69,6 @@ def bind_local_rotation(asset, tj: TwistJoint) -> np.ndarray:
                 break
             return quat_normalize(decompose_matrix(local)[1])
     return quat_normalize(np.asarray(asset.nodes[tj.joint].rotation, dtype=np.float64))
-
-
-def relative_rotation(local_rotations: np.ndarray, rest_rotation: np.ndarray) -> np.ndarray:
-    """(f, 4) rotation from the rest pose, ``q_rel = q_rest⁻¹ · q`` (so ``q = q_rest · q_rel``).
-
-    ``q_rel`` acts in the joint's own frame, where ``axis_local`` is given (exact for unit or
-    uniform node scale).
-    """
-    return quat_normalize(quat_multiply(quat_conjugate(quat_normalize(rest_rotation)),
-                                        quat_normalize(local_rotations)))
 
 
 def joint_swing_twist(local_rotations: np.ndarray, rest_rotation: np.ndarray,

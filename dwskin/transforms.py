@@ -187,6 +187,17 @@ def rotation_about_axis_matrix(origin: np.ndarray, direction: np.ndarray, angle:
     return m
 
 
+def relative_rotation(local_rotations: np.ndarray, rest_rotation: np.ndarray) -> np.ndarray:
+    """(f, 4) rotation from the rest pose, ``q_rel = q_rest⁻¹ · q`` (so ``q = q_rest · q_rel``): a joint's
+    rotation from its rest (or bind) rotation.
+
+    ``q_rel`` acts in the joint's own frame, where ``axis_local`` is given (exact for unit or
+    uniform node scale).
+    """
+    return quat_normalize(quat_multiply(quat_conjugate(quat_normalize(rest_rotation)),
+                                        quat_normalize(local_rotations)))
+
+
 def swing_twist(q: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Swing–twist decomposition ``q = swing * twist`` about a unit ``axis`` (in q's frame).
 

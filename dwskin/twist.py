@@ -77,6 +77,7 @@ import numpy as np
 
 from dwskin.asset import Asset
 from dwskin.errors import OptionError
+from dwskin.twist_helpers import recorded_helper_nodes
 
 _STRONG = ("forearm", "lowerarm", "elbow", "knee", "calf", "lowerleg", "shin")
 _HELPER = ("twist", "roll", "helper")
@@ -591,8 +592,6 @@ def detect_twist_joints(asset: Asset, names: list[str] | None = None,
                         rest_global: np.ndarray | None = None) -> tuple[list[TwistJoint], list[dict]]:
     """:func:`find_twist_joints`, and the joints detection skipped: ``[{"joint", "name", "reason"}]``
     (a zero-length bone, :func:`bone_problem`); ``dwskin inspect`` shows them."""
-    from dwskin.twist_helpers import recorded_helper_nodes
-
     # the helper joints ``dwskin rig`` added are no limb's: detection sees the input's skeleton
     joints = skin_joint_set(asset) - recorded_helper_nodes(asset.extras)
     rest_global = rest_global_matrices(asset) if rest_global is None else np.asarray(rest_global)

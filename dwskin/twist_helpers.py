@@ -39,10 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dwskin.animation import sample_channel
 from dwskin.asset import Animation, Channel
-from dwskin.motion import joint_swing_twist
 from dwskin.transforms import (decompose_matrix, quat_from_axis_angle, quat_multiply, quat_normalize, quat_rotate,
-                               trs_to_matrix, wrap_angle)
+                               relative_rotation, swing_twist, trs_to_matrix, wrap_angle)
 
 #: the largest angle (degrees) by which glTF LINEAR slerp between a helper's written keys may
 #: differ from the exact fraction of its twist joint's twist at any time
@@ -182,8 +182,10 @@ def helper_rotations(base_rotation: np.ndarray, axis: np.ndarray, exponent: floa
 
 def twist_angles(rotations: np.ndarray, bind_rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """(f,) c's twist about ``axis`` from its bind rotation, radians in (−π, π] (not unwrapped):
-    :func:`dwskin.motion.joint_swing_twist`'s, the bind rotation as the rest."""
-    return joint_swing_twist(np.atleast_2d(np.asarray(rotations, dtype=np.float64)), bind_rotation, axis)[1]
+    ``swing_twist(q_bind⁻¹ · q, a)``'s angle, as :func:`dwskin.motion.joint_swing_twist` measures
+    a twist joint's twist from its rest."""
+    return swing_twist(relative_rotation(np.atleast_2d(np.asarray(rotations, dtype=np.float64)), bind_rotation),
+                       axis)[2]
 
 
 def helper_key_times(channel: Channel, bind_rotation: np.ndarray, axis: np.ndarray,
@@ -198,8 +200,6 @@ def helper_key_times(channel: Channel, bind_rotation: np.ndarray, axis: np.ndarr
     axis, so slerp between two of its keys is that straight line scaled by ``|e| <= 1``: the
     written channel is within the tolerance of the exact fraction at every time.
     """
-    from dwskin.animation import sample_channel
-
     times = np.unique(np.asarray(channel.times, dtype=np.float64))
 
     def theta_at(t):

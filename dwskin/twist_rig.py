@@ -15,9 +15,12 @@ import numpy as np
 from dwskin import __version__
 from dwskin.atomic import check_output, protected_files
 from dwskin.errors import InputError, OptionError
-from dwskin.gltf import load_asset
+from dwskin.clips import resolve_clip
+from dwskin.gltf import load_asset, primitive_attribute
 from dwskin.gltf.rigged import RiggedDocument, RiggedNode, write_rigged_copy
-from dwskin.params import DEFAULT_TWIST_BONES, check_twist_bones
+from dwskin.params import CLIP_DEFAULTS, DEFAULT_TWIST_BONES, check_twist_bones
+from dwskin.rig import build_rig
+from dwskin.twist import none_found_note
 from dwskin.twist_helpers import (KEY_TOLERANCE_DEG, helper_channels, helper_inverse_bind, plan_helpers,
                                   recorded_helpers, rest_rotation, transfer_weights, twist_keep_ratio)
 
@@ -59,8 +62,6 @@ def _half_length(tj, ibm_c: np.ndarray, bind_local: np.ndarray, reach: float) ->
 def _stored_influences(asset, prim) -> tuple[np.ndarray, np.ndarray]:
     """(n, k) joints and weights as the file stores them (all JOINTS_n / WEIGHTS_n sets side by
     side, not divided by their sum)."""
-    from dwskin.gltf import primitive_attribute
-
     sets = prim.joints.shape[1] // 4
     joints = [primitive_attribute(asset, prim, f"JOINTS_{s}") for s in range(sets)]
     weights = [primitive_attribute(asset, prim, f"WEIGHTS_{s}") for s in range(sets)]
@@ -75,10 +76,6 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
     ``clips``: ``--clip`` values (procedural names or JSON clip files) each added as a new
     animation with its helpers' channels; ``duration`` / ``keys`` as for ``bake``.
     """
-    from dwskin.clips import resolve_clip
-    from dwskin.params import CLIP_DEFAULTS
-    from dwskin.rig import build_rig
-
     count = check_twist_bones(twist_bones)
     input_path = Path(input_path)
     output_path = Path(output_path) if output_path is not None else default_output(input_path)
@@ -90,8 +87,6 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
                           hint="rig the original file instead")
     rig = build_rig(asset, joints, params)
     if not rig.twist_joints:
-        from dwskin.twist import none_found_note
-
         names = ", ".join(asset.nodes[j].name for s in asset.skins for j in s.joints)
         raise OptionError("no twist joint found by name or limb chain" + none_found_note(asset), path=str(input_path),
                           hint=f"name one with --joint; the joints are: {names}")
