@@ -118,9 +118,11 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
 
     # skins: every skin holding p and c gets that joint's helpers
     skin_local: dict[int, dict[int, int]] = {}  # skin -> helper node -> skin-local index
+    # skin -> joint node -> its first skin-local index
+    members_of = {skin.index: {int(j): i for i, j in reversed(list(enumerate(skin.joints)))} for skin in asset.skins}
     for skin in asset.skins:
         added, ibm = [], [np.asarray(skin.inverse_bind, dtype=np.float64)]
-        members = {int(j): i for i, j in reversed(list(enumerate(skin.joints)))}
+        members = members_of[skin.index]
         for tj, helpers in per_joint:
             if tj.joint in members and tj.parent in members:
                 ibm_c = skin.inverse_bind[members[tj.joint]]
@@ -139,8 +141,7 @@ def rig_asset(input_path: str | Path, output_path: str | Path | None = None, joi
         prim = pr.prim
         if not prim.skinned or prim.skin not in skin_local:
             continue
-        skin = asset.skins[prim.skin]
-        members = {int(j): i for i, j in reversed(list(enumerate(skin.joints)))}
+        members = members_of[prim.skin]
         local = skin_local[prim.skin]
         k = prim.joints.shape[1]
         j, w = prim.joints, prim.weights
