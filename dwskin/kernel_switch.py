@@ -205,10 +205,12 @@ def warm(sample: str | os.PathLike) -> None:
     from dwskin import _kernels, _weld_kernels  # noqa: F401 - the notice listens from here on
     from dwskin.cli.main import main as cli
 
-    global KERNEL_VERTICES
+    # the module the product reads (run as ``python -m``, this one is ``__main__``, a copy)
+    from dwskin import kernel_switch as switch
+
     # the sample is below KERNEL_VERTICES: it is run as a large mesh is, so the weld's and the
     # influence checks' kernels compile too (with the argument types the product gives them)
-    size, KERNEL_VERTICES = KERNEL_VERTICES, 0
+    size, switch.KERNEL_VERTICES = switch.KERNEL_VERTICES, 0
     with tempfile.TemporaryDirectory() as tmp:
         weighted = str(Path(tmp) / "w.glb")
         for args in (["weights", str(sample), "-o", weighted, "--quiet"],
@@ -221,7 +223,7 @@ def warm(sample: str | os.PathLike) -> None:
             except SystemExit as exc:  # click ends every command this way
                 if exc.code:
                     raise
-    KERNEL_VERTICES = size
+    switch.KERNEL_VERTICES = size
     # the large-mesh check of gltf.read (the sample is below its size): numba compiles one
     # overload per joint type and per read-only (a view of the buffer) or writable joints
     weights = np.full((4, 4), 0.25)

@@ -193,6 +193,31 @@ def test_warm_usage_without_flag():
     assert out.returncode == 0 and "--warm" in out.stdout
 
 
+# runpy's warning says exactly what the test reproduces: a second copy of the module as __main__
+@pytest.mark.filterwarnings("ignore:'dwskin.kernel_switch' found in sys.modules:RuntimeWarning")
+def test_warm_runs_its_sample_as_a_large_mesh_in_the_module_the_product_reads(monkeypatch):
+    """``python -m dwskin.kernel_switch --warm`` runs as ``__main__``, a second copy of this
+    module: the size it lowers (so the sample's weld and influence checks take the large-mesh
+    kernels and those get cached) must be the product's ``dwskin.kernel_switch``'s."""
+    import runpy
+
+    from dwskin import _kernels
+    import dwskin.cli.main as cli_main
+
+    seen = []
+    monkeypatch.setattr(cli_main, "main", lambda args: seen.append((args[0], kernel_switch.KERNEL_VERTICES,
+                                                                      kernel_switch.one_pass_kernels(1))))
+    monkeypatch.setattr(_kernels, "checked_influences", lambda *a: None)  # its own loop, after the commands
+    monkeypatch.setattr(sys, "argv", ["kernel_switch", "--warm", str(ROOT / "samples" / "arm.glb")])
+    before = kernel_switch.KERNEL_VERTICES
+    with pytest.raises(SystemExit) as done:
+        runpy.run_module("dwskin.kernel_switch", run_name="__main__")
+    assert done.value.code == 0
+    assert [s[0] for s in seen] == ["weights", "bake", "compare"]
+    assert all(size == 0 and large for _, size, large in seen), seen
+    assert kernel_switch.KERNEL_VERTICES == before  # put back
+
+
 def test_the_command_ends_without_teardown_but_runs_exit_handlers(tmp_path):
     """``python -m dwskin`` ends by os._exit once the command has (the interpreter's teardown
     with numba loaded is 0.2-0.35 s): the exit status, the flushed output and the exit handlers
