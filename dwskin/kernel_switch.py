@@ -41,7 +41,7 @@ from contextlib import contextmanager
 
 #: vertices from which the loader's and the rig's one-pass kernels (the weld, the influence checks
 #: and conversions) run: below, their numpy twins give the same arrays in a few milliseconds
-#: (50k: weld 33 ms against 7, influences 2 ms against 1), less than numba's start-up (~0.9 s) in
+#: (50k: weld 33 ms against 7, influences 2 ms against 1), less than numba's start-up (~0.5 s) in
 #: a command that runs no other kernel (inspect, weights --no-tune)
 KERNEL_VERTICES = 50_000
 
