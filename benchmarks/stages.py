@@ -142,10 +142,10 @@ def _child(argv: list[str]) -> None:
     # end as the dwskin command does (dwskin.cli.main.main): no interpreter teardown
     import atexit
 
-    from dwskin.batch import _exit_now
+    from dwskin.signals import exit_now
 
     atexit._run_exitfuncs()
-    _exit_now(0)
+    exit_now(0)
 
 
 def measure(argv: list[str], repeats: int = 3, cwd: str | Path | None = None) -> dict:
