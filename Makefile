@@ -3,6 +3,10 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+KERNELS_STAMP := $(VENV)/.kernels
+#: what the kernels compiled ahead of time follow from (dwskin/aot.py's fingerprint, and the build)
+KERNEL_SOURCES := dwskin/_kernels.py dwskin/metrics/_kernels.py dwskin/gltf/_kernels.py dwskin/_weld_kernels.py \
+	dwskin/aot_threading.c dwskin/aot_build.py dwskin/kernel_layout.py
 NODE_STAMP := node_modules/.installed
 
 .PHONY: demo test fuzz samples bench clean install validator
@@ -14,20 +18,24 @@ $(STAMP): pyproject.toml
 	@# dwskin's bytecode now: an editable install writes none, and where PYTHONDONTWRITEBYTECODE is
 	@# set every command would compile the package from source (~0.3 s); stale files are ignored
 	$(PY) -m compileall -q dwskin
-	@# numba compiles dwskin's kernels into its cache now, not silently on the first command
-	$(PY) -m dwskin.kernel_switch --warm samples/arm.glb
 	touch $(STAMP)
+
+$(KERNELS_STAMP): $(STAMP) $(KERNEL_SOURCES)
+	@# numba compiles dwskin's kernels into its cache, then the same kernels into an extension
+	@# module a command loads without numba (dwskin/aot.py); not silently on the first command
+	$(PY) -m dwskin.aot_build samples/arm.glb
+	touch $(KERNELS_STAMP)
 
 $(NODE_STAMP): package.json
 	npm install --no-audit --no-fund --silent
 	touch $(NODE_STAMP)
 
-install: $(STAMP)
+install: $(STAMP) $(KERNELS_STAMP)
 
 validator: $(NODE_STAMP)
 
 ## demo: bake and compare the bundled arm sample under a 180° twist; prints where the results are
-demo: $(STAMP)
+demo: $(STAMP) $(KERNELS_STAMP)
 	@mkdir -p out
 	$(PY) -m dwskin weights samples/arm.glb -o out/arm.dw.glb --force
 	$(PY) -m dwskin bake out/arm.dw.glb --clip twist180 --method lbs,dw,dw-blend,dw-twist,dqs -o out/arm.bake --force
@@ -39,7 +47,7 @@ demo: $(STAMP)
 	@echo "  out/arm-twist180.png   the before/after comparison sheet"
 
 ## test: the whole suite (installs .venv and the Khronos glTF-Validator first)
-test: $(STAMP) $(NODE_STAMP)
+test: $(STAMP) $(KERNELS_STAMP) $(NODE_STAMP)
 	$(PY) -m pytest -q
 
 ## fuzz: the mutation properties on random examples (not the suite's fixed ones) for about ten
@@ -50,7 +58,7 @@ FUZZ_EXAMPLES ?= 5000
 ifndef FUZZ_SEED
 FUZZ_SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
 endif
-fuzz: $(STAMP)
+fuzz: $(STAMP) $(KERNELS_STAMP)
 	@echo "fuzz seed $(FUZZ_SEED) (replay: make fuzz FUZZ_SEED=$(FUZZ_SEED))"
 	DWSKIN_FUZZ=1 FUZZ_SECONDS=$(FUZZ_SECONDS) FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -rfs \
 		-p no:cacheprovider --hypothesis-seed=$(FUZZ_SEED) tests/test_mutation.py tests/test_fuzz_e2e.py
@@ -60,10 +68,10 @@ samples: $(STAMP)
 	$(PY) samples/make_samples.py
 
 ## bench: speed and memory, as ratios measured side by side in one run (three.js in Node for one row)
-bench: $(STAMP) $(NODE_STAMP)
+bench: $(STAMP) $(KERNELS_STAMP) $(NODE_STAMP)
 	$(PY) -m benchmarks
 
 ## clean: remove the venv, node_modules and generated outputs
 clean:
-	rm -rf $(VENV) node_modules build *.egg-info .pytest_cache out bench-out
+	rm -rf $(VENV) node_modules build *.egg-info .pytest_cache out bench-out dwskin/_aot
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

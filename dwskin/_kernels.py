@@ -39,13 +39,11 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-from dwskin.kernel_switch import listen_for_compiles
+from dwskin.kernel_layout import FB, TILE, TILE_DQS, arrange_frames  # noqa: F401 - the kernels' layout
+from dwskin.kernel_switch import default_threads, listen_for_compiles  # noqa: F401 - callers read them here too
 
 listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
 
-TILE = 512  # lbs kernels: longer contiguous runs of output per frame
-TILE_DQS = 256  # dqs: its extra per-frame buffers stay in cache
-FB = 64
 _JROW = 12 * FB  # floats per joint in one block of [A|t] rows
 _FLAGS = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 _JIT = dict(nogil=True, fastmath=_FLAGS, cache=True, error_model="numpy", boundscheck=False)
@@ -57,20 +55,6 @@ _HALF = np.float32(0.5)
 _TINY = np.float32(1e-30)
 _PI = np.float32(math.pi)
 _INV_PI = np.float32(1.0 / math.pi)
-
-
-def default_threads() -> int:
-    """Threads the callers split tiles over: numba's NUMBA_NUM_THREADS (the usable cores unless set)."""
-    return max(1, int(nb.config.NUMBA_NUM_THREADS))
-
-
-def arrange_frames(data: np.ndarray) -> np.ndarray:
-    """(F, J, R) per-frame per-joint rows -> (ceil(F / FB), J, R, FB) float32, zero-padded frames."""
-    nframes, njoints, nrows = data.shape
-    nblocks = max(1, -(-nframes // FB))
-    padded = np.zeros((nblocks * FB, njoints, nrows), dtype=np.float32)
-    padded[:nframes] = data
-    return np.ascontiguousarray(padded.reshape(nblocks, FB, njoints, nrows).transpose(0, 2, 3, 1))
 
 
 @nb.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)

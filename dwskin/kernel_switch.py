@@ -58,8 +58,10 @@ def kernels_allowed() -> bool:
 
 
 def kernel_module(name: str):
-    """The numba kernel module ``name`` (``"dwskin._kernels"``), imported now; None when
-    ``DWSKIN_NO_NUMBA`` is set or numba is missing.
+    """The kernel module ``name`` (``"dwskin._kernels"``) for a kernel about to run: its kernels
+    compiled ahead of time where ``make install`` built them (:mod:`dwskin.aot`, no numba
+    imported), else numba's module, imported now; None when ``DWSKIN_NO_NUMBA`` is set or numba
+    is missing.
 
     Modules ask for their kernels here, where one is about to run, not at their own import:
     numba's import (~0.3 s) and its first kernel call in a process (~0.5 s, its typing tables;
@@ -68,14 +70,51 @@ def kernel_module(name: str):
     """
     if not kernels_allowed():
         return None
+    from dwskin.aot import compiled_module
+
+    compiled = compiled_module(name)
+    if compiled is not None:
+        return compiled
+    return numba_module(name)
+
+
+def numba_module(name: str):
+    """numba's kernel module ``name``, imported now (None when numba is missing)."""
     try:
         if "numba.np.arraymath" not in sys.modules:
             _import_arraymath()
         # not sys.modules directly: import_module waits while another thread (the bake's
         # writer) is still executing the module, where sys.modules holds it half made
-        return importlib.import_module(name)
+        module = importlib.import_module(name)
     except ImportError:  # pragma: no cover - numba is a declared dependency
         return None
+    if getattr(_threads, "count", None) == 1:  # numba loaded inside one_kernel_thread
+        sys.modules["numba"].set_num_threads(1)
+    return module
+
+
+def default_threads() -> int:
+    """Threads the kernels' work is split over: numba's rule for NUMBA_NUM_THREADS (the variable
+    if set, else the cores this process may run on), read without importing numba."""
+    value = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    if value:
+        try:
+            return max(1, int(value))
+        except ValueError:
+            pass
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_threads = threading.local()
+
+
+def kernel_threads() -> int:
+    """Threads a parallel kernel called from this thread runs on: 1 inside :func:`one_kernel_thread`,
+    else :func:`default_threads` (what ``numba.get_num_threads()`` gives there)."""
+    return getattr(_threads, "count", None) or default_threads()
 
 
 class _Unimportable:
@@ -116,24 +155,37 @@ def _import_arraymath() -> None:
 
 @contextmanager
 def one_kernel_thread() -> Iterator[None]:
-    """Within the block, parallel numba kernels called from this thread run on one thread.
+    """Within the block, parallel kernels called from this thread run on one thread.
 
     For work beside a thread that keeps a core busy (the bake's file writer): a parallel
     region waits for its slowest thread, and one sharing its core with the writer makes the
     whole pass wait for it, several times longer than the work on one thread. numba's thread
-    count is per calling thread, so other threads keep theirs.
+    count is per calling thread, so other threads keep theirs; the kernels compiled ahead of
+    time run on the calling thread then (:func:`kernel_threads`).
     """
     if not kernels_allowed():
         yield
         return
-    import numba
-
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
+    outer = getattr(_threads, "count", None)
+    _threads.count = 1
+    numba = _numba_if_loaded()
+    before = numba.get_num_threads() if numba is not None else None
+    if numba is not None:
+        numba.set_num_threads(1)
     try:
         yield
     finally:
-        numba.set_num_threads(before)
+        _threads.count = outer
+        numba = _numba_if_loaded()
+        if numba is not None and outer != 1:  # loaded before or within the block
+            numba.set_num_threads(before if before is not None else default_threads())
+
+
+def _numba_if_loaded():
+    """numba, where this process has imported it (waiting for another thread still importing it), else None."""
+    if "numba" not in sys.modules:
+        return None
+    return importlib.import_module("numba")  # blocks while the module is half made on another thread
 
 
 #: environment switch the CLI sets for ``--quiet`` (batch workers inherit it)

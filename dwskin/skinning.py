@@ -27,9 +27,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from dwskin import kernel_layout
 from dwskin import transforms as tf
 from dwskin.errors import InputError, OutputError
-from dwskin.kernel_switch import kernel_module, one_pass_kernels
+from dwskin.kernel_switch import default_threads, kernel_module, one_pass_kernels
 
 #: Largest |S − I| (entries) for which a joint counts as rigid and DQS skips phase 1.
 RIGID_TOLERANCE = 1e-6
@@ -346,7 +347,7 @@ def _pad4(joints: np.ndarray, *weights: np.ndarray):
 
 def _mats12(mats: np.ndarray) -> np.ndarray:
     f, j = mats.shape[:2]
-    return _kernels().arrange_frames(mats[:, :, :3, :].reshape(f, j, 12))
+    return kernel_layout.arrange_frames(mats[:, :, :3, :].reshape(f, j, 12))
 
 
 def _f32(a) -> np.ndarray:
@@ -359,7 +360,7 @@ _POOL: ThreadPoolExecutor | None = None
 def _pool() -> ThreadPoolExecutor:
     global _POOL
     if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=_kernels().default_threads(), thread_name_prefix="dwskin-skin")
+        _POOL = ThreadPoolExecutor(max_workers=default_threads(), thread_name_prefix="dwskin-skin")
     return _POOL
 
 
@@ -373,8 +374,8 @@ def _run(kernel, pos, nrm, out, nout, *args, tile: int | None = None):
     no = None if nout is None else (nout if nout.flags.c_contiguous else np.empty(nout.shape, np.float32))
     call = (_f32(pos), _f32(nrm) if nrm is not None else np.zeros((1, 3), np.float32)) + args + (
         o.reshape(-1), no.reshape(-1) if no is not None else np.zeros(1, np.float32))
-    ntiles = -(-pos.shape[0] // (tile or _kernels().TILE))
-    nthreads = min(_kernels().default_threads(), ntiles)
+    ntiles = -(-pos.shape[0] // (tile or kernel_layout.TILE))
+    nthreads = min(default_threads(), ntiles)
     if nthreads <= 1:
         results = [kernel(0, ntiles, *call)]
     else:
@@ -617,7 +618,7 @@ def _lbs_kernel(pos, nrm, out, nout, j4, w4, mats) -> None:
     """The lbs kernel on prepared (padded) influences, into ``out`` / ``nout``."""
     f, n = mats.shape[0], pos.shape[0]
     _run(_kernels().lbs, pos, nrm, out, nout, j4, w4, _mats12(mats), np.zeros((n, 0), np.float32),
-           _kernels().arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
+           kernel_layout.arrange_frames(np.zeros((f, 0, 7))), f, nrm is not None)
 
 
 def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_out=None):
@@ -650,10 +651,10 @@ def dqs(positions, joints, weights, joint_mats, normals=None, out=None, normals_
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
         f, nj = dq.shape[:2]
-        dqb = _kernels().arrange_frames(dq)
-        scb = _kernels().arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, _kernels().FB), np.float32)
+        dqb = kernel_layout.arrange_frames(dq)
+        scb = kernel_layout.arrange_frames(scale.reshape(f, nj, 9)) if with_scale else np.zeros((1, 1, 9, kernel_layout.FB), np.float32)
         _run(_kernels().dqs, pos, nrm, out, nout, j32, w32, ref.astype(np.int32), dqb, scb, shape[0],
-               with_scale, nrm is not None, tile=_kernels().TILE_DQS)
+               with_scale, nrm is not None, tile=kernel_layout.TILE_DQS)
         return _finish(out, nout)
     return _numpy_frames(out, nout, n, shape[0],
                          lambda s: _dqs_numpy(pos, nrm, jnt, w, ref, dq[s], scale[s], with_scale))
@@ -710,7 +711,7 @@ def dw_twist(positions, joints, weights, swing_joint_mats, tau, axis_origin, axi
         return _finish(out, nout)
     if numba_enabled():
         j32, w32 = _pad4(jnt, w)
-        twist = _kernels().arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
+        twist = kernel_layout.arrange_frames(np.concatenate([origin, direction, theta[..., None]], axis=-1))
         _run(_kernels().lbs, pos, nrm, out, nout, j32, w32, _mats12(mats), _f32(tau), twist, f, nrm is not None)
         return _finish(out, nout)
 

@@ -31,9 +31,9 @@ def _run(code: str, env: dict | None = None, cwd: Path = ROOT) -> subprocess.Com
                           text=True, timeout=120)
 
 
-def _loaded_after(statement: str) -> list[str]:
+def _loaded_after(statement: str, env: dict | None = None) -> list[str]:
     code = f"import sys\n{statement}\nimport json; print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))"
-    out = _run(code)
+    out = _run(code, env)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -57,22 +57,28 @@ def test_stages_import_no_numba_until_a_kernel_runs():
                          "dwskin.deform, dwskin.skinning, dwskin.metrics, dwskin.weld, dwskin.gltf") == []
 
 
-def _cli_loads(args: list[str]) -> list[str]:
+#: numba's own kernels, not those compiled ahead of time (tests/test_aot.py): the path of an
+#: install without the build, whose start-up these tests are about
+NUMBA_JIT = {"DWSKIN_NO_AOT": "1"}
+
+
+def _cli_loads(args: list[str], env: dict | None = None) -> list[str]:
     code = ("from dwskin.cli.main import main\n"
             f"try:\n    main({args!r})\nexcept SystemExit as e:\n    assert not e.code, e.code")
-    return _loaded_after(code)
+    return _loaded_after(code, env)
 
 
 def test_small_commands_that_run_no_kernel_start_no_numba(tmp_path):
     """inspect and weights --no-tune of the arm sample (4k vertices): the loader's weld and the
     rig's influence forms are numpy's below their thresholds (the same arrays), so numba's
-    start-up (~0.9 s) is not paid; a bake runs kernels and loads it."""
+    start-up (~0.9 s) is not paid; a bake runs kernels and, without the kernels compiled ahead
+    of time, loads it."""
     arm = str(ROOT / "samples" / "arm.glb")
-    assert "numba" not in _cli_loads(["inspect", arm])
-    weights = _cli_loads(["weights", arm, "--no-tune", "-o", str(tmp_path / "w.glb"), "--quiet"])
+    assert "numba" not in _cli_loads(["inspect", arm], NUMBA_JIT)
+    weights = _cli_loads(["weights", arm, "--no-tune", "-o", str(tmp_path / "w.glb"), "--quiet"], NUMBA_JIT)
     assert "numba" not in weights and "scipy.sparse" in weights  # the rotation weights' smoothing
     bake = _cli_loads(["bake", arm, "--clip", "twist180", "--fps", "1", "--duration", "1", "--outputs", "positions",
-                       "-o", str(tmp_path / "b.bake"), "--quiet"])
+                       "-o", str(tmp_path / "b.bake"), "--quiet"], NUMBA_JIT)
     # numba's BLAS check (an import of scipy.linalg) is skipped: kernel_switch._import_arraymath
     assert "numba" in bake and "scipy.sparse" not in bake and "scipy.linalg" not in sys_modules_after_bake(tmp_path)
 
@@ -84,7 +90,7 @@ def sys_modules_after_bake(tmp_path) -> list[str]:
             f"'--duration', '1', '-o', {str(tmp_path / 'l.bake')!r}, '--quiet'])\n"
             "except SystemExit as e:\n    assert not e.code\n"
             "import json; print(json.dumps([m for m in ('numba', 'scipy.linalg', 'scipy.sparse') if m in sys.modules]))")
-    out = _run(code)
+    out = _run(code, NUMBA_JIT)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -101,13 +107,13 @@ def test_no_kernel_calls_what_numba_s_blas_check_decides():
 
 def test_inspect_below_the_kernel_size_starts_no_numba(tmp_path):
     """A mesh just under kernel_switch.KERNEL_VERTICES (the loader's weld and influence checks
-    in numpy) inspects without numba; one at it loads numba for them."""
+    in numpy) inspects without numba; one at it loads numba for them (none with the build)."""
     from benchmarks.bench import tube_glb
 
     below = tube_glb(tmp_path / "below.glb", kernel_switch.KERNEL_VERTICES - 200)
     above = tube_glb(tmp_path / "above.glb", kernel_switch.KERNEL_VERTICES + 200)
-    assert "numba" not in _cli_loads(["inspect", str(below)])
-    assert "numba" in _cli_loads(["inspect", str(above)])
+    assert "numba" not in _cli_loads(["inspect", str(below)], NUMBA_JIT)
+    assert "numba" in _cli_loads(["inspect", str(above)], NUMBA_JIT)
 
 
 def test_kernel_switch_imports_no_numba():

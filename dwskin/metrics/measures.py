@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dwskin.kernel_switch import kernel_module
+from dwskin.kernel_switch import kernel_module, kernel_threads
 
 
 def _kernels():
@@ -262,10 +262,9 @@ def lbs_volume_form(positions: np.ndarray, joints: np.ndarray, weights: np.ndarr
     index, count = _kernels().lbs_triple_index(joints, weights, faces, n_joints)
     if count * LBS_FORM_FACES_PER_TRIPLE > len(faces):
         return None
-    import numba  # loaded with the kernels above: the threads the tensors are summed on
-
+    # summed in one part per thread the kernel runs on (the parts' sum is in that order)
     tensors = _kernels().lbs_cubic_tensors(np.ascontiguousarray(positions, dtype=np.float64), joints,
-                                                  weights, faces, index, n_joints, count, numba.get_num_threads())
+                                           weights, faces, index, n_joints, count, kernel_threads())
     keys = np.flatnonzero(index >= 0)
     keys = keys[np.argsort(index[keys])]  # in the order the tensors were numbered
     triples = np.stack([keys // (n_joints * n_joints), keys // n_joints % n_joints, keys % n_joints], 1)
