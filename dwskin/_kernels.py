@@ -39,8 +39,8 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
-from dwskin.kernel_layout import FB, TILE, TILE_DQS, arrange_frames  # noqa: F401 - the kernels' layout
-from dwskin.kernel_switch import default_threads, listen_for_compiles  # noqa: F401 - callers read them here too
+from dwskin.kernel_layout import FB, TILE, TILE_DQS  # noqa: F401 - compiled into the loops as constants
+from dwskin.kernel_switch import listen_for_compiles
 
 listen_for_compiles()  # one line on stderr if a kernel misses the cache and compiles
 

@@ -26,7 +26,6 @@ Example
 from __future__ import annotations
 
 import glob
-import multiprocessing
 import os
 import re
 import signal
@@ -34,7 +33,6 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass
-from multiprocessing.connection import wait as wait_ready
 from pathlib import Path
 from typing import Callable
 
@@ -390,11 +388,20 @@ class _Worker:
         return self.process.exitcode
 
 
+def _wait_ready(objects, timeout=None):
+    """``multiprocessing.connection.wait``: the workers' pipes and sentinels that are ready."""
+    from multiprocessing.connection import wait
+
+    return wait(objects, timeout)
+
+
 def _run_workers(task, items: list[dict], jobs: int, on_done) -> list[Outcome]:
     """``items`` on at most ``jobs`` worker processes, one item per worker at a time."""
     outcomes: list[Outcome | None] = [None] * len(items)
     count = min(jobs, len(items))
     threads = max(1, (os.cpu_count() or 1) // count)
+    import multiprocessing  # here: a single input runs in this process (~14 ms of every command)
+
     context = multiprocessing.get_context(START_METHOD)
     pending = deque(range(len(items)))
     workers: list[_Worker] = []
@@ -427,7 +434,7 @@ def _run_workers(task, items: list[dict], jobs: int, on_done) -> list[Outcome]:
             busy = [w for w in workers if w.index is not None]
             if not busy:
                 break
-            ready = set(wait_ready([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            ready = set(_wait_ready([w.conn for w in busy] + [w.process.sentinel for w in busy]))
             for worker in busy:
                 if worker.conn not in ready and worker.process.sentinel not in ready:
                     continue
@@ -479,7 +486,7 @@ def _stop_workers(workers: list[_Worker], items, outcomes) -> list[Path]:
     deadline = time.monotonic() + STOP_GRACE
     busy = [w for w in workers if w.index is not None]
     while busy and time.monotonic() < deadline:
-        ready = set(wait_ready([w.conn for w in busy] + [w.process.sentinel for w in busy],
+        ready = set(_wait_ready([w.conn for w in busy] + [w.process.sentinel for w in busy],
                                max(0.0, deadline - time.monotonic())))
         for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
             kind, value = worker.receive()

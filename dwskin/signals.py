@@ -17,7 +17,6 @@ Example
 
 from __future__ import annotations
 
-import importlib.abc
 import importlib.util
 import signal
 import sys
@@ -205,8 +204,12 @@ def release_start_up() -> int | None:
 NATIVE_PACKAGES = ("numba", "OpenImageIO", "moderngl", "glcontext")
 
 
-class _HeldLoader(importlib.abc.Loader):
-    """A package's own loader, run with signals held, then ``after(module)``."""
+class _HeldLoader:
+    """A package's own loader, run with signals held, then ``after(module)``.
+
+    A loader and a finder by their methods, not importlib.abc's classes: importing that module
+    pulls in importlib.resources (~3 ms of every command).
+    """
 
     def __init__(self, loader, after: Callable | None):
         self._loader = loader
@@ -225,7 +228,7 @@ class _HeldLoader(importlib.abc.Loader):
         return getattr(self._loader, name)
 
 
-class _HeldImports(importlib.abc.MetaPathFinder):
+class _HeldImports:
     """Finds :data:`NATIVE_PACKAGES` as usual and gives each a :class:`_HeldLoader`."""
 
     def __init__(self):

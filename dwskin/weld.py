@@ -157,10 +157,10 @@ def _in_shared_cell(q, packed):
         return shared
     keys = _pack(q)
     s = np.sort(keys)
-    repeated = s[1:][s[1:] == s[:-1]]
-    if len(repeated) == 0:
+    if not np.any(s[1:] == s[:-1]):
         return np.zeros(len(q), dtype=bool)
-    return np.isin(keys, repeated)
+    # a key's count from the sorted keys (np.isin's np.unique would import numpy.ma: ~12 ms)
+    return np.searchsorted(s, keys, side="right") - np.searchsorted(s, keys, side="left") > 1
 
 
 def _grid_labels(p, tol, packed):

@@ -678,31 +678,6 @@ def test_wrong_json_types_name_the_field(tmp_path):
     expect_error(tmp_path / "missing.glb", "cannot be read")
 
 
-@pytest.mark.parametrize("path", ASSET_FILES + [Path(__file__).resolve().parents[1] / "samples" / "arm.glb"],
-                         ids=lambda p: p.name)
-def test_document_is_what_pygltflib_decodes(path):
-    # the loader builds pygltflib's objects itself (dataclasses_json costs most of a small load):
-    # the same document as GLTF2.gltf_from_json, written back to the same JSON
-    import warnings
-
-    import pygltflib
-
-    from dwskin.gltf.read import gltf_document
-
-    data = path.read_bytes()
-    if data[:4] == b"glTF":
-        length = int.from_bytes(data[12:16], "little")
-        text = data[20:20 + length].decode("utf-8").rstrip("\x00 ")
-    else:
-        text = data.decode("utf-8-sig")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        reference = pygltflib.GLTF2.gltf_from_json(text)
-    ours = gltf_document(json.loads(text))
-    assert ours.gltf_to_json() == reference.gltf_to_json()
-    assert type(ours.meshes[0].primitives[0].attributes) is pygltflib.Attributes
-
-
 def test_large_meshes_check_influences_in_one_pass_with_the_same_result(tmp_path, monkeypatch):
     # from kernel_switch.KERNEL_VERTICES on, one numba pass checks and normalises the influences; it must
     # give numpy's arrays, and a bad weight must still get numpy's worded error

@@ -2,8 +2,8 @@
 
 ``container`` (GLB chunks, JSON, buffers, images: bytes), ``accessors`` (decode and encode,
 bufferViews, alignment), ``read`` (a file to `dwskin.asset.Asset`, once), ``write`` (frame
-meshes, the baked morph-target file) and ``copy`` (the weights copy). pygltflib, the document
-model the reader walks, is used here and nowhere else.
+meshes, the baked morph-target file) and ``copy`` (the weights copy). ``model`` is the document
+the reader walks: pygltflib's object model as data (no command imports pygltflib).
 """
 
 from dwskin.gltf.copy import write_weights_copy

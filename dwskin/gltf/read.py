@@ -1,9 +1,9 @@
 """Skinned glTF 2.0 files (.glb, .gltf with data URIs or external .bin) to `dwskin.asset.Asset`.
 
 The file is parsed once: its container and buffers by `dwskin.gltf.container`, its accessors
-by `dwskin.gltf.accessors`, its JSON walked as a pygltflib document (the design card's glTF
-library, used inside `dwskin.gltf` only). What the writers copy from the input (its JSON as
-read, its buffers) is kept on the Asset as `Loaded`, so no writer reads the file again. Every
+by `dwskin.gltf.accessors`, its JSON walked as a document of pygltflib's object model
+(`dwskin.gltf.model`: pygltflib's classes as data, so a command need not import pygltflib).
+What the writers copy from the input (its JSON as read, its buffers) is kept on the Asset as `Loaded`, so no writer reads the file again. Every
 problem the file can have is raised as one `InputError` line naming the file, what is wrong
 and what to do; an extension the file requires is checked first (`dwskin.gltf.extensions`).
 
@@ -32,6 +32,7 @@ from dwskin.external import printable
 from dwskin.gltf.accessors import AccessorReader
 from dwskin.gltf.container import VALIDATOR_HINT, Budget, load_buffers, parse_container
 from dwskin.gltf.extensions import check_required_extensions
+from dwskin.gltf.model import gltf_document
 from dwskin.kernel_switch import kernel_module, one_pass_kernels
 from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
@@ -59,7 +60,7 @@ class Loaded:
     json : dict                         the parsed glTF JSON, untouched
     buffers : list[(byteLength,) uint8 or None]   each buffer's bytes (read-only); None for a
                                         buffer no used bufferView lies in (never read)
-    document : pygltflib.GLTF2          the document model the reader walked
+    document : dwskin.gltf.model GLTF2  the document model the reader walked (pygltflib's shape)
     """
 
     json: dict
@@ -186,7 +187,7 @@ def _decode(data: bytes, path: Path, name: str) -> Asset:
     check_required_extensions(raw, name)
     _check_shapes(raw, GLTF_SHAPES, "", name)
     limits = current_limits()
-    # why: before pygltflib builds an object per node
+    # why: before an object is built per node
     check_limit("nodes", len(raw.get("nodes") or []), "the file's node list", limits, name)
     document = gltf_document(raw)
     budget = Budget(name, limits, len(data))
@@ -302,68 +303,6 @@ def _check_shapes(value: Any, spec: Any, where: str, name: str) -> None:
                 _check_shapes(item, inner, f"{where}.{key}" if where else key, name)
     else:
         bad("an object")
-
-
-def gltf_document(raw: dict) -> Any:
-    """``pygltflib.GLTF2.gltf_from_json`` of already parsed JSON, without dataclasses_json.
-
-    Every pygltflib dataclass is built from its fields' type hints, resolved once per class:
-    nested dataclasses and lists of them are built, numbers, strings and booleans are cast to
-    the field's type when they differ, ``extensions`` / ``extras`` dicts are kept as parsed, a
-    missing key takes the field's default and a key the class lacks is dropped — as
-    dataclasses_json does with ``infer_missing``. Primitive attributes become ``pygltflib.Attributes`` (custom ones
-    included) and morph targets stay dicts, as pygltflib leaves them.
-    """
-    import pygltflib
-
-    document = _build(pygltflib.GLTF2, raw)
-    for mesh in document.meshes or []:
-        for primitive in mesh.primitives or []:
-            if primitive.attributes and isinstance(primitive.attributes, dict):
-                primitive.attributes = pygltflib.Attributes(**primitive.attributes)
-    return document
-
-
-_FIELDS: dict[type, list] = {}
-
-
-def _build(cls, data):
-    if not isinstance(data, dict):
-        return data
-    fields = _FIELDS.get(cls)
-    if fields is None:
-        import dataclasses
-        import typing
-
-        hints = typing.get_type_hints(cls)
-        fields = _FIELDS[cls] = [(f.name, _decoder(hints[f.name])) for f in dataclasses.fields(cls)]
-    return cls(**{name: convert(data[name]) for name, convert in fields if name in data})
-
-
-def _keep(value):
-    return value
-
-
-def _decoder(hint):
-    """value → decoded value for one type hint (see :func:`gltf_document`)."""
-    import dataclasses
-    import typing
-
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin is typing.Union:
-        inner = [a for a in args if a is not type(None)]
-        return _decoder(inner[0]) if len(inner) == 1 else _keep
-    if origin is list and args:
-        item = _decoder(args[0])
-        if item is _keep:
-            return lambda v: list(v) if isinstance(v, list) else v
-        return lambda v: [item(x) for x in v] if isinstance(v, list) else v
-    if dataclasses.is_dataclass(hint):
-        return lambda v: _build(hint, v)
-    if hint in (int, float, str, bool):
-        # dataclasses_json casts a value of another type: 1 → 1.0 for a float field, 2.0 → 2 for an int
-        return lambda v: v if isinstance(v, hint) else hint(v)
-    return _keep
 
 
 # --------------------------------------------------------------------------- nodes, skins
@@ -536,7 +475,7 @@ def _scene_roots(reader: AccessorReader, nodes: list[Node]) -> list[int]:
 
 
 def _attributes(attributes: Any) -> dict[str, int]:
-    """Attribute name -> accessor index of a pygltflib Attributes object or target dict."""
+    """Attribute name -> accessor index of an :class:`~dwskin.gltf.model.Attributes` object or target dict."""
     if attributes is None:
         return {}
     items = attributes.items() if isinstance(attributes, dict) else vars(attributes).items()
