@@ -60,7 +60,7 @@ FRAME_BYTES = 1024
 #: bytes per method and frame: the metrics' rows and the record's file names
 METHOD_FRAME_BYTES = 512
 #: bytes per vertex of the rig while it is made and kept: the curvature's and the rotation
-#: weights' sparse matrices and temporaries, the kernel forms of the rest mesh and both weight
+#: weights' neighbour graph and temporaries, the kernel forms of the rest mesh and both weight
 #: sets, the welds (measured: under 1.5 KB per vertex at the peak of samples/arm.glb's dw bake)
 VERTEX_BYTES = 2048
 #: bytes per vertex and twist joint: its region mask and τ

@@ -25,7 +25,6 @@ import itertools
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from dwskin.asset import Asset
 from dwskin.clips import procedural_clip
@@ -40,8 +39,8 @@ from dwskin.params import TUNE_SWEEP_DEG as SWEEP_DEG
 from dwskin.poses import pose, primitive_joint_matrices
 from dwskin.skinning import lbs
 from dwskin.twist import TwistJoint, rest_global_matrices
-from dwskin.weights import (DEFAULTS, WeightParams, _skin_index, curvature_noise, joint_beta, parent_bone,
-                            transfer_weight, vertex_adjacency)
+from dwskin.weights import (DEFAULTS, WeightParams, WeldGraph, _skin_index, curvature_noise, joint_beta,
+                            parent_bone, transfer_weight, vertex_adjacency)
 from dwskin.weld import first_copies
 
 #: a candidate must beat the original weights' objective by this much (collapse ratio) to be taken
@@ -88,8 +87,7 @@ class PrimitiveTerms:
     offset: int
     k_abs: np.ndarray
     noise: np.ndarray
-    adj: sp.csr_matrix  # (u, u) welded neighbours (:func:`dwskin.weights.vertex_adjacency`)
-    weld: sp.csr_matrix  # (n, u) vertex → welded vertex
+    graph: WeldGraph  # welded neighbours and vertex → welded vertex (:func:`dwskin.weights.vertex_adjacency`)
     volume_faces: np.ndarray  # (m, 3) int64, indices into the primitive's vertices
 
 
@@ -109,10 +107,10 @@ def primitive_terms(asset: Asset, curvatures: list[np.ndarray | None]) -> list[P
             continue
         k = curvatures[i] if curvatures[i] is not None else gaussian_curvature(
             prim.positions, prim.faces, weld_inverse=prim.weld_inverse)
-        adj, weld = vertex_adjacency(prim.faces, prim.vertex_count, prim.weld_inverse)
+        graph = vertex_adjacency(prim.faces, prim.vertex_count, prim.weld_inverse)
         faces = first_copies(prim.weld_inverse)[prim.welded_faces].astype(np.int64)
         out.append(PrimitiveTerms(i, int(offsets[i]), np.abs(np.nan_to_num(np.asarray(k, dtype=np.float64))),
-                                  curvature_noise(prim.positions, prim.faces, prim.weld_inverse), adj, weld, faces))
+                                  curvature_noise(prim.positions, prim.faces, prim.weld_inverse), graph, faces))
     return out
 
 
@@ -139,7 +137,7 @@ class JointSweep:
         offsets = asset.vertex_offsets()
         # the vertices a candidate may change (the largest region, as the original weights give it)
         self.rows: dict[int, np.ndarray] = {}
-        self.graph: dict[int, tuple] = {}
+        self.graph: dict[int, WeldGraph] = {}
         self.axial: dict[int, np.ndarray] = {}
         self.length: dict[int, float] = {}
         for t in terms:
@@ -213,12 +211,9 @@ class JointSweep:
         if not rows.size:
             return np.zeros(0)
         if t.index not in self.graph:
-            weld = t.weld[rows].tocsc()
-            cols = np.flatnonzero(np.diff(weld.indptr))
-            self.graph[t.index] = (t.adj[cols][:, cols].tocsr(), weld[:, cols].tocsr())
-        adj, weld = self.graph[t.index]
+            self.graph[t.index] = t.graph.restricted(rows)
         beta, _ = joint_beta(t.k_abs[rows], self.in_region(t.index, params.reach), self.axial[t.index][rows],
-                             self.length[t.index], replace(params, strength=1.0), adj, weld, t.noise[rows])
+                             self.length[t.index], replace(params, strength=1.0), self.graph[t.index], t.noise[rows])
         return beta
 
     def measure(self, weights: dict[int, tuple[np.ndarray, np.ndarray]]) -> list[Measured]:

@@ -20,7 +20,7 @@ joint may have its own parameters (``dwskin weights`` tunes them, :mod:`dwskin.t
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -29,8 +29,6 @@ from dwskin.params import WEIGHT_DEFAULTS, check_weights
 from dwskin.twist import TwistJoint
 from dwskin.weld import first_copies
 
-if TYPE_CHECKING:  # scipy is imported where it is used: a bake without rotation weights needs none
-    import scipy.sparse as sp
 
 
 @dataclass(frozen=True)
@@ -153,31 +151,75 @@ def twist_region(positions: np.ndarray, joints: np.ndarray, weights: np.ndarray,
     return influenced & (np.abs(axial) <= reach * length), axial
 
 
-def vertex_adjacency(faces: np.ndarray, n: int,
-                     weld_inverse: np.ndarray | None = None) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """Neighbour graph for smoothing: (u, u) 0/1 adjacency of welded vertices and the (n, u) map.
+@dataclass(frozen=True)
+class WeldGraph:
+    """The smoothing graph of a mesh: its welded vertices' neighbours and each vertex's welded vertex.
+
+    ``indptr`` (u + 1,) and ``indices`` (nnz,) int64 are compressed rows: welded vertex i's
+    neighbours are ``indices[indptr[i]:indptr[i + 1]]``, ascending, without repeats or i itself;
+    ``inv`` (n,) int64 maps each vertex to its welded vertex (seam copies share one).
+
+    Plain arrays, not scipy.sparse: importing scipy.sparse took 0.15-0.3 s of every command
+    that makes rotation weights. Every sum below adds its terms in the order scipy's CSR and CSC
+    products do (rows ascending, each row's columns ascending), so the numbers are the same
+    bits (``tests/test_weights.py`` checks them against scipy.sparse).
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    inv: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """u, the welded vertices."""
+        return len(self.indptr) - 1
+
+    def welded_sum(self, values: np.ndarray) -> np.ndarray:
+        """(u,) per welded vertex the sum of ``values`` (n,) over its copies, in vertex order."""
+        return np.bincount(self.inv, weights=np.asarray(values, dtype=np.float64), minlength=self.size)
+
+    def copies(self) -> np.ndarray:
+        """(u,) float64 how many vertices each welded vertex stands for."""
+        return np.bincount(self.inv, minlength=self.size).astype(np.float64)
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of every neighbour entry, in row order."""
+        return np.repeat(np.arange(self.size), np.diff(self.indptr)), self.indices
+
+    def restricted(self, vertices: np.ndarray) -> WeldGraph:
+        """The graph of ``vertices`` (r,) alone: their welded vertices, renumbered in order, and
+        the neighbours among those (what scipy's ``adj[cols][:, cols]`` keeps)."""
+        cols = np.flatnonzero(np.bincount(self.inv[vertices], minlength=self.size))
+        new = np.full(self.size, -1, dtype=np.int64)
+        new[cols] = np.arange(len(cols))
+        rows, nbrs = self.edges()
+        keep = (new[rows] >= 0) & (new[nbrs] >= 0)
+        counts = np.bincount(new[rows[keep]], minlength=len(cols))
+        return WeldGraph(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), new[nbrs[keep]],
+                         new[self.inv[vertices]])
+
+
+def vertex_adjacency(faces: np.ndarray, n: int, weld_inverse: np.ndarray | None = None) -> WeldGraph:
+    """Neighbour graph for smoothing over the welded vertices (:class:`WeldGraph`).
 
     ``weld_inverse`` (n,) maps each vertex to its welded vertex (seams closed); None means
     ``u = n`` and the identity map. Edges are triangle sides; self loops are dropped.
     """
-    import scipy.sparse as sp  # here: a bake without rotation weights never needs scipy
-
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    inv = np.arange(n) if weld_inverse is None else np.asarray(weld_inverse, dtype=np.int64)
+    inv = np.arange(n, dtype=np.int64) if weld_inverse is None else np.asarray(weld_inverse, dtype=np.int64)
     u = int(inv.max()) + 1 if n else 0
     f = inv[faces]
     a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
     b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
     keep = a != b
     a, b = a[keep], b[keep]
-    adj = sp.coo_matrix((np.ones(2 * a.size), (np.r_[a, b], np.r_[b, a])), shape=(u, u)).tocsr()
-    adj.data[:] = 1.0
-    weld = sp.csr_matrix((np.ones(n), (np.arange(n), inv)), shape=(n, u))
-    return adj, weld
+    key = np.sort(np.concatenate([a * u + b, b * u + a]))
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])] if key.size else key
+    counts = np.bincount(key // max(u, 1), minlength=u)
+    return WeldGraph(np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), key % max(u, 1), inv)
 
 
-def smooth_in_region(beta: np.ndarray, region: np.ndarray, adj: sp.csr_matrix, weld: sp.csr_matrix,
-                     iterations: int) -> np.ndarray:
+def smooth_in_region(beta: np.ndarray, region: np.ndarray, graph: WeldGraph, iterations: int) -> np.ndarray:
     """(n,) ``β`` after ``iterations`` steps of ``β ← (β + Σ_{u∈N(v)∩R} β_u) / (1 + |N(v)∩R|)``.
 
     The average is taken on the welded mesh (copies of a seam vertex share one value) over
@@ -185,17 +227,17 @@ def smooth_in_region(beta: np.ndarray, region: np.ndarray, adj: sp.csr_matrix, w
     """
     if iterations <= 0 or not np.any(region):
         return beta
-    import scipy.sparse as sp
-
-    copies = np.asarray(weld.sum(axis=0)).ravel()
-    rw = (weld.T @ region.astype(np.float64)) > 0
-    bw = (weld.T @ beta) / np.maximum(copies, 1.0)
-    d = sp.diags(rw.astype(np.float64))
-    a_r = (d @ adj @ d).tocsr()
-    deg = np.asarray(a_r.sum(axis=1)).ravel()
+    u = graph.size
+    rw = graph.welded_sum(region.astype(np.float64)) > 0
+    bw = graph.welded_sum(beta) / np.maximum(graph.copies(), 1.0)
+    rows, cols = graph.edges()
+    inside = rw[rows] & rw[cols]
+    rows, cols = rows[inside], cols[inside]
+    deg = np.bincount(rows, minlength=u).astype(np.float64)
     for _ in range(int(iterations)):
-        bw = np.where(rw, (bw + a_r @ bw) / (1.0 + deg), 0.0)
-    return np.where(region, weld @ bw, 0.0)
+        bw = np.where(rw, (bw + np.bincount(rows, weights=bw[cols], minlength=u)) / (1.0 + deg), 0.0)
+    # + 0.0 as a sparse product's sum starts from 0.0 (a −0.0 becomes 0.0)
+    return np.where(region, bw[graph.inv] + 0.0, 0.0)
 
 
 def transfer_weight(joints: np.ndarray, weights: np.ndarray, ip: int, ic: int,
@@ -267,11 +309,11 @@ def curvature_noise(positions: np.ndarray, faces: np.ndarray,
     return noise[inv]
 
 
-def select_vertices(k_abs: np.ndarray, region: np.ndarray, weld: sp.csr_matrix, params: WeightParams,
+def select_vertices(k_abs: np.ndarray, region: np.ndarray, graph: WeldGraph, params: WeightParams,
                     noise: np.ndarray | None = None) -> tuple[np.ndarray, float, str, str | None]:
     """The vertices of ``region`` that take part of the parent's weight: the curvature rule, or its fallback.
 
-    ``k_abs`` (n,) |K|; ``region`` (n,) bool; ``weld`` (n, u) vertex → welded vertex map;
+    ``k_abs`` (n,) |K|; ``region`` (n,) bool; ``graph`` the welded vertices (:class:`WeldGraph`);
     ``noise`` (n,) :func:`curvature_noise` (None: no noise test). With an absolute threshold
     the rule is ``|K| > threshold``, as given. With the percentile (one value per welded
     vertex, so a seam's copies count once) the rule falls back to the whole region, ``β`` the
@@ -289,14 +331,14 @@ def select_vertices(k_abs: np.ndarray, region: np.ndarray, weld: sp.csr_matrix, 
     if params.curvature_threshold is not None:
         threshold = float(params.curvature_threshold)
         return region & (k_abs > threshold), threshold, "curvature", None
-    copies_in_r = weld.T @ region.astype(np.float64)
+    copies_in_r = graph.welded_sum(region.astype(np.float64))
     in_rw = copies_in_r > 0
-    kw = ((weld.T @ np.where(region, k_abs, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
+    kw = (graph.welded_sum(np.where(region, k_abs, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
     threshold = float(np.percentile(kw, params.curvature_percentile))
     selected = region & (k_abs > threshold)
     reason = None
     if noise is not None:
-        nw = ((weld.T @ np.where(region, noise, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
+        nw = (graph.welded_sum(np.where(region, noise, 0.0)) / np.maximum(copies_in_r, 1.0))[in_rw]
         spread, level = float(kw.max() - kw.min()), 2.0 * float(np.median(nw))
         if spread <= level:
             reason = (f"|K| in the region spreads over {spread:.3g}, within the float32 rounding noise "
@@ -310,8 +352,7 @@ def select_vertices(k_abs: np.ndarray, region: np.ndarray, weld: sp.csr_matrix, 
 
 
 def joint_beta(k_abs: np.ndarray, region: np.ndarray, axial: np.ndarray, length: float, params: WeightParams,
-               adj: sp.csr_matrix, weld: sp.csr_matrix,
-               noise: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+               graph: WeldGraph, noise: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """(n,) smoothed ``β`` of one twist joint over its region, and what was selected (module docstring).
 
     ``axial`` (n,) is ``s(v)`` and ``length`` the parent bone's ``L`` (:func:`twist_region`);
@@ -320,9 +361,9 @@ def joint_beta(k_abs: np.ndarray, region: np.ndarray, axial: np.ndarray, length:
     if not region.any():
         return np.zeros(len(region)), {"selected_vertices": 0, "threshold": None, "selection": "curvature",
                                        "selection_reason": None}
-    selected, threshold, selection, reason = select_vertices(k_abs, region, weld, params, noise)
+    selected, threshold, selection, reason = select_vertices(k_abs, region, graph, params, noise)
     beta = np.where(selected, params.strength * falloff(axial / (params.reach * length), params.falloff), 0.0)
-    beta = smooth_in_region(beta, region, adj, weld, params.smooth)
+    beta = smooth_in_region(beta, region, graph, params.smooth)
     return beta, {"selected_vertices": int(selected.sum()), "threshold": threshold, "selection": selection,
                   "selection_reason": reason}
 
@@ -368,7 +409,7 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     k_abs = np.abs(np.nan_to_num(np.asarray(curvature, dtype=np.float64).reshape(-1)))
     if k_abs.shape[0] != n:
         raise ValueError(f"curvature has {k_abs.shape[0]} values for {n} vertices")
-    adj, weld = vertex_adjacency(faces, n, weld_inverse)
+    graph = vertex_adjacency(faces, n, weld_inverse)
     noise = None
     j2, w2 = joints.copy(), weights.copy()
     info, regions = [], []
@@ -384,7 +425,7 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
             continue
         if noise is None and p.curvature_threshold is None:
             noise = curvature_noise(positions, faces, weld_inverse)
-        beta, selection = joint_beta(k_abs, region, axial, length, p, adj, weld, noise)
+        beta, selection = joint_beta(k_abs, region, axial, length, p, graph, noise)
         entry.update(selection)
         ip, ic = _skin_index(skin_joints, tj.parent), _skin_index(skin_joints, tj.joint)
         j2, w2 = transfer_weight(j2, w2, ip, ic, beta)

@@ -95,7 +95,7 @@ def test_every_output_is_numba_s_bit_for_bit(tmp_path, inputs):
 def _numba_loaded_after(args: list[str], tmp_path: Path) -> bool:
     code = ("import sys\nfrom dwskin.cli.main import main\n"
             f"try:\n    main({args!r})\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-            "print('numba' in sys.modules, 'dwskin._aot.kernels' in sys.modules)")
+            "print('numba' in sys.modules or 'scipy' in sys.modules, 'dwskin._aot.kernels' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300,
                           env={**os.environ, "DWSKIN_NO_AOT": "0"})
     assert done.returncode == 0, done.stderr
@@ -105,7 +105,8 @@ def _numba_loaded_after(args: list[str], tmp_path: Path) -> bool:
 
 
 def test_commands_start_no_numba(tmp_path, inputs):
-    """With the build, weights (tuned), bakes of every method and compare never import numba."""
+    """With the build, weights (tuned), bakes of every method and compare import neither numba nor
+    scipy (the rotation weights' graph is numpy's, ``weights.WeldGraph``)."""
     _require_build()
     assert not _numba_loaded_after(["weights", str(ARM), "-o", "w.glb", "--quiet"], tmp_path)
     for path in inputs:

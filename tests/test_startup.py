@@ -76,7 +76,7 @@ def test_small_commands_that_run_no_kernel_start_no_numba(tmp_path):
     arm = str(ROOT / "samples" / "arm.glb")
     assert "numba" not in _cli_loads(["inspect", arm], NUMBA_JIT)
     weights = _cli_loads(["weights", arm, "--no-tune", "-o", str(tmp_path / "w.glb"), "--quiet"], NUMBA_JIT)
-    assert "numba" not in weights and "scipy.sparse" in weights  # the rotation weights' smoothing
+    assert "numba" not in weights and "scipy" not in weights  # the smoothing's graph is numpy's (WeldGraph)
     bake = _cli_loads(["bake", arm, "--clip", "twist180", "--fps", "1", "--duration", "1", "--outputs", "positions",
                        "-o", str(tmp_path / "b.bake"), "--quiet"], NUMBA_JIT)
     # numba's BLAS check (an import of scipy.linalg) is skipped: kernel_switch._import_arraymath

@@ -305,7 +305,7 @@ def test_selection_falls_back_to_the_falloff_where_curvature_does_not_separate()
 
     pos, faces, x = rounded_tube()
     n = len(pos)
-    _, weld = vertex_adjacency(faces, n)
+    weld = vertex_adjacency(faces, n)
     region = np.abs(x - 1.0) <= 0.5
     k = np.abs(gaussian_curvature(pos, faces, weld=False))
     noise = curvature_noise(pos, faces)
@@ -363,3 +363,86 @@ def test_changed_vertices_ignores_float32_storage_and_counts_a_real_change():
     assert changed_vertices(j, w, j, moved, region) == 5
     # the same weights in other slots are no change
     assert changed_vertices(j, w, j[:, ::-1], w[:, ::-1]) == 0
+
+
+# --------------------------------------------------------------------------- the smoothing graph against scipy.sparse
+
+
+def _scipy_graph(faces, n, inv):
+    """The smoothing's graph as scipy.sparse built it before WeldGraph: (u, u) adjacency, (n, u) weld map."""
+    import scipy.sparse as sp
+
+    u = int(inv.max()) + 1
+    f = inv[faces]
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    keep = a != b
+    a, b = a[keep], b[keep]
+    adj = sp.coo_matrix((np.ones(2 * a.size), (np.r_[a, b], np.r_[b, a])), shape=(u, u)).tocsr()
+    adj.data[:] = 1.0
+    return adj, sp.csr_matrix((np.ones(n), (np.arange(n), inv)), shape=(n, u))
+
+
+def _scipy_smooth(beta, region, adj, weld, iterations):
+    import scipy.sparse as sp
+
+    copies = np.asarray(weld.sum(axis=0)).ravel()
+    rw = (weld.T @ region.astype(np.float64)) > 0
+    bw = (weld.T @ beta) / np.maximum(copies, 1.0)
+    d = sp.diags(rw.astype(np.float64))
+    a_r = (d @ adj @ d).tocsr()
+    deg = np.asarray(a_r.sum(axis=1)).ravel()
+    for _ in range(int(iterations)):
+        bw = np.where(rw, (bw + a_r @ bw) / (1.0 + deg), 0.0)
+    return np.where(region, weld @ bw, 0.0)
+
+
+def _seamed_mesh(rng, rows=30, cols=40):
+    """A grid of quads whose vertices are duplicated up to 3 times (seams: one welded vertex, several copies)."""
+    grid = np.arange(rows * cols).reshape(rows, cols)
+    quads = np.stack([grid[:-1, :-1], grid[1:, :-1], grid[1:, 1:], grid[:-1, 1:]], -1).reshape(-1, 4)
+    welded_faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    copies = rng.integers(1, 4, rows * cols)
+    inv = np.repeat(np.arange(rows * cols), copies)
+    rng.shuffle(inv)
+    slots = {w: list(np.flatnonzero(inv == w)) for w in range(rows * cols)}
+    faces = np.array([[slots[w][rng.integers(len(slots[w]))] for w in face] for face in welded_faces])
+    return faces, inv
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_smoothing_gives_scipy_sparse_s_bits(seed):
+    """WeldGraph's sums (numpy bincount) in scipy's order: the smoothed β, the selection's welded
+    |K| and tune's restricted graph are the same floats, bit for bit, as the scipy.sparse code gave."""
+    from dwskin.weights import select_vertices, smooth_in_region, vertex_adjacency
+
+    rng = np.random.default_rng(seed)
+    faces, inv = _seamed_mesh(rng)
+    n = len(inv)
+    graph = vertex_adjacency(faces, n, inv)
+    adj, weld = _scipy_graph(faces, n, inv)
+    np.testing.assert_array_equal(graph.indptr, adj.indptr)
+    np.testing.assert_array_equal(graph.indices, adj.indices)
+    region = rng.random(n) < 0.6
+    beta = np.where(region, rng.random(n), 0.0)
+    for iterations in (1, 3, 7):
+        ours = smooth_in_region(beta, region, graph, iterations)
+        assert ours.tobytes() == _scipy_smooth(beta, region, adj, weld, iterations).tobytes()
+    k = rng.random(n) ** 3
+    params = replace(DEFAULTS, curvature_percentile=37.0)
+    ours = select_vertices(k, region, graph, params, noise=rng.random(n) * 1e-3)
+    copies_in_r = weld.T @ region.astype(np.float64)
+    kw = ((weld.T @ np.where(region, k, 0.0)) / np.maximum(copies_in_r, 1.0))[copies_in_r > 0]
+    assert ours[1] == float(np.percentile(kw, 37.0))
+    # tune's graph of a subset of the vertices (scipy: weld[rows] → its columns → adj[cols][:, cols])
+    rows = np.sort(rng.choice(n, n // 3, replace=False))
+    sub = graph.restricted(rows)
+    w = weld[rows].tocsc()
+    cols = np.flatnonzero(np.diff(w.indptr))
+    adj_s, weld_s = adj[cols][:, cols].tocsr(), w[:, cols].tocsr()
+    np.testing.assert_array_equal(sub.indptr, adj_s.indptr)
+    np.testing.assert_array_equal(sub.indices, adj_s.indices)
+    np.testing.assert_array_equal(sub.inv, weld_s.indices)
+    r_region, r_beta = region[rows], beta[rows]
+    assert (smooth_in_region(r_beta, r_region, sub, 3).tobytes()
+            == _scipy_smooth(r_beta, r_region, adj_s, weld_s, 3).tobytes())
