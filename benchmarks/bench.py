@@ -95,6 +95,8 @@ TARGETS = {
     # numpy.save process, per vertex-frame at 1M against 100k, --jobs 2's speed-up
     "proc_fixed": ("max", 2.0), "proc_lbs": ("max", 1.5), "proc_dw": ("max", 1.5), "proc_dw-blend": ("max", 1.5),
     "proc_dw-twist": ("max", 2.0), "proc_dqs": ("max", 2.0), "proc_large": ("max", 1.3), "proc_jobs": ("min", 1.6),
+    # the default outputs against the positions alone (issue 15), and against the disk's floor
+    "proc_default": ("max", 2.0), "proc_default_floor": ("max", 1.3),
     # the same LBS positions of an animated character: dwskin's process against three.js's in Node
     "proc_threejs": ("max", 1.0),
     # issue 16: dwskin rig against dwskin weights on the same character, fresh processes
@@ -136,7 +138,7 @@ def machine_info() -> dict:
         numba_version = numba.__version__
     except ImportError:
         numba_version = None
-    from dwskin import skinning
+    from dwskin import aot, skinning
 
     return {
         "cpu": model,
@@ -148,6 +150,8 @@ def machine_info() -> dict:
         "numpy": np.__version__,
         "numba": numba_version,
         "numba_enabled": skinning.numba_enabled(),
+        # whether the processes measured load dwskin's kernels compiled ahead of time (dwskin.aot)
+        "kernels_compiled": aot.compiled_module("dwskin._kernels") is not None,
         "platform": platform.platform(),
         "git_head": _git_head(),
         "env": {k: os.environ[k] for k in sorted(os.environ)
@@ -542,6 +546,20 @@ def _save_argv(path: Path, frames: int, n: int, sync: bool) -> list[str]:
     return [sys.executable, "-c", code, str(path)]
 
 
+def _write_files_argv(sizes_file: Path, folder: Path) -> list[str]:
+    """A process that writes one file per size in ``sizes_file`` (JSON) into ``folder``, fsyncing each."""
+    code = ("import json, os, sys\n"
+            "sizes = json.load(open(sys.argv[1]))\n"
+            "os.makedirs(sys.argv[2], exist_ok=True)\n"
+            "data = bytes(max(sizes, default=0))\n"
+            "for i, n in enumerate(sizes):\n"
+            "    with open(os.path.join(sys.argv[2], f'f{i}'), 'wb') as fh:\n"
+            "        fh.write(memoryview(data)[:n])\n"
+            "        fh.flush()\n"
+            "        os.fsync(fh.fileno())\n")
+    return [sys.executable, "-c", code, str(sizes_file), str(folder)]
+
+
 def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int, batch_assets: int,
                   batch_frames: int, repeats: int, workdir: Path) -> dict:
     """Median wall seconds of whole ``dwskin`` processes against processes doing the floor's work.
@@ -586,6 +604,21 @@ def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int,
                      "durable": _save_argv(workdir / "proc-durable.npy", frames, result["vertices"]["tube"], True)})
         result["methods"][method] = {**med, "ratio": med["bake"] / med["save"],
                                      "durable_ratio": med["bake"] / med["durable"]}
+    # the default outputs against the positions alone, and against a process that writes and
+    # fsyncs the same files' bytes (the disk's floor: the bake's own folder gives the sizes)
+    default_out = workdir / "proc-default.bake"
+    run(_bake_argv([tube], default_out, frames, "--method", "lbs"))
+    sizes_file = workdir / "proc-default-sizes.json"
+    sizes_file.write_text(json.dumps(sorted(p.stat().st_size for p in default_out.rglob("*") if p.is_file())))
+    outputs = timed({"default": _bake_argv([tube], default_out, frames, "--method", "lbs"),
+                     "positions": _bake_argv([tube], out, frames, "--method", "lbs", "--outputs", "positions"),
+                     "floor": _write_files_argv(sizes_file, workdir / "proc-floor")})
+    result["outputs"] = {**outputs, "files": len(json.loads(sizes_file.read_text())),
+                         "bytes": sum(json.loads(sizes_file.read_text())),
+                         "ratio": outputs["default"] / outputs["positions"],
+                         "floor_ratio": outputs["default"] / outputs["floor"]}
+    _rmtree(default_out)
+    _rmtree(workdir / "proc-floor")
     # per vertex-frame past the fixed cost (the 2-frame bake of the small tube, alternated with
     # them): at 100k × 241 the start-up is most of the process, and would hide the kernels' cost
     sizes = timed({**{name: _bake_argv([path], out, frames, "--method", "lbs", "--outputs", "positions")
@@ -628,6 +661,12 @@ def process_rows(proc: dict) -> list[dict]:
                          _ms(med["bake"]), f"np.save {_ms(med['save'])}", med["ratio"]))
         rows.append(_row(f"process: bake {method} positions, {case}: time / (numpy.save + fsync) process", key,
                          _ms(med["bake"]), f"save+fsync {_ms(med['durable'])}", med["durable_ratio"]))
+    outs = proc["outputs"]
+    rows.append(_row(f"process: bake lbs default outputs (frames,baked,positions), {case}: time / positions only",
+                     "proc_default", _ms(outs["default"]), f"positions {_ms(outs['positions'])}", outs["ratio"]))
+    rows.append(_row(f"process: the same default bake ({outs['files']} files, {outs['bytes'] / 1e9:.2f} GB) / a process "
+                     "writing and fsyncing those files' bytes", "proc_default_floor", _ms(outs["default"]),
+                     f"write+fsync {_ms(outs['floor'])}", outs["floor_ratio"]))
     large = proc["large"]
     rows.append(_row(f"process: bake lbs positions, {v['large'] / 1e6:.3g}M v x {proc['frames']} f: "
                      f"time per vertex-frame past the fixed cost / {case}'s", "proc_large",
@@ -730,7 +769,8 @@ def format_report(report: dict) -> str:
     lines = [
         f"machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), {m['ram_gib']} GiB RAM",
         f"python {m['python']}, numpy {m['numpy']}, numba {m['numba']} "
-        f"({'on' if m['numba_enabled'] else 'off'}), load avg {m['load_avg_start']} -> {report['load_avg_end']}",
+        f"({'on' if m['numba_enabled'] else 'off'}; kernels compiled ahead of time: "
+        f"{'yes' if m.get('kernels_compiled') else 'no'}), load avg {m['load_avg_start']} -> {report['load_avg_end']}",
         f"env: {' '.join(f'{k}={v}' for k, v in m['env'].items()) or '(no thread variables set)'}",
         f"sizes: {report['mode']}, total {report['wall_s']:.0f} s",
         "",

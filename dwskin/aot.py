@@ -34,6 +34,8 @@ import numpy as np
 #: where the build puts the extension module and its index
 AOT_DIR = Path(__file__).with_name("_aot")
 INDEX = AOT_DIR / "index.json"
+#: written instead of the module where the build could not be made (no C compiler): why
+UNBUILT = AOT_DIR / "unbuilt.txt"
 MODULE = "dwskin._aot.kernels"
 #: the module's stand-in for numba's threading layer (C, compiled into it)
 THREADING_SOURCE = Path(__file__).with_name("aot_threading.c")

@@ -155,8 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         count = build(sample)
     except Exception as exc:  # noqa: BLE001 - any failure leaves numba's cache to serve the kernels
         shutil.rmtree(aot.AOT_DIR, ignore_errors=True)
-        print(f"dwskin's kernels were not compiled ahead of time ({type(exc).__name__}: {exc}); "
-              "numba's cache serves them", flush=True)
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+        aot.AOT_DIR.mkdir(parents=True, exist_ok=True)
+        aot.UNBUILT.write_text(reason + "\n")  # what tests/test_aot.py reports instead of a build
+        print(f"dwskin's kernels were not compiled ahead of time ({reason}); numba's cache serves them", flush=True)
         return 0
     print(f"dwskin's kernels ready: {count} compiled ahead of time ({time.perf_counter() - t0:.0f} s)")
     return 0

@@ -27,6 +27,9 @@ METHODS = "lbs,dw,dw-blend,dw-twist,dqs"
 
 
 def _require_build() -> None:
+    if aot.UNBUILT.exists() and not aot.INDEX.exists():
+        pytest.skip(f"the kernels could not be compiled ahead of time here ({aot.UNBUILT.read_text().strip()}); "
+                    "numba serves them")
     assert aot.INDEX.exists(), "no kernels compiled ahead of time: run make install"
     index = json.loads(aot.INDEX.read_text())
     assert index["fingerprint"] == aot.fingerprint(), "the kernels compiled ahead of time are stale: run make install"
@@ -220,3 +223,23 @@ def test_kernel_threads_follow_one_kernel_thread(monkeypatch):
     assert kernel_switch.kernel_threads() == 3
     monkeypatch.delenv("NUMBA_NUM_THREADS")
     assert kernel_switch.default_threads() == len(os.sched_getaffinity(0))
+
+
+def test_a_build_that_cannot_be_made_says_so_and_leaves_numba(tmp_path, monkeypatch, capsys):
+    """No C compiler (or no pycc): one line, exit 0, no module, and the reason kept for these tests."""
+    from dwskin import aot_build
+
+    folder = tmp_path / "_aot"
+    folder.mkdir()
+    (folder / "index.json").write_text("{}")
+    monkeypatch.setattr(aot, "AOT_DIR", folder)
+    monkeypatch.setattr(aot, "UNBUILT", folder / "unbuilt.txt")
+
+    def no_compiler(sample):
+        raise OSError("gcc: not found")
+
+    monkeypatch.setattr(aot_build, "build", no_compiler)
+    assert aot_build.main(["samples/arm.glb"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == "dwskin's kernels were not compiled ahead of time (OSError: gcc: not found); numba's cache serves them"
+    assert sorted(p.name for p in folder.iterdir()) == ["unbuilt.txt"]

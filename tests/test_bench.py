@@ -49,15 +49,16 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     assert report["errors"] == []
     assert report["mode"] == "quick"
     machine = report["machine"]
-    for key in ("cpu", "cores", "ram_gib", "python", "numpy", "numba", "numba_enabled"):
+    for key in ("cpu", "cores", "ram_gib", "python", "numpy", "numba", "numba_enabled", "kernels_compiled"):
         assert key in machine
     assert set(report["results"]) == set(bench.SECTIONS)
     rows = report["rows"]
     # six kernels, bake against a save and a synced save, curvature, two memory cases, render,
     # weights with tuning; whole processes: the fixed cost, five methods against a save and a
-    # synced save, 1M against 100k per vertex-frame, --jobs 2 against --jobs 1; dwskin against three.js;
+    # synced save, the default outputs against the positions and against writing their files,
+    # 1M against 100k per vertex-frame, --jobs 2 against --jobs 1; dwskin against three.js;
     # rig against weights
-    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 1 + 1 + 1 + 1
+    assert len(rows) == 13 + 1 + 2 * len(bench.PROCESS_METHODS) + 2 + 1 + 1 + 1 + 1
     for row in rows:
         assert set(row) == {"measurement", "value", "reference", "ratio", "target", "result"}
         assert row["result"] in ("PASS", "FAIL")
@@ -73,6 +74,9 @@ def test_quick_bench_report(tmp_path, capsys, monkeypatch):
     for med in proc["methods"].values():  # ratio = the bake's seconds / the floor process's
         assert med["ratio"] == med["bake"] / med["save"] and med["durable_ratio"] == med["bake"] / med["durable"]
     assert proc["batch"]["ratio"] == proc["batch"]["jobs1"] / proc["batch"]["jobs2"]
+    outs = proc["outputs"]  # the floor process wrote as many files as the default bake, of the same sizes
+    assert outs["files"] >= 3 and outs["bytes"] > 0 and outs["floor_ratio"] == outs["default"] / outs["floor"]
+    assert outs["ratio"] == outs["default"] / outs["positions"]
     three = report["results"]["threejs"]  # both processes computed the animated character's LBS
     assert three["frames"] == report["sizes"]["threejs_frames"] and three["ratio"] == three["dwskin"] / three["threejs"]
     assert three["max_difference"] < 1e-5, three
