@@ -30,7 +30,7 @@ from pathlib import Path
 
 #: (stage, "module:attribute" of the functions whose time is the stage's); first match wins the name
 STAGES = (
-    ("numba start-up (import, cache loads)", ("dwskin.kernel_switch:kernel_module",
+    ("kernel start-up (compiled module, or numba import and cache loads)", ("dwskin.kernel_switch:kernel_module",
                                               "numba.core.dispatcher:Dispatcher._compile_for_args")),
     ("load (read, weld)", ("dwskin.gltf.read:load_asset",)),
     ("plan (rig, pose, motion)", ("dwskin.plan:plan_clip",)),

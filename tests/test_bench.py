@@ -154,6 +154,6 @@ def test_stage_times_add_up_to_the_process_and_see_the_loader(tmp_path):
     arm = str(Path(__file__).resolve().parents[1] / "samples" / "arm.glb")
     result = measure(["inspect", arm], repeats=1)
     assert math.isclose(sum(result["main"].values()), result["wall"], rel_tol=1e-9)
-    assert result["main"]["load (read, weld)"] > 0 and "numba start-up (import, cache loads)" not in result["main"]
+    assert result["main"]["load (read, weld)"] > 0 and not any(k.startswith("kernel start-up") for k in result["main"])
     assert all(s >= 0 for s in result["main"].values())
     assert "| load (read, weld) |" in table(result, min_share=0.0)

@@ -249,3 +249,16 @@ def test_the_command_ends_without_teardown_but_runs_exit_handlers(tmp_path):
     usage = subprocess.run([sys.executable, "-m", "dwskin", "bake", "--fps", "-1", arm], env=env,
                            capture_output=True, text=True, timeout=120)
     assert usage.returncode == 2
+
+
+def test_a_batch_parent_reads_its_inputs_references_without_numpy():
+    """Before a batch's workers start, the parent checks what each input reads (its JSON alone):
+    that loads neither numpy nor the glTF reader and writers (0.19 s of a batch's start before)."""
+    arm = str(ROOT / "samples" / "arm.glb")
+    code = ("import sys\nfrom dwskin.atomic import protected_files\n"
+            f"assert protected_files([{arm!r}])\n"
+            "print(sorted(m for m in ('numpy', 'dwskin.gltf.read', 'dwskin.gltf.write', 'dwskin.gltf.copy') "
+            "if m in sys.modules))")
+    out = _run(code)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

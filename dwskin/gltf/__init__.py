@@ -6,9 +6,26 @@ meshes, the baked morph-target file) and ``copy`` (the weights copy). ``model`` 
 the reader walks: pygltflib's object model as data (no command imports pygltflib).
 """
 
-from dwskin.gltf.copy import write_weights_copy
-from dwskin.gltf.read import load_asset, primitive_attribute, read_accessor
-from dwskin.gltf.write import BakedGlbWriter, FrameSource, frame_source, write_frame_glb
+from __future__ import annotations
+
+import importlib
+
+#: the package's names and the module each comes from, imported when first asked for: a batch's
+#: parent reads its inputs' JSON through ``container`` alone (numpy and the reader and writers
+#: were 0.19 s of it before its workers could start)
+_EXPORTS = {"write_weights_copy": "copy", "load_asset": "read", "primitive_attribute": "read",
+            "read_accessor": "read", "BakedGlbWriter": "write", "FrameSource": "write", "frame_source": "write",
+            "write_frame_glb": "write"}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dwskin.gltf' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"dwskin.gltf.{module}"), name)
+    globals()[name] = value
+    return value
 
 __all__ = ["load_asset", "read_accessor", "primitive_attribute", "write_frame_glb",
            "BakedGlbWriter", "FrameSource", "frame_source", "write_weights_copy"]

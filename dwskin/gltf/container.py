@@ -18,8 +18,6 @@ import stat
 import struct
 from pathlib import Path
 
-import numpy as np
-
 from dwskin import external
 from dwskin.errors import InputError, OutputError
 from dwskin.limits import Limits, check_limit
@@ -125,6 +123,8 @@ def load_buffers(raw: dict, name: str, bin_chunk: memoryview | None,
     A buffer is the GLB chunk, a data URI, or a file inside the .gltf's folder
     (`dwskin.external`); a buffer no used bufferView lies in is not read at all.
     """
+    import numpy as np  # here: a batch's parent reads inputs' JSON through this module, numpy-free
+
     used = external.used_buffers(raw)
     folder = external.asset_folder(name)
     buffers: list[np.ndarray | None] = []
