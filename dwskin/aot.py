@@ -13,8 +13,8 @@ when the index's fingerprint is current (the kernel sources, numba's and llvmlit
 and this CPU, :func:`fingerprint`) and the arguments have those types; any other call goes to
 numba, as before. A parallel kernel's export runs its parallel regions on the calling thread
 (``aot_threading.c``): it is taken where the caller's kernels run on one thread anyway
-(:func:`dwskin.kernel_switch.kernel_threads`) or its arrays are small (:data:`SERIAL_BYTES`),
-and numba's threads take the rest.
+(:func:`dwskin.kernel_switch.kernel_threads`), and otherwise unless its arrays are large enough
+for numba's threads to pay (:data:`SERIAL_BYTES` once numba runs, :data:`START_BYTES` before).
 
 ``DWSKIN_NO_AOT=1`` turns the exports off (numba then serves every call).
 """
@@ -43,9 +43,13 @@ THREADING_SOURCE = Path(__file__).with_name("aot_threading.c")
 #: the kernel modules compiled, and their source files (part of the fingerprint)
 KERNEL_MODULES = ("dwskin._kernels", "dwskin.metrics._kernels", "dwskin.gltf._kernels", "dwskin._weld_kernels")
 
-#: a parallel kernel's arrays up to this many bytes run on the calling thread (measured: a
-#: 100k-vertex mesh's metric passes, 2-10 ms, are done before numba's thread pool is up)
+#: a parallel kernel's arrays from this many bytes go to numba's thread pool when numba is
+#: already running in the process (its threads are then free to take)
 SERIAL_BYTES = 64 << 20
+#: ... and from this many bytes even when numba would have to start for them: its start-up
+#: (~0.35 s) against half the serial time (measured: lbs_frames_f64 of 1M vertices, 107 MiB,
+#: 33 ms on the calling thread, 19 ms on numba's 2 threads after 0.35 s of start-up)
+START_BYTES = 4 << 30
 
 
 def enabled() -> bool:
@@ -138,9 +142,12 @@ class CompiledKernel:
             return fn
         from dwskin.kernel_switch import kernel_threads
 
-        if kernel_threads() == 1 or sum(a.nbytes for a in args if isinstance(a, np.ndarray)) <= SERIAL_BYTES:
+        if kernel_threads() == 1:
             return fn
-        return None
+        nbytes = sum(a.nbytes for a in args if isinstance(a, np.ndarray))
+        if nbytes >= START_BYTES or (nbytes >= SERIAL_BYTES and "numba" in sys.modules):
+            return None
+        return fn
 
     def __call__(self, *args):
         fn = self.export_for(args)

@@ -243,3 +243,31 @@ def test_a_build_that_cannot_be_made_says_so_and_leaves_numba(tmp_path, monkeypa
     out = capsys.readouterr().out.splitlines()
     assert out[-1] == "dwskin's kernels were not compiled ahead of time (OSError: gcc: not found); numba's cache serves them"
     assert sorted(p.name for p in folder.iterdir()) == ["unbuilt.txt"]
+
+
+def test_a_parallel_kernel_goes_to_numba_s_threads_only_where_they_pay(monkeypatch):
+    """On the calling thread inside one_kernel_thread and for small arrays; numba's pool for
+    arrays past SERIAL_BYTES once numba runs, and past START_BYTES even if it must start."""
+    import types
+
+    _require_build()
+    args = _slab_inputs(np.random.default_rng(5), 3, 400, 4)
+    nbytes = sum(a.nbytes for a in args if isinstance(a, np.ndarray))
+    kernel = aot.compiled_module("dwskin.metrics._kernels")._kernels["slab_radius_sums"]
+    assert kernel.parallel
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "2")
+    monkeypatch.setattr(aot, "SERIAL_BYTES", nbytes)
+    monkeypatch.setattr(aot, "START_BYTES", 2 * nbytes)
+    monkeypatch.setattr(aot, "sys", types.SimpleNamespace(modules={}))  # numba not started
+    assert kernel.export_for(args) is not None
+    monkeypatch.setattr(aot, "sys", types.SimpleNamespace(modules={"numba": object()}))
+    assert kernel.export_for(args) is None
+    with kernel_switch.one_kernel_thread():
+        assert kernel.export_for(args) is not None
+    monkeypatch.setattr(aot, "sys", types.SimpleNamespace(modules={}))
+    monkeypatch.setattr(aot, "START_BYTES", nbytes)
+    assert kernel.export_for(args) is None
+    # a serial kernel is its export at any size
+    unit = aot.compiled_module("dwskin.gltf._kernels")._kernels["unit_normals"]
+    v = np.ones((10_000, 3), np.float32)
+    assert v.nbytes > aot.START_BYTES and not unit.parallel and unit.export_for((v,)) is not None
