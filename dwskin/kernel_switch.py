@@ -26,7 +26,9 @@ where it is also the product's path:
   likewise (``skinning.kernel_influences``, ``tests/test_skinning.py``). Both below
   :data:`KERNEL_VERTICES` in numpy.
 
-Every module imports its kernels through :func:`kernel_module`, when one is about to run.
+Every module imports its kernels through :func:`kernel_module`, when one is about to run: the
+kernels compiled ahead of time where ``make install`` built them (:mod:`dwskin.aot`, the same
+machine code without numba's start-up), else numba's modules.
 """
 
 from __future__ import annotations
