@@ -210,7 +210,3 @@ def compiled_module(name: str) -> CompiledModule | None:
         _modules = _load()
     return _modules.get(name)
 
-
-def loaded() -> bool:
-    """Whether this process has loaded the compiled kernels (for tests and the benchmarks)."""
-    return MODULE in sys.modules
