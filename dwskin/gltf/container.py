@@ -17,10 +17,14 @@ import shutil
 import stat
 import struct
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dwskin import external
 from dwskin.errors import InputError, OutputError
 from dwskin.limits import Limits, check_limit
+
+if TYPE_CHECKING:  # numpy is imported where buffers are read (load_buffers)
+    import numpy as np
 
 GLB_MAGIC = b"glTF"
 GLB_CHUNK_JSON = 0x4E4F534A
