@@ -12,7 +12,7 @@ from dwskin.gltf import load_asset, write_weights_copy
 from dwskin.errors import OptionError
 from dwskin.rig import build_rig
 from dwskin.twist import find_twist_joints
-from dwskin.weights import DEFAULTS, WeightParams, changed_vertices
+from dwskin.weights import DEFAULTS, WeightParams, changed_counts
 
 
 def default_output(input_path: str | Path) -> Path:
@@ -71,8 +71,9 @@ def write_rotation_weights(input_path: str | Path, output_path: str | Path | Non
         attributes[(prim.mesh, prim.primitive)] = {"_JOINTS_TWIST_0": j, "_WEIGHTS_TWIST_0": w,
                                                    "_CURVATURE": pr.curvature}
         stored = as_read(w)
-        for i, info in enumerate(rig.info):
-            changed[i] = changed.get(i, 0) + changed_vertices(prim.joints, prim.weights, j, stored, pr.regions[:, i])
+        if rig.info:
+            for i, count in enumerate(changed_counts(prim.joints, prim.weights, j, stored, pr.regions)):
+                changed[i] = changed.get(i, 0) + count
     for i, info in enumerate(rig.info):
         # counted on the weights as the file will read them, as a bake of it counts them
         info["changed_vertices"] = changed.get(i, 0)

@@ -17,7 +17,7 @@ from dwskin.motion import twist_fraction
 from dwskin.skinning import kernel_influences, kernel_points
 from dwskin.twist_helpers import recorded_helpers
 from dwskin.twist import TwistJoint, find_twist_joints, rest_global_matrices, skin_joint_set, subtree_skin_indices
-from dwskin.weights import DEFAULTS, WeightParams, changed_vertices, joint_params, rotation_weights, twist_region
+from dwskin.weights import DEFAULTS, WeightParams, changed_counts, joint_params, rotation_weights, twist_region
 
 
 @dataclass
@@ -255,16 +255,17 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None,
         for i, tj in enumerate(twist_joints):
             regions[:, i], _ = twist_region(prim.positions, prim.joints, prim.weights, tj, rest_global,
                                             skin.joints, per_joint[i].reach, inverse_bind=skin.inverse_bind)
+        # the one definition of "changed", whether the weights were computed or read
+        same = rot_j is prim.joints and rot_w is prim.weights
+        changed = ([0] * len(twist_joints) if same or not twist_joints
+                   else changed_counts(prim.joints, prim.weights, rot_j, rot_w, regions))
         for i, tj in enumerate(twist_joints):
             total = info.setdefault(i, {"joint": int(tj.joint), "name": tj.name, "region_vertices": 0,
                                         "changed_vertices": 0})
             if per_joint[i] != params:  # a tuned joint's own parameters
                 total["parameters"] = per_joint[i].to_json()
             total["region_vertices"] += int(regions[:, i].sum())
-            # the one definition of "changed", whether the weights were computed or read
-            same = rot_j is prim.joints and rot_w is prim.weights
-            total["changed_vertices"] += 0 if same else changed_vertices(prim.joints, prim.weights, rot_j, rot_w,
-                                                                         regions[:, i])
+            total["changed_vertices"] += changed[i]
             if i < len(entries) and entries[i].get("selection") == "falloff":
                 total.update(selection="falloff", selection_reason=entries[i]["selection_reason"])
         prims.append(primitive_rig(prim, None if curvature is None else np.asarray(curvature, dtype=np.float64),

@@ -429,8 +429,9 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
         entry.update(selection)
         ip, ic = _skin_index(skin_joints, tj.parent), _skin_index(skin_joints, tj.joint)
         j2, w2 = transfer_weight(j2, w2, ip, ic, beta)
-    for entry, region in zip(info, regions):
-        entry["changed_vertices"] = changed_vertices(joints, weights, j2, w2, region)
+    if regions:
+        for entry, count in zip(info, changed_counts(joints, weights, j2, w2, np.stack(regions, axis=1))):
+            entry["changed_vertices"] = count
     return j2, w2, info
 
 
@@ -452,12 +453,26 @@ def changed_vertices(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndar
     :func:`weight_change` of the original (j0, w0) against the rotation weights (j1, w1), all
     (n, k), above :data:`CHANGE_TOLERANCE`.
     """
+    regions = None if region is None else np.asarray(region, dtype=bool)[:, None]
+    return changed_counts(j0, w0, j1, w1, regions)[0]
+
+
+def changed_counts(j0: np.ndarray, w0: np.ndarray, j1: np.ndarray, w1: np.ndarray,
+                   regions: np.ndarray | None = None) -> list[int]:
+    """:func:`changed_vertices` of each column of ``regions`` (n, T) bool (None: one region, all vertices).
+
+    :func:`weight_change` is taken once per vertex of any region (it is row by row, so a row's
+    value does not depend on which others are measured with it), then counted per region: a
+    character's four twist joints measure their overlapping regions once.
+    """
     j0, j1 = np.asarray(j0), np.asarray(j1)
     w0, w1 = np.asarray(w0, dtype=np.float64), np.asarray(w1, dtype=np.float64)
-    rows = np.arange(len(j0)) if region is None else np.flatnonzero(region)
+    regions = np.ones((len(j0), 1), dtype=bool) if regions is None else np.asarray(regions, dtype=bool)
+    rows = np.flatnonzero(regions.any(axis=1))
     if j0.shape == j1.shape:  # rows equal slot by slot have no change: only the others are measured
         rows = rows[np.any((j0[rows] != j1[rows]) | (w0[rows] != w1[rows]), axis=1)]
-    return int(np.count_nonzero(weight_change(j0[rows], w0[rows], j1[rows], w1[rows]) > CHANGE_TOLERANCE))
+    changed = weight_change(j0[rows], w0[rows], j1[rows], w1[rows]) > CHANGE_TOLERANCE
+    return [int(np.count_nonzero(changed & regions[rows, t])) for t in range(regions.shape[1])]
 
 
 def single_influence(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:

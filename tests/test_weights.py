@@ -365,6 +365,38 @@ def test_changed_vertices_ignores_float32_storage_and_counts_a_real_change():
     assert changed_vertices(j, w, j[:, ::-1], w[:, ::-1]) == 0
 
 
+def test_changed_counts_per_region_are_each_region_s_count():
+    """Several overlapping regions measured at once give what each region counts alone, by hand:
+    a vertex changed when ½ Σ_joints |w1 − w0| (joints merged across slots) exceeds the tolerance."""
+    from dwskin.weights import CHANGE_TOLERANCE, changed_counts, changed_vertices
+
+    rng = np.random.default_rng(8)
+    n = 600
+    j0 = rng.integers(0, 6, (n, 4))
+    w0 = rng.dirichlet(np.ones(4), size=n)
+    j1, w1 = j0.copy(), w0.copy()
+    moved = rng.random(n) < 0.4
+    w1[moved, 0] -= 0.01 * w1[moved, 0]
+    w1[moved, 1] += 0.01 * w0[moved, 0]
+    swapped = rng.random(n) < 0.2  # other joints in the same slots: a change only if the sets differ
+    j1[swapped] = rng.integers(0, 6, (int(swapped.sum()), 4))
+    regions = rng.random((n, 3)) < np.array([0.3, 0.5, 0.8])
+
+    def by_hand(v):
+        a, b = {}, {}
+        for jj, ww in zip(j0[v], w0[v]):
+            a[jj] = a.get(jj, 0.0) + ww
+        for jj, ww in zip(j1[v], w1[v]):
+            b[jj] = b.get(jj, 0.0) + ww
+        return 0.5 * sum(abs(a.get(k, 0.0) - b.get(k, 0.0)) for k in set(a) | set(b)) > CHANGE_TOLERANCE
+
+    truth = np.array([by_hand(v) for v in range(n)])
+    expected = [int(np.count_nonzero(truth & regions[:, t])) for t in range(3)]
+    assert changed_counts(j0, w0, j1, w1, regions) == expected
+    assert [changed_vertices(j0, w0, j1, w1, regions[:, t]) for t in range(3)] == expected
+    assert changed_counts(j0, w0, j1, w1) == [int(truth.sum())]
+
+
 # --------------------------------------------------------------------------- the smoothing graph against scipy.sparse
 
 
