@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 KERNELS_STAMP := $(VENV)/.kernels
 #: what the kernels compiled ahead of time follow from (dwskin/aot.py's fingerprint, and the build)
 KERNEL_SOURCES := dwskin/_kernels.py dwskin/metrics/_kernels.py dwskin/gltf/_kernels.py dwskin/_weld_kernels.py \
-	dwskin/aot_threading.c dwskin/aot_build.py dwskin/kernel_layout.py
+	dwskin/aot_threading.c dwskin/aot_build.py dwskin/aot.py dwskin/kernel_layout.py
 NODE_STAMP := node_modules/.installed
 
 .PHONY: demo test fuzz samples bench clean install validator

@@ -94,9 +94,12 @@ def fingerprint() -> str:
     """sha256 of what the exports' machine code follows from: the kernel sources, the numba and
     llvmlite versions, and this CPU."""
     h = hashlib.sha256()
-    for module in KERNEL_MODULES:
-        h.update(module.encode() + b"\0" + _source(module).read_bytes() + b"\0")
-    h.update(THREADING_SOURCE.read_bytes())
+    for path in [*map(_source, KERNEL_MODULES), THREADING_SOURCE]:
+        try:
+            data = path.read_bytes()
+        except OSError:  # an install without the sources: no build can match it
+            data = b"missing"
+        h.update(path.name.encode() + b"\0" + data + b"\0")
     for package in ("numba", "llvmlite"):
         h.update(package.encode() + _package_version(package).encode())
     h.update(_cpu().encode())
