@@ -356,6 +356,23 @@ def test_matrix_node_is_kept_and_decomposed(tmp_path):
     np.testing.assert_allclose(node.rotation, [0, 0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
 
 
+@pytest.mark.parametrize("field, value", [("matrix", [1e308] + [0.0] * 4 + [1.0] + [0.0] * 4 + [1.0] + [0.0] * 4 + [1.0]),
+                                          ("translation", [0.0, -1e39, 0.0]), ("scale", [1.0, 1.0, 4e38])])
+def test_node_values_past_float32_are_refused_in_one_line(tmp_path, field, value):
+    """A node value past float32's range (fuzzing found a 1e308 matrix entry: its column norm
+    overflowed with a numpy warning) is refused by name; one at the edge of the range loads."""
+    import warnings
+
+    b, _ = two_joint_strip()
+    b.gltf["nodes"][1] = {"name": "child", field: value}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        line = expect_error(saved(b, tmp_path), f"the {field} of node 1", "past float32's range")
+    assert "3.403e+38" in line
+    b.gltf["nodes"][1] = {"name": "child", "translation": [0.0, 3.4e38, 0.0]}
+    assert load(b, tmp_path).nodes[1].translation[1] == 3.4e38
+
+
 def test_trs_node_with_unnormalized_rotation(tmp_path):
     b, _ = two_joint_strip()
     b.gltf["nodes"][1] = {"translation": [1.0, 0.0, 0.0], "rotation": [0.0, 0.0, 2.0, 2.0],

@@ -38,6 +38,9 @@ from dwskin.limits import check_limit, current_limits
 from dwskin.poses import node_levels
 from dwskin.transforms import decompose_matrix, quat_normalize, trs_to_matrix
 
+#: the largest float32 (3.4028e38): node values past it are refused (:func:`_finite_array`)
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 #: primitive modes that make triangles
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 #: components per keyframe value for each animation path (weights: the morph target count)
@@ -393,6 +396,10 @@ def _finite_array(reader: AccessorReader, values: Any, shape: tuple | None, what
         reader.fail(f"{what} has {a.size} numbers, expected {shape[0] if shape else 'a list'}")
     if not np.all(np.isfinite(a)):
         reader.fail(f"{what} contains NaN or infinity")
+    if np.any(np.abs(a) > FLOAT32_MAX):
+        # why: the geometry is float32; a transform past its range only overflows what it moves
+        big = float(a.ravel()[np.argmax(np.abs(a.ravel()))])
+        reader.fail(f"{what} contains {big:g}, past float32's range (±{FLOAT32_MAX:.4g})")
     return a
 
 
