@@ -95,7 +95,7 @@ TARGETS = {
     # numpy.save process, per vertex-frame at 1M against 100k, --jobs 2's speed-up
     "proc_fixed": ("max", 2.0), "proc_lbs": ("max", 1.5), "proc_dw": ("max", 1.5), "proc_dw-blend": ("max", 1.5),
     "proc_dw-twist": ("max", 2.0), "proc_dqs": ("max", 2.0), "proc_large": ("max", 1.3), "proc_jobs": ("min", 1.6),
-    # the default outputs against the positions alone (issue 15), and against the disk's floor
+    # the default outputs against the positions alone (issue 15), and against a plain writer of their files
     "proc_default": ("max", 2.0), "proc_default_floor": ("max", 1.3),
     # the same LBS positions of an animated character: dwskin's process against three.js's in Node
     "proc_threejs": ("max", 1.0),
@@ -605,7 +605,7 @@ def bench_process(fixed_n: int, n: int, frames: int, large_n: int, batch_n: int,
         result["methods"][method] = {**med, "ratio": med["bake"] / med["save"],
                                      "durable_ratio": med["bake"] / med["durable"]}
     # the default outputs against the positions alone, and against a process that writes and
-    # fsyncs the same files' bytes (the disk's floor: the bake's own folder gives the sizes)
+    # fsyncs the same files' bytes, one after another (the bake's own folder gives the sizes)
     default_out = workdir / "proc-default.bake"
     run(_bake_argv([tube], default_out, frames, "--method", "lbs"))
     sizes_file = workdir / "proc-default-sizes.json"

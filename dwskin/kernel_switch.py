@@ -50,7 +50,7 @@ KERNEL_VERTICES = 50_000
 
 def one_pass_kernels(vertices: int) -> bool:
     """Whether a mesh of ``vertices`` gets the loader's and the rig's one-pass kernels: from
-    :data:`KERNEL_VERTICES` on, with the kernels allowed (``--warm`` sets the size to 0)."""
+    :data:`KERNEL_VERTICES` on, with the kernels allowed (:func:`warm` sets the size to 0)."""
     return vertices >= KERNEL_VERTICES and kernels_allowed()
 
 
@@ -192,7 +192,7 @@ def _numba_if_loaded():
 
 #: environment switch the CLI sets for ``--quiet`` (batch workers inherit it)
 _QUIET_VAR = "DWSKIN_QUIET_COMPILE"
-#: what a first run compiles, measured by ``python -m dwskin.kernel_switch --warm`` on a 2-core Xeon
+#: what a first run compiles, measured by the warm-up of ``python -m dwskin.aot_build`` on a 2-core Xeon
 COMPILE_SECONDS = 120
 _listening = False
 _shown = False
@@ -251,6 +251,7 @@ def warm(sample: str | os.PathLike) -> None:
     comparison sheet, in this process, then the large-mesh influence check on small arrays
     of each type it is given.
     """
+    global KERNEL_VERTICES
     import tempfile
     from pathlib import Path
 
@@ -259,25 +260,24 @@ def warm(sample: str | os.PathLike) -> None:
     from dwskin import _kernels, _weld_kernels  # noqa: F401 - the notice listens from here on
     from dwskin.cli.main import main as cli
 
-    # the module the product reads (run as ``python -m``, this one is ``__main__``, a copy)
-    from dwskin import kernel_switch as switch
-
     # the sample is below KERNEL_VERTICES: it is run as a large mesh is, so the weld's and the
     # influence checks' kernels compile too (with the argument types the product gives them)
-    size, switch.KERNEL_VERTICES = switch.KERNEL_VERTICES, 0
-    with tempfile.TemporaryDirectory() as tmp:
-        weighted = str(Path(tmp) / "w.glb")
-        for args in (["weights", str(sample), "-o", weighted, "--quiet"],
-                     ["bake", weighted, "--clip", "bend90-twist180", "--method", "lbs,dw,dw-blend,dw-twist,dqs",
-                      "-o", str(Path(tmp) / "b.bake"), "--quiet"],
-                     ["compare", weighted, "--clip", "twist180", "--methods", "lbs,dw,dw-blend,dw-twist,dqs",
-                      "--size", "64", "-o", str(Path(tmp) / "c.png"), "--quiet"]):
-            try:
-                cli(args)
-            except SystemExit as exc:  # click ends every command this way
-                if exc.code:
-                    raise
-    switch.KERNEL_VERTICES = size
+    size, KERNEL_VERTICES = KERNEL_VERTICES, 0
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            weighted = str(Path(tmp) / "w.glb")
+            for args in (["weights", str(sample), "-o", weighted, "--quiet"],
+                         ["bake", weighted, "--clip", "bend90-twist180", "--method", "lbs,dw,dw-blend,dw-twist,dqs",
+                          "-o", str(Path(tmp) / "b.bake"), "--quiet"],
+                         ["compare", weighted, "--clip", "twist180", "--methods", "lbs,dw,dw-blend,dw-twist,dqs",
+                          "--size", "64", "-o", str(Path(tmp) / "c.png"), "--quiet"]):
+                try:
+                    cli(args)
+                except SystemExit as exc:  # click ends every command this way
+                    if exc.code:
+                        raise
+    finally:
+        KERNEL_VERTICES = size
     # the large-mesh check of gltf.read (the sample is below its size): numba compiles one
     # overload per joint type and per read-only (a view of the buffer) or writable joints
     weights = np.full((4, 4), 0.25)
@@ -287,25 +287,3 @@ def warm(sample: str | os.PathLike) -> None:
             joints.flags.writeable = writeable
             _kernels.checked_influences(joints, weights, 1)
 
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m dwskin.kernel_switch --warm [SAMPLE]``: fill numba's kernel cache, say how long."""
-    import argparse
-    import time
-
-    parser = argparse.ArgumentParser(prog="python -m dwskin.kernel_switch")
-    parser.add_argument("--warm", action="store_true", help="compile every kernel into the cache")
-    parser.add_argument("sample", nargs="?", default="samples/arm.glb")
-    args = parser.parse_args(argv)
-    if not args.warm:
-        parser.print_help()
-        return 0
-    print("compiling dwskin's kernels into numba's cache (a few minutes the first time)…", flush=True)
-    t0 = time.perf_counter()
-    warm(args.sample)
-    print(f"dwskin's kernels ready ({time.perf_counter() - t0:.0f} s)")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -193,20 +193,10 @@ def test_notice_says_how_long():
     assert f"{kernel_switch.COMPILE_SECONDS} s" in line and "\n" not in line
 
 
-def test_warm_usage_without_flag():
-    out = subprocess.run([sys.executable, "-m", "dwskin.kernel_switch"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=60)
-    assert out.returncode == 0 and "--warm" in out.stdout
-
-
-# runpy's warning says exactly what the test reproduces: a second copy of the module as __main__
-@pytest.mark.filterwarnings("ignore:'dwskin.kernel_switch' found in sys.modules:RuntimeWarning")
-def test_warm_runs_its_sample_as_a_large_mesh_in_the_module_the_product_reads(monkeypatch):
-    """``python -m dwskin.kernel_switch --warm`` runs as ``__main__``, a second copy of this
-    module: the size it lowers (so the sample's weld and influence checks take the large-mesh
-    kernels and those get cached) must be the product's ``dwskin.kernel_switch``'s."""
-    import runpy
-
+def test_warm_runs_its_sample_as_a_large_mesh(monkeypatch):
+    """``kernel_switch.warm`` (the warm-up of ``python -m dwskin.aot_build``) lowers the size the
+    product reads, so the sample's weld and influence checks take the large-mesh kernels and
+    those get compiled; it puts the size back."""
     from dwskin import _kernels
     import dwskin.cli.main as cli_main
 
@@ -214,11 +204,8 @@ def test_warm_runs_its_sample_as_a_large_mesh_in_the_module_the_product_reads(mo
     monkeypatch.setattr(cli_main, "main", lambda args: seen.append((args[0], kernel_switch.KERNEL_VERTICES,
                                                                       kernel_switch.one_pass_kernels(1))))
     monkeypatch.setattr(_kernels, "checked_influences", lambda *a: None)  # its own loop, after the commands
-    monkeypatch.setattr(sys, "argv", ["kernel_switch", "--warm", str(ROOT / "samples" / "arm.glb")])
     before = kernel_switch.KERNEL_VERTICES
-    with pytest.raises(SystemExit) as done:
-        runpy.run_module("dwskin.kernel_switch", run_name="__main__")
-    assert done.value.code == 0
+    kernel_switch.warm(ROOT / "samples" / "arm.glb")
     assert [s[0] for s in seen] == ["weights", "bake", "compare"]
     assert all(size == 0 and large for _, size, large in seen), seen
     assert kernel_switch.KERNEL_VERTICES == before  # put back

@@ -26,6 +26,3 @@ def __getattr__(name: str):
     value = getattr(importlib.import_module(f"dwskin.gltf.{module}"), name)
     globals()[name] = value
     return value
-
-__all__ = ["load_asset", "read_accessor", "primitive_attribute", "write_frame_glb",
-           "BakedGlbWriter", "FrameSource", "frame_source", "write_weights_copy"]

@@ -3,9 +3,10 @@
 The file is parsed once: its container and buffers by `dwskin.gltf.container`, its accessors
 by `dwskin.gltf.accessors`, its JSON walked as a document of pygltflib's object model
 (`dwskin.gltf.model`: pygltflib's classes as data, so a command need not import pygltflib).
-What the writers copy from the input (its JSON as read, its buffers) is kept on the Asset as `Loaded`, so no writer reads the file again. Every
-problem the file can have is raised as one `InputError` line naming the file, what is wrong
-and what to do; an extension the file requires is checked first (`dwskin.gltf.extensions`).
+What the writers copy from the input (its JSON as read, its buffers) is kept on the Asset as
+`Loaded`, so no writer reads the file again. Every problem the file can have is raised as one
+`InputError` line naming the file, what is wrong and what to do; an extension the file
+requires is checked first (`dwskin.gltf.extensions`).
 
 A file from anywhere is read within bounds: its external files only through `dwskin.external`
 (inside its folder, regular files, never past byteLength, only buffers something uses), each
