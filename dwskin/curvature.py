@@ -140,6 +140,39 @@ def gaussian_curvature(vertices, faces, weld=True, return_area=False, tolerance=
     return (k, area) if return_area else k
 
 
+def edge_reciprocal_sum(vertices, faces):
+    """Per vertex, ``Σ (1/ℓ_a + 1/ℓ_b)`` over its corners' two edges (the rounding bound of
+    :func:`dwskin.weights.curvature_noise`).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Positions, any length unit.
+    faces : (m, 3) int
+        Vertex indices per triangle (no welding, no check for repeated indices).
+
+    Returns
+    -------
+    (n,) float64
+        1 / length. An edge of zero length adds 0; a vertex in no triangle gets 0.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    x, y, z = (np.ascontiguousarray(c) for c in v.T)
+    ft = np.ascontiguousarray(f.T)
+    per_corner = np.empty((3, len(f)))
+    for start in range(0, len(f), _BLOCK):
+        idx = ft[:, start:start + _BLOCK]
+        px, py, pz = x[idx], y[idx], z[idx]
+        # edge i runs from corner i to corner i + 1; corner i's other edge is edge i + 2
+        dx, dy, dz = px[_NEXT] - px, py[_NEXT] - py, pz[_NEXT] - pz
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        recip = np.zeros_like(length)
+        np.divide(1.0, length, out=recip, where=length > 0)
+        np.add(recip, recip[_PREV], out=per_corner[:, start:start + idx.shape[1]])
+    return _scatter(len(v), f, per_corner)
+
+
 # --- internals -------------------------------------------------------------------------
 
 

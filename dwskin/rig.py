@@ -236,29 +236,35 @@ def build_rig(asset: Asset, joint_names: list[str] | None = None,
             prims.append(unskinned_rig(asset, prim, twist_joints))
             continue
         skin = asset.skins[prim.skin]
-        if prim.curvature is not None and not recompute:
-            curvature = prim.curvature
-        elif rotation:
-            curvature = gaussian_curvature(prim.positions, prim.faces, weld_inverse=prim.weld_inverse)
-        else:
-            curvature = None
-        if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
-            rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
-        elif twist_joints and rotation:
-            rot_j, rot_w, entries = rotation_weights(
-                prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
-                rest_global, skin.joints, per_joint, inverse_bind=skin.inverse_bind, weld_inverse=prim.weld_inverse)
-        else:
-            rot_j, rot_w, entries = prim.joints, prim.weights, []
         n, t = prim.vertex_count, len(twist_joints)
         regions = np.zeros((n, t), dtype=bool)
         for i, tj in enumerate(twist_joints):
             regions[:, i], _ = twist_region(prim.positions, prim.joints, prim.weights, tj, rest_global,
                                             skin.joints, per_joint[i].reach, inverse_bind=skin.inverse_bind)
-        # the one definition of "changed", whether the weights were computed or read
-        same = rot_j is prim.joints and rot_w is prim.weights
-        changed = ([0] * len(twist_joints) if same or not twist_joints
-                   else changed_counts(prim.joints, prim.weights, rot_j, rot_w, regions))
+        area = None
+        if prim.curvature is not None and not recompute:
+            curvature = prim.curvature
+        elif rotation:
+            curvature, area = gaussian_curvature(prim.positions, prim.faces, weld_inverse=prim.weld_inverse,
+                                                 return_area=True)
+            if prim.weld_inverse is None:  # welded there by tolerance, not as the noise bound welds
+                area = None
+        else:
+            curvature = None
+        changed = [0] * t
+        if carried and prim.twist_joints is not None and prim.twist_joints.shape == prim.joints.shape:
+            rot_j, rot_w, entries = prim.twist_joints, prim.twist_weights, []
+            # the one definition of "changed", whether the weights were computed or read
+            if t:
+                changed = changed_counts(prim.joints, prim.weights, rot_j, rot_w, regions)
+        elif twist_joints and rotation:
+            rot_j, rot_w, entries = rotation_weights(
+                prim.positions, prim.faces, prim.joints, prim.weights, curvature, twist_joints,
+                rest_global, skin.joints, per_joint, inverse_bind=skin.inverse_bind, weld_inverse=prim.weld_inverse,
+                mixed_area=area, count_regions=regions)
+            changed = [entry["changed_vertices"] for entry in entries]
+        else:
+            rot_j, rot_w, entries = prim.joints, prim.weights, []
         for i, tj in enumerate(twist_joints):
             total = info.setdefault(i, {"joint": int(tj.joint), "name": tj.name, "region_vertices": 0,
                                         "changed_vertices": 0})

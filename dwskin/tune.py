@@ -105,12 +105,13 @@ def primitive_terms(asset: Asset, curvatures: list[np.ndarray | None]) -> list[P
     for i, prim in enumerate(asset.primitives):
         if not prim.skinned:
             continue
-        k = curvatures[i] if curvatures[i] is not None else gaussian_curvature(
-            prim.positions, prim.faces, weld_inverse=prim.weld_inverse)
+        k, area = curvatures[i], None
+        if k is None:
+            k, area = gaussian_curvature(prim.positions, prim.faces, weld_inverse=prim.weld_inverse, return_area=True)
         graph = vertex_adjacency(prim.faces, prim.vertex_count, prim.weld_inverse)
         faces = first_copies(prim.weld_inverse)[prim.welded_faces].astype(np.int64)
         out.append(PrimitiveTerms(i, int(offsets[i]), np.abs(np.nan_to_num(np.asarray(k, dtype=np.float64))),
-                                  curvature_noise(prim.positions, prim.faces, prim.weld_inverse), graph, faces))
+                                  curvature_noise(prim.positions, prim.faces, prim.weld_inverse, area), graph, faces))
     return out
 
 

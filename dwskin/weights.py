@@ -24,7 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dwskin.curvature import mixed_voronoi_area
+from dwskin.curvature import edge_reciprocal_sum, mixed_voronoi_area
 from dwskin.params import WEIGHT_DEFAULTS, check_weights
 from dwskin.twist import TwistJoint
 from dwskin.weld import first_copies
@@ -276,8 +276,8 @@ def transfer_weight(joints: np.ndarray, weights: np.ndarray, ip: int, ic: int,
     return j2, w2
 
 
-def curvature_noise(positions: np.ndarray, faces: np.ndarray,
-                    weld_inverse: np.ndarray | None = None) -> np.ndarray:
+def curvature_noise(positions: np.ndarray, faces: np.ndarray, weld_inverse: np.ndarray | None = None,
+                    area: np.ndarray | None = None) -> np.ndarray:
     """(n,) the largest |K| (1/length²) that rounding the positions to float32 alone can give.
 
     A stored coordinate is off by at most ``δ = ½ ε₃₂ · max|x|`` (round to nearest). Moving
@@ -285,23 +285,21 @@ def curvature_noise(positions: np.ndarray, faces: np.ndarray,
     at ``v`` changes by at most ``2δ (1/ℓ_a + 1/ℓ_b)`` (its two edges) and the angle defect by
     ``2δ Σ 1/ℓ`` over the corners' edges at ``v``; divided by ``A_mixed(v)`` that bounds |K|
     on a surface whose true K is 0 (to first order). Computed on the welded mesh; 0 where
-    ``A_mixed`` is 0 (K is 0 there).
+    ``A_mixed`` is 0 (K is 0 there). ``area`` (n,) is ``A_mixed`` on every copy of a welded
+    vertex, as ``gaussian_curvature(positions, faces, weld_inverse=weld_inverse,
+    return_area=True)`` gives it (None: computed here).
     """
     v = np.asarray(positions, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     inv = np.arange(len(v)) if weld_inverse is None else np.asarray(weld_inverse, dtype=np.int64)
     if not len(v):
         return np.zeros(0)
-    u = v[first_copies(inv)]
+    first = first_copies(inv)
+    u = v[first]
     fw = inv[f]
     fw = fw[(fw[:, 0] != fw[:, 1]) & (fw[:, 1] != fw[:, 2]) & (fw[:, 2] != fw[:, 0])]
-    area = mixed_voronoi_area(u, fw)
-    edge = np.linalg.norm(u[fw[:, [1, 2, 0]]] - u[fw], axis=2)  # (m, 3): edge i from corner i to i+1
-    recip = np.zeros_like(edge)
-    np.divide(1.0, edge, out=recip, where=edge > 0)
-    # each edge of a face belongs to the corners at both its ends
-    per_vertex = sum(np.bincount(fw[:, i], weights=recip[:, i] + recip[:, (i + 2) % 3], minlength=len(u))
-                     for i in range(3))
+    area = mixed_voronoi_area(u, fw) if area is None else np.asarray(area, dtype=np.float64)[first]
+    per_vertex = edge_reciprocal_sum(u, fw)
     finite = np.isfinite(v).all(axis=1)
     delta = 0.5 * FLOAT32_EPS * (float(np.abs(v[finite]).max()) if finite.any() else 0.0)
     noise = np.zeros(len(u))
@@ -371,8 +369,9 @@ def joint_beta(k_abs: np.ndarray, region: np.ndarray, axial: np.ndarray, length:
 def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarray, weights: np.ndarray,
                      curvature: np.ndarray, twist_joints: list[TwistJoint], rest_global: np.ndarray,
                      skin_joints: np.ndarray, params: WeightParams = DEFAULTS,
-                     inverse_bind: np.ndarray | None = None,
-                     weld_inverse: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+                     inverse_bind: np.ndarray | None = None, weld_inverse: np.ndarray | None = None,
+                     mixed_area: np.ndarray | None = None,
+                     count_regions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Rotation weights of one skinned primitive (module docstring; SPEC §1.3).
 
     Parameters
@@ -387,6 +386,11 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     params : WeightParams, or one per twist joint (``dwskin weights`` tunes each joint's own)
     inverse_bind : (J, 4, 4) float or None   locates the joints in the positions' space
     weld_inverse : (n,) int or None          vertex → welded vertex, so smoothing crosses seams
+    mixed_area : (n,) float or None          ``A_mixed`` the curvature was computed with
+        (``gaussian_curvature(..., weld_inverse=weld_inverse, return_area=True)``), reused by
+        :func:`curvature_noise` instead of computed again
+    count_regions : (n, T) bool or None      the vertices ``changed_vertices`` counts, one
+        column per twist joint (None: each joint's region as it was when the joint was applied)
 
     Returns
     -------
@@ -395,7 +399,7 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     info : list of dict per twist joint: ``joint`` (node), ``name``, ``region_vertices``,
         ``selected_vertices`` (|K| above threshold, or the whole region when the selection
         fell back to the falloff), ``changed_vertices`` (:func:`changed_vertices` of the
-        final weights), ``threshold`` (|K| value used; None for an empty region),
+        final weights over the joint's region, or its column of ``count_regions``), ``threshold`` (|K| value used; None for an empty region),
         ``selection`` (``"curvature"`` / ``"falloff"``) and ``selection_reason`` (why it fell
         back, or None)
     """
@@ -424,11 +428,15 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
         if not region.any():
             continue
         if noise is None and p.curvature_threshold is None:
-            noise = curvature_noise(positions, faces, weld_inverse)
+            noise = curvature_noise(positions, faces, weld_inverse, mixed_area)
         beta, selection = joint_beta(k_abs, region, axial, length, p, graph, noise)
         entry.update(selection)
         ip, ic = _skin_index(skin_joints, tj.parent), _skin_index(skin_joints, tj.joint)
         j2, w2 = transfer_weight(j2, w2, ip, ic, beta)
+    if count_regions is not None:
+        regions = list(np.asarray(count_regions, dtype=bool).T)
+        if len(regions) != len(info) or (regions and len(regions[0]) != n):
+            raise ValueError(f"count_regions {np.shape(count_regions)} must be (n={n}, {len(info)})")
     if regions:
         for entry, count in zip(info, changed_counts(joints, weights, j2, w2, np.stack(regions, axis=1))):
             entry["changed_vertices"] = count

@@ -183,6 +183,37 @@ def test_equilateral_voronoi_is_a_third():
     np.testing.assert_allclose(mixed_voronoi_area(v, [[0, 1, 2]]), np.sqrt(3) / 12, rtol=1e-12)
 
 
+def test_edge_reciprocal_sum_by_hand():
+    from dwskin.curvature import edge_reciprocal_sum
+
+    # a 3-4-5 right triangle: each corner's two edges; vertex 3 is in no triangle
+    v = np.array([[0.0, 0, 0], [3, 0, 0], [0, 4, 0], [9, 9, 9]])
+    np.testing.assert_allclose(edge_reciprocal_sum(v, [[0, 1, 2]]),
+                               [1 / 3 + 1 / 4, 1 / 3 + 1 / 5, 1 / 4 + 1 / 5, 0.0], rtol=1e-15)
+    # two triangles sharing the edge 0-2: its ends count it once per triangle
+    v = np.array([[0.0, 0, 0], [2, 0, 0], [0, 2, 0], [-2, 0, 0]])
+    d = 1 / np.hypot(2, 2)
+    np.testing.assert_allclose(edge_reciprocal_sum(v, [[0, 1, 2], [0, 2, 3]]),
+                               [2 * (0.5 + 0.5), 0.5 + d, 2 * (0.5 + d), 0.5 + d], rtol=1e-15)
+    # a zero-length edge (a repeated position) adds nothing instead of infinity
+    v = np.array([[0.0, 0, 0], [0, 0, 0], [1, 0, 0]])
+    np.testing.assert_allclose(edge_reciprocal_sum(v, [[0, 1, 2]]), [1.0, 1.0, 2.0], rtol=1e-15)
+
+
+def test_edge_reciprocal_sum_equals_the_norm_of_each_edge_bit_for_bit():
+    from dwskin.curvature import edge_reciprocal_sum
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(3000, 3)) * 1e3
+    f = rng.integers(0, 3000, (20000, 3))  # more faces than a block, repeated indices included
+    edge = np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=2)  # edge i: corner i to corner i + 1
+    recip = np.zeros_like(edge)
+    np.divide(1.0, edge, out=recip, where=edge > 0)
+    reference = sum(np.bincount(f[:, i], weights=recip[:, i] + recip[:, (i + 2) % 3], minlength=len(v))
+                    for i in range(3))
+    np.testing.assert_array_equal(edge_reciprocal_sum(v, f), reference)
+
+
 # --- seams --------------------------------------------------------------------------------
 
 

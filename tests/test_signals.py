@@ -29,11 +29,16 @@ LONG_BAKE = ["bake", str(ARM), "--clip", "twist180", "--fps", "120", "--duration
 
 
 def start(args: list[str], cwd: Path) -> subprocess.Popen:
-    # the default SIGINT disposition even when the suite itself was started in the background
-    # (a shell leaves SIGINT ignored there, and Python keeps an ignored SIGINT ignored)
+    # the default dispositions even when the suite itself was started in the background or
+    # under nohup (a shell leaves SIGINT ignored there, nohup SIGHUP, and dwskin keeps an
+    # ignored signal ignored, as the user asked)
     return subprocess.Popen([sys.executable, "-m", "dwskin", *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+
+
+def _default_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def wait_for_temporary(proc: subprocess.Popen, folder: Path, prefix: str) -> None:

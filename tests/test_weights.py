@@ -299,6 +299,50 @@ def test_curvature_noise_bounds_what_float32_rounding_gives_a_flat_tube():
     np.testing.assert_allclose(np.median(noise), hand, rtol=0.1)
 
 
+def test_curvature_noise_takes_the_curvatures_mixed_area_bit_for_bit():
+    from dwskin.curvature import gaussian_curvature
+    from dwskin.weights import curvature_noise
+
+    pos, faces, _, _, _, weld = tube(seam_split=True)
+    pos = pos.astype(np.float32).astype(np.float64) + 1000.0
+    # the seam's weld, no weld, and a weld that only renumbers the vertices (no two merged)
+    renumber = np.random.default_rng(5).permutation(len(pos))
+    for inverse in (weld, None, renumber):
+        _, area = gaussian_curvature(pos, faces, weld_inverse=np.arange(len(pos)) if inverse is None else inverse,
+                                     return_area=True)
+        own = curvature_noise(pos, faces, inverse)
+        assert own.max() > 0
+        np.testing.assert_array_equal(curvature_noise(pos, faces, inverse, area), own)
+        np.testing.assert_allclose(curvature_noise(pos, faces, inverse, 2.0 * area), own / 2, rtol=1e-15)
+    # the seam's copies share their welded vertex's bound
+    own = curvature_noise(pos, faces, weld)
+    cols = SEGMENTS + 1
+    np.testing.assert_array_equal(own.reshape(RINGS, cols)[:, -1], own.reshape(RINGS, cols)[:, 0])
+
+
+def test_rotation_weights_count_changed_vertices_over_the_regions_given():
+    from dwskin.weights import changed_counts
+
+    asset, tj, g = setup()
+    pos, faces, joints, weights, k = tube()
+    skin = asset.skins[0]
+    j2, w2, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints,
+                                    inverse_bind=skin.inverse_bind)
+    region = np.abs(pos[:, 0] - 1.0) <= DEFAULTS.reach + 1e-12
+    assert info[0]["changed_vertices"] == changed_counts(joints, weights, j2, w2, region[:, None])[0] > 0
+    # half the region (x below the elbow): the same weights, counted there only
+    half = region & (pos[:, 0] < 1.0)
+    j3, w3, info = rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints,
+                                    inverse_bind=skin.inverse_bind, count_regions=half[:, None])
+    np.testing.assert_array_equal(w3, w2)
+    count = info[0]["changed_vertices"]
+    assert count == changed_counts(joints, weights, j2, w2, half[:, None])[0]
+    assert 0 < count < changed_counts(joints, weights, j2, w2, region[:, None])[0]
+    with pytest.raises(ValueError):
+        rotation_weights(pos, faces, joints, weights, k, [tj], g, skin.joints, inverse_bind=skin.inverse_bind,
+                         count_regions=np.stack([half, half], axis=1))
+
+
 def test_selection_falls_back_to_the_falloff_where_curvature_does_not_separate():
     from dwskin.curvature import gaussian_curvature
     from dwskin.weights import curvature_noise, select_vertices, vertex_adjacency
