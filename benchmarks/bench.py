@@ -57,6 +57,12 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.skinning import alternating_medians
+
+#: the ``dwskin`` command as a user starts it: the console script the install put beside this
+#: Python (``python -m dwskin`` where there is none); a batch's workers start differently from
+#: the two (multiprocessing runs a console script again in every worker, not ``-m``'s module)
+_SCRIPT = Path(sys.executable).with_name("dwskin")
+DWSKIN = [str(_SCRIPT)] if _SCRIPT.is_file() and os.access(_SCRIPT, os.X_OK) else [sys.executable, "-m", "dwskin"]
 from benchmarks.threejs import bench_threejs
 from samples.make_samples import arm_radius, capped_tube, smoothstep
 
@@ -477,7 +483,7 @@ def bench_tune(n: int, repeats: int, workdir: Path) -> dict:
     info = {}
 
     def weights(*extra):
-        proc = subprocess.run([sys.executable, "-m", "dwskin", "weights", str(path), "-o", str(out), "--force",
+        proc = subprocess.run([*DWSKIN, "weights", str(path), "-o", str(out), "--force",
                                "--json", *extra], capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise RuntimeError(f"dwskin weights failed: {proc.stderr.strip()}")
@@ -530,8 +536,8 @@ def _timed_process(argv: list[str]) -> float:
 
 
 def _bake_argv(inputs: list[Path], outdir: Path, frames: int, *extra: str) -> list[str]:
-    """``python -m dwskin bake INPUT… --clip twist180`` over :data:`CLIP_DURATION` s at ``frames`` frames."""
-    return [sys.executable, "-m", "dwskin", "bake", *map(str, inputs), "--clip", CLIP,
+    """``dwskin bake INPUT… --clip twist180`` (:data:`DWSKIN`) over :data:`CLIP_DURATION` s at ``frames`` frames."""
+    return [*DWSKIN, "bake", *map(str, inputs), "--clip", CLIP,
             "--duration", str(CLIP_DURATION), "--fps", repr(fps_for(frames)), "-o", str(outdir), "--force",
             "--quiet", *extra]
 

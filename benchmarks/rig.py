@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.bench import _row, _timed_process, animate_glb, character_glb
+from benchmarks.bench import DWSKIN, _row, _timed_process, animate_glb, character_glb
 from benchmarks.skinning import alternating_medians
 
 VERTICES = 30_000
@@ -68,7 +68,7 @@ def animated_character_glb(path: Path, n_vertices: int = VERTICES, seconds: floa
 
 
 def bench_rig(workdir: Path, repeats: int = 5, n_vertices: int = VERTICES) -> dict:
-    """Median seconds of ``python -m dwskin rig`` and ``python -m dwskin weights`` (tuned, the
+    """Median seconds of ``dwskin rig`` and ``dwskin weights`` (tuned, the
     default, and ``--no-tune``) on the animated character, each a fresh process, alternating.
 
     ``ratio`` = rig / weights (the issue's target: ≤ 2); ``ratio_untuned`` = rig / weights --no-tune.
@@ -76,7 +76,7 @@ def bench_rig(workdir: Path, repeats: int = 5, n_vertices: int = VERTICES) -> di
     """
     workdir = Path(workdir)
     path = animated_character_glb(workdir / "rig-character.glb", n_vertices)
-    dwskin = [sys.executable, "-m", "dwskin"]
+    dwskin = DWSKIN
 
     def run(command, out, *extra):
         return _timed_process([*dwskin, command, str(path), "-o", str(workdir / out), "--force", "--quiet", *extra])

@@ -11,7 +11,6 @@ drives it) at the same frame times, and checks that both computed the same posit
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +55,9 @@ def _argv(asset: Path, workdir: Path, frames: int) -> tuple[list[str], list[str]
     times = workdir / "threejs-times.json"
     times.write_text(json.dumps([k / fps for k in range(frames)]))
     out = workdir / "threejs-positions.bin"
-    dwskin = [sys.executable, "-m", "dwskin", "bake", str(asset), "--clip", "anim:0", "--fps", repr(fps),
+    from benchmarks.bench import DWSKIN
+
+    dwskin = [*DWSKIN, "bake", str(asset), "--clip", "anim:0", "--fps", repr(fps),
               "--method", "lbs", "--outputs", "positions", "-o", str(bake_dir), "--force", "--quiet"]
     three = ["node", str(SCRIPT), str(asset), "0", str(out), str(times)]  # three resolved from the script's folder
     return dwskin, three, bake_dir / "lbs" / "positions.npy", out

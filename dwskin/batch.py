@@ -29,9 +29,12 @@ import glob
 import os
 import re
 import signal
+import sys
 import time
 import traceback
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -344,6 +347,29 @@ def _worker_main(conn, threads: int) -> None:
             return
 
 
+@contextmanager
+def _console_script_hidden() -> Iterator[None]:
+    """While a worker is started from the ``dwskin`` console script: its main module without
+    ``__file__``, so the spawned worker does not run that script again as ``__mp_main__``.
+
+    Run again, the script imports the whole CLI (click and its options, ~25–40 ms of each
+    worker's start) for nothing: a task is a function of :mod:`dwskin.cli.tasks`, which the
+    worker imports by name. ``python -m dwskin`` is already skipped by multiprocessing (a
+    ``__main__`` module), and any other program's main module (which a task may live in) is
+    left alone.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if getattr(main, "__spec__", None) is not None or os.path.basename(path or "") != "dwskin":
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
 class _Worker:
     """One worker process, its end of the pipe, and the item it is running (None: idle)."""
 
@@ -354,7 +380,8 @@ class _Worker:
         # start-up reaches our handler once it is installed, not Python's default (a traceback)
         old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
-            self.process.start()
+            with _console_script_hidden():
+                self.process.start()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
         child.close()

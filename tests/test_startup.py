@@ -249,3 +249,48 @@ def test_a_batch_parent_reads_its_inputs_references_without_numpy():
     out = _run(code)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_batch_workers_of_the_console_script_do_not_import_the_cli(tmp_path):
+    """``dwskin bake A B --jobs 2`` from the console script: the workers import the task's
+    modules, not the script again (multiprocessing's spawn ran it as ``__mp_main__`` in every
+    worker: click and the whole CLI, 25–40 ms of each worker's start). Counted from each
+    process's own import report: only the parent imports ``dwskin.cli.main``."""
+    script = Path(sys.executable).with_name("dwskin")
+    if not (script.is_file() and os.access(script, os.X_OK)):
+        pytest.skip(f"no dwskin console script beside {sys.executable} (the package is not installed)")
+    arm = ROOT / "samples" / "arm.glb"
+    inputs = []
+    for name in ("a.glb", "b.glb", "c.glb"):
+        (tmp_path / name).write_bytes(arm.read_bytes())
+        inputs.append(name)
+    proc = subprocess.run([str(script), "bake", *inputs, "--clip", "twist90", "--fps", "5", "--duration", "0.4",
+                           "--method", "lbs", "--outputs", "positions", "--jobs", "2", "-o", "out", "--quiet"],
+                          cwd=tmp_path, env={**os.environ, "PYTHONPROFILEIMPORTTIME": "1"}, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.bake", "b.bake", "c.bake"]
+    report = proc.stderr.splitlines()
+    # every process reports its own imports: the parent, the resource tracker and two workers
+    assert sum(line.rstrip().endswith("| dwskin.bake") for line in report) == 2
+    assert sum(line.rstrip().endswith("| dwskin.cli.main") for line in report) == 1
+
+
+def test_the_console_script_is_hidden_from_spawn_only_while_a_worker_starts(monkeypatch):
+    import types
+
+    from dwskin.batch import _console_script_hidden
+
+    for path, hidden in (("/opt/venv/bin/dwskin", True), ("/home/me/tool.py", False)):
+        main = types.ModuleType("__main__")
+        main.__file__, main.__spec__ = path, None
+        monkeypatch.setitem(sys.modules, "__main__", main)
+        with _console_script_hidden():
+            assert hasattr(main, "__file__") is not hidden
+        assert main.__file__ == path
+    # a module run with -m (a spec) is left as it is: spawn skips a __main__ module itself
+    main = types.ModuleType("__main__")
+    main.__file__, main.__spec__ = "/x/dwskin", types.SimpleNamespace(name="dwskin.__main__")
+    monkeypatch.setitem(sys.modules, "__main__", main)
+    with _console_script_hidden():
+        assert main.__file__ == "/x/dwskin"
