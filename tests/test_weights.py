@@ -262,6 +262,52 @@ def test_weight_change_is_total_variation_over_the_union_of_joints():
     np.testing.assert_allclose(weight_change(j0, w0, j1, w1), [0.5, 0.0])
 
 
+def broadcast_weight_change(j0, w0, j1, w1):
+    """The (n, k0 + k1, k) broadcast form :func:`weight_change` was first written as (and whose
+    bits ``compare --heatmap weights`` drew): the reference for the column-by-column form."""
+    union = np.concatenate([j0, j1], axis=1)
+    first = ~np.any(np.triu(union[:, :, None] == union[:, None, :], k=1), axis=1)
+    a = np.sum(np.where(j0[:, None, :] == union[:, :, None], w0[:, None, :], 0.0), axis=2)
+    b = np.sum(np.where(j1[:, None, :] == union[:, :, None], w1[:, None, :], 0.0), axis=2)
+    return 0.5 * np.sum(np.abs(a - b) * first, axis=1)
+
+
+@pytest.mark.parametrize("k0, k1", [(1, 1), (2, 3), (4, 4), (4, 5), (8, 8), (12, 12), (70, 70)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_weight_change_has_the_bits_of_the_broadcast_form(k0, k1, dtype):
+    """Every sum in numpy's order: one by one below 8 terms, eight running sums up to 128 (the
+    union of 8 + 8 or 12 + 12 influences), halves above (70 + 70); joints repeated within a set
+    and across both, zero weights, weights of very different sizes, mixed index types."""
+    from dwskin.weights import _numpy_sum, weight_change
+
+    rng = np.random.default_rng(k0 * 100 + k1)
+    n = 5000
+    j0 = rng.integers(0, 6, (n, k0))
+    j1 = rng.integers(0, 6, (n, k1)).astype(np.uint16)
+    w0 = (rng.random((n, k0)) * np.exp(rng.normal(size=(n, k0)) * 4)).astype(dtype)
+    w0[rng.random((n, k0)) < 0.2] = 0
+    w1 = rng.random((n, k1)).astype(dtype)
+    got = weight_change(j0, w0, j1, w1)
+    assert got.dtype == dtype
+    np.testing.assert_array_equal(got, broadcast_weight_change(j0, w0, j1, w1))
+    terms = list(rng.normal(size=(k0 + k1, n)) * np.exp(rng.normal(size=(k0 + k1, n)) * 8))
+    np.testing.assert_array_equal(_numpy_sum(terms), np.sum(np.stack(terms, axis=-1), axis=-1))
+
+
+def test_weight_change_of_a_real_rig_has_the_bits_of_the_broadcast_form():
+    from dwskin.gltf import load_asset
+    from dwskin.rig import build_rig
+    from dwskin.weights import weight_change
+
+    rig = build_rig(load_asset(ASSETS / "CesiumMan" / "CesiumMan.glb"), None, None, recompute=True)
+    for pr in rig.primitives:
+        if pr.prim.skinned:
+            got = weight_change(pr.prim.joints, pr.prim.weights, pr.rot_joints, pr.rot_weights)
+            assert got.max() > 0.1  # the rotation weights did move weight
+            np.testing.assert_array_equal(got, broadcast_weight_change(pr.prim.joints, pr.prim.weights,
+                                                                       pr.rot_joints, pr.rot_weights))
+
+
 # --------------------------------------------------------------------------------------------
 # issue 13 item 4: a region the curvature does not separate; item 7: one "changed" count
 
