@@ -57,14 +57,14 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.skinning import alternating_medians
+from benchmarks.threejs import bench_threejs
+from samples.make_samples import arm_radius, capped_tube, smoothstep
 
 #: the ``dwskin`` command as a user starts it: the console script the install put beside this
 #: Python (``python -m dwskin`` where there is none); a batch's workers start differently from
 #: the two (multiprocessing runs a console script again in every worker, not ``-m``'s module)
 _SCRIPT = Path(sys.executable).with_name("dwskin")
 DWSKIN = [str(_SCRIPT)] if _SCRIPT.is_file() and os.access(_SCRIPT, os.X_OK) else [sys.executable, "-m", "dwskin"]
-from benchmarks.threejs import bench_threejs
-from samples.make_samples import arm_radius, capped_tube, smoothstep
 
 #: problem sizes of the full run and of ``--quick``
 SIZES = {

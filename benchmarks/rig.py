@@ -76,15 +76,14 @@ def bench_rig(workdir: Path, repeats: int = 5, n_vertices: int = VERTICES) -> di
     """
     workdir = Path(workdir)
     path = animated_character_glb(workdir / "rig-character.glb", n_vertices)
-    dwskin = DWSKIN
 
     def run(command, out, *extra):
-        return _timed_process([*dwskin, command, str(path), "-o", str(workdir / out), "--force", "--quiet", *extra])
+        return _timed_process([*DWSKIN, command, str(path), "-o", str(workdir / out), "--force", "--quiet", *extra])
 
     med = alternating_medians({"rig": lambda: run("rig", "rigged.glb"),
                                "weights": lambda: run("weights", "weighted.glb"),
                                "weights_untuned": lambda: run("weights", "untuned.glb", "--no-tune")}, repeats)
-    report = json.loads(subprocess.run([*dwskin, "rig", str(path), "-o", str(workdir / "rigged.glb"), "--force",
+    report = json.loads(subprocess.run([*DWSKIN, "rig", str(path), "-o", str(workdir / "rigged.glb"), "--force",
                                         "--json"], capture_output=True, text=True, check=True).stdout)
     from dwskin.gltf import load_asset
 

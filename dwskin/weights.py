@@ -30,7 +30,6 @@ from dwskin.twist import TwistJoint
 from dwskin.weld import first_copies
 
 
-
 @dataclass(frozen=True)
 class WeightParams:
     """Options of the rotation-weight stage; the defaults are :data:`dwskin.params.WEIGHT_DEFAULTS`."""
@@ -399,9 +398,9 @@ def rotation_weights(positions: np.ndarray, faces: np.ndarray, joints: np.ndarra
     info : list of dict per twist joint: ``joint`` (node), ``name``, ``region_vertices``,
         ``selected_vertices`` (|K| above threshold, or the whole region when the selection
         fell back to the falloff), ``changed_vertices`` (:func:`changed_vertices` of the
-        final weights over the joint's region, or its column of ``count_regions``), ``threshold`` (|K| value used; None for an empty region),
-        ``selection`` (``"curvature"`` / ``"falloff"``) and ``selection_reason`` (why it fell
-        back, or None)
+        final weights over the joint's region, or its column of ``count_regions``),
+        ``threshold`` (|K| value used; None for an empty region), ``selection``
+        (``"curvature"`` / ``"falloff"``) and ``selection_reason`` (why it fell back, or None)
     """
     per_joint = joint_params(params, len(twist_joints))
     positions = np.asarray(positions, dtype=np.float64)
